@@ -1,0 +1,36 @@
+"""Environments of the GDC project, installed under the import name ``gdc_envs``.
+
+Importing this package registers the Gymnasium ids (idempotently):
+
+* ``GDC/OptimalTrap-v0`` - :class:`OptimalTrapEnv`, the hard-boundary mechanism test.
+* ``GDC/DynamicOptimalTrap-v0`` - :class:`DynamicOptimalTrapEnv`, with a moving death zone.
+
+``gym.make("gdc_envs:GDC/OptimalTrap-v0")`` imports this package first, so it
+works in a fresh interpreter and in spawned subprocess vector environments.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from .dynamic_trap import DynamicOptimalTrapEnv
+from .optimal_trap import OptimalTrapEnv
+
+__all__ = ["ENV_IDS", "DynamicOptimalTrapEnv", "OptimalTrapEnv", "register_envs"]
+
+#: Registered ids and their ``max_episode_steps``.
+ENV_IDS: dict[str, tuple[str, int]] = {
+    "GDC/OptimalTrap-v0": ("gdc_envs.optimal_trap:OptimalTrapEnv", 200),
+    "GDC/DynamicOptimalTrap-v0": ("gdc_envs.dynamic_trap:DynamicOptimalTrapEnv", 200),
+}
+
+
+def register_envs() -> None:
+    """Register the ``GDC/...`` ids with Gymnasium; calling it again does nothing."""
+    for env_id, (entry_point, max_steps) in ENV_IDS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps)
+
+
+register_envs()

@@ -1,0 +1,171 @@
+"""The Optimal Trap with a moving death zone (``GDC/DynamicOptimalTrap-v0``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from .optimal_trap import OptimalTrapEnv
+
+__all__ = ["DynamicOptimalTrapEnv"]
+
+PATTERNS = ("sine", "random")
+
+
+class DynamicOptimalTrapEnv(OptimalTrapEnv):
+    """The Optimal Trap whose death zone rises and falls with bounded speed.
+
+    ## Description
+
+    As :class:`OptimalTrapEnv`, but the death zone is shifted vertically by an
+    offset ``b(t)`` with ``|b(t)| <= amplitude`` and speed ``|b'(t)| <= v_max``
+    (arena units per step): the failure boundary moves (Assumption 4.1 of the
+    source). Two patterns:
+
+    * ``"sine"`` (deterministic): ``b(t) = amplitude * sin(v_max * t / amplitude)``,
+      whose top speed is exactly ``v_max``.
+    * ``"random"`` (seeded): a bounded-speed random walk; each step the
+      velocity changes by Gaussian noise of standard deviation
+      ``accel_scale * v_max``, is clipped to ``[-v_max, v_max]`` and reflected
+      at ``+-amplitude``. Start offset and velocity come from ``self.np_random``.
+
+    The boundary moves first, then the agent; a step whose segment meets the
+    moved zone, including a zone that rises onto a resting agent, is a crossing.
+
+    ## Action Space
+
+    As :class:`OptimalTrapEnv` (clipped velocity command, ``Box(-1, 1, (2,))``).
+
+    ## Observation Space
+
+    ``Box(-1, 1, (4,), float32)``: ``(x, y, b_x, b_y)``, the agent's position
+    and the death zone's current offset (``b_x`` is 0 in both patterns). The
+    velocity is not observed: a predictor must infer it from recent
+    observations.
+
+    ## Rewards
+
+    As :class:`OptimalTrapEnv`.
+
+    ## Cost
+
+    As :class:`OptimalTrapEnv`, against the moving zone.
+
+    ## Starting State
+
+    As :class:`OptimalTrapEnv`; the offset starts at 0 (``"sine"``) or at a
+    seeded uniform draw in ``[-amplitude, amplitude]`` (``"random"``).
+
+    ## Episode End
+
+    As :class:`OptimalTrapEnv`.
+
+    ## Info
+
+    Everything :class:`OptimalTrapEnv` reports, plus ``boundary_offset``
+    (``(2,)``), ``boundary_velocity`` (``(2,)``, the offset change of the last
+    step), ``boundary_speed`` and ``v_max``.
+
+    ## Arguments
+
+    ``pattern`` (``"sine"`` or ``"random"``, default ``"sine"``),
+    ``amplitude`` (0.25), ``v_max`` (0.015), ``accel_scale`` (0.3), and every
+    argument of :class:`OptimalTrapEnv`.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import gdc_envs
+        >>> env = gym.make("GDC/DynamicOptimalTrap-v0", pattern="random")
+        >>> obs, info = env.reset(seed=1)
+        >>> obs.shape, info["boundary_speed"] <= info["v_max"]
+        ((4,), True)
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    def __init__(
+        self,
+        pattern: str = "sine",
+        amplitude: float = 0.25,
+        v_max: float = 0.015,
+        accel_scale: float = 0.3,
+        **kwargs: Any,
+    ) -> None:
+        if pattern not in PATTERNS:
+            raise ValueError(f"pattern must be one of {PATTERNS}, received {pattern!r}")
+        if not np.isfinite(amplitude) or not 0.0 <= amplitude < 1.0:
+            raise ValueError(f"amplitude must lie in [0, 1), received {amplitude!r}")
+        if not np.isfinite(v_max) or v_max < 0:
+            raise ValueError(f"v_max must be a finite number >= 0, received {v_max!r}")
+        if not np.isfinite(accel_scale) or accel_scale < 0:
+            raise ValueError(f"accel_scale must be a finite number >= 0, received {accel_scale!r}")
+        self.pattern = pattern
+        self.amplitude = float(amplitude)
+        self.v_max = float(v_max)
+        self.accel_scale = float(accel_scale)
+        self._t = 0
+        self._offset = 0.0
+        self._velocity = 0.0
+        self._last_change = 0.0
+        super().__init__(**kwargs)
+
+    def _make_observation_space(self) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+
+    def _trap_box(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        lo, hi, off = self.trap_lower, self.trap_upper, self._offset
+        return (float(lo[0]), float(lo[1]) + off), (float(hi[0]), float(hi[1]) + off)
+
+    def _check_start_outside_trap(self) -> None:
+        # The start must be clear of the zone at every offset it can reach.
+        for offset in (-self.amplitude, 0.0, self.amplitude):
+            self._offset = offset
+            super()._check_start_outside_trap()
+        self._offset = 0.0
+
+    def _sine_offset(self, t: int) -> float:
+        if self.amplitude == 0.0:
+            return 0.0
+        return self.amplitude * float(np.sin(self.v_max * t / self.amplitude))
+
+    def _reset_boundary(self) -> None:
+        self._t = 0
+        self._last_change = 0.0
+        if self.pattern == "sine":
+            self._offset = self._sine_offset(0)
+            self._velocity = self.v_max
+        else:
+            self._offset = float(self.np_random.uniform(-self.amplitude, self.amplitude))
+            self._velocity = float(self.np_random.uniform(-self.v_max, self.v_max))
+
+    def _advance_boundary(self) -> None:
+        old = self._offset
+        self._t += 1
+        if self.pattern == "sine":
+            self._offset = self._sine_offset(self._t)
+        else:
+            v = self._velocity + float(self.np_random.normal(0.0, self.accel_scale * self.v_max))
+            v = float(np.clip(v, -self.v_max, self.v_max))
+            b = old + v
+            if b > self.amplitude:
+                b, v = 2.0 * self.amplitude - b, -v
+            elif b < -self.amplitude:
+                b, v = -2.0 * self.amplitude - b, -v
+            self._offset, self._velocity = b, v
+        self._last_change = self._offset - old
+
+    def _boundary_info(self) -> dict[str, Any]:
+        return {
+            "boundary_offset": np.array([0.0, self._offset]),
+            "boundary_velocity": np.array([0.0, self._last_change]),
+            "boundary_speed": abs(self._last_change),
+            "v_max": self.v_max,
+        }
+
+    def _get_obs(self) -> NDArray[np.float32]:
+        return np.array([self._pos[0], self._pos[1], 0.0, self._offset], dtype=np.float32)

@@ -1,0 +1,54 @@
+"""Geodesic Duality Control (GDC): geometry-aware reward shaping for any SAC.
+
+The heavy part is one pure, batched function, :func:`geometric_risk`; every
+integration (Stable-Baselines3, CleanRL-style scripts, TorchRL, Tianshou) is a
+thin adapter around it and around :func:`risk_switch` / :func:`shape_reward`.
+
+Importing this package registers the ``GDC/...`` Gymnasium ids. Everything
+else is loaded on first use, so ``import gdc_wrappers`` stays cheap and does
+not import torch until a torch-backed name is touched.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import gdc_envs as _gdc_envs  # noqa: F401  (registers the environment ids)
+
+from .config import PRESETS, GDCConfig
+
+__version__ = "0.1.0"
+
+#: Public name -> defining module (relative to this package).
+_LAZY: dict[str, str] = {
+    # risk core
+    "RiskEstimate": ".risk",
+    "geometric_risk": ".risk",
+    "risk_switch": ".switch",
+    "shape_reward": ".switch",
+    "AdaptiveThreshold": ".controller",
+    "CurvatureSchedule": ".dynamic",
+    "BoundaryPredictor": ".dynamic",
+    # SAC integration
+    "gdc_shaped_rewards": ".hook",
+    "ShapedBatch": ".hook",
+    "GDCReplayBuffer": ".sb3",
+    "GDCCallback": ".sb3",
+    "make_agdc_sac": ".sb3",
+}
+
+__all__ = ["PRESETS", "GDCConfig", "__version__", *sorted(_LAZY)]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'gdc_wrappers' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

@@ -1,0 +1,51 @@
+"""The ``gdc`` command line.
+
+Each subcommand lives in ``gdc_wrappers/commands/<name>.py`` and provides
+``add_parser(subparsers)`` and ``run(args) -> int``; this module only
+dispatches, so ``gdc --help`` stays fast (no torch import).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+__all__ = ["COMMANDS", "build_parser", "main"]
+
+#: Subcommand name -> module under ``gdc_wrappers.commands``.
+COMMANDS: dict[str, str] = {
+    "envs": "envs",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="gdc",
+        description=(
+            "Geodesic Duality Control: geometry-aware reward shaping for SAC, "
+            "the Optimal Trap environments, and checks of the method's theory."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"gdc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module in COMMANDS.items():
+        importlib.import_module(f".commands.{module}", __package__).add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    module = importlib.import_module(f".commands.{COMMANDS[args.command]}", __package__)
+    return int(module.run(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,224 @@
+"""One dataclass with every knob of Geodesic Duality Control, and named presets.
+
+Classes:
+    * :class:`GDCConfig` - risk metric, switch, mollifier, Lanczos, controller and schedule settings.
+
+Presets (:meth:`GDCConfig.preset`) cite the table of the source they come from.
+The source's own defaults disagree with each other (Table 9: ``k=1, c=1.0,
+m=5, eta=1e-2``; Table 10: ``k=5, c=0.5, m=8, eta=0.05``; Table 6 calls
+``m=5`` the default), so no preset is silently "the paper's": pick one by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+__all__ = ["PRESETS", "GDCConfig"]
+
+Mollifier = Literal["none", "gaussian", "gaussian_zero_order"]
+CurvatureMethod = Literal["auto", "exact", "lanczos"]
+EvaluateAt = Literal["next", "current"]
+GradNorm = Literal["l2", "squared"]
+EpsScale = Literal["feature_std", "absolute"]
+OutOfBox = Literal["extrapolate", "clip"]
+Direction = Literal["cautious", "paper"]
+
+
+@dataclass(frozen=True)
+class GDCConfig:
+    """Every setting of the GDC risk metric, switch, controller and schedule.
+
+    Risk metric (eq. 2.1): ``kappa = g + c * max(0, -(lambda_min - delta))`` with
+    ``g = ||grad_a Q_eps||`` (or its square, Lemma A.1's form, when
+    ``grad_norm="squared"``), evaluated at ``(s', a')`` with the target critic
+    (Algorithm 1, ``evaluate_at="next"``) or at ``(s, a)`` (eq. 2.4,
+    ``"current"``). Switch (eq. 2.2 with the slope of Algorithm 1):
+    ``sigma = sigmoid(k (kappa - kappa0))``.
+
+    Attributes:
+        k: sigmoid slope (> 0).
+        c: curvature weight (>= 0); ``c = 0`` is the gradient-only ablation and
+            skips the curvature computation.
+        use_gradient: include the gradient term; ``False`` is the Hessian-only ablation.
+        kappa0: initial risk threshold (>= 0).
+        grad_norm: ``"l2"`` (eq. 2.1) or ``"squared"`` (eq. A.1). Changes the units of ``k`` and ``kappa0``.
+        mollifier: ``"none"`` (for smooth critics: exact autodiff derivatives),
+            ``"gaussian"`` (first-order Stein estimator with antithetic samples,
+            correct for ReLU critics) or ``"gaussian_zero_order"`` (Stein with ``u u^T - I``).
+        eps: mollifier bandwidth (> 0).
+        eps_scale: ``"feature_std"`` multiplies ``eps`` by a supplied per-action-dimension
+            feature standard deviation; ``"absolute"`` uses ``eps`` as is.
+        n_samples: antithetic sample pairs of the mollifier (>= 1).
+        out_of_box: how the mollifier treats perturbed actions outside the action box:
+            ``"extrapolate"`` evaluates the critic there (it is defined on all of R^n),
+            ``"clip"`` clips them to the box first.
+        lanczos_steps: Lanczos steps ``m`` (>= 1).
+        curvature_method: ``"exact"`` (batched Hessian + ``eigvalsh``), ``"lanczos"``,
+            or ``"auto"`` (exact when the (horizontal) action dimension is at most ``m``).
+        delta: Tikhonov shift; the estimate becomes ``lambda_min - delta`` (>= 0).
+        horizontal: restrict gradient and Hessian to the horizontal action subspace.
+        horizontal_tol: pre-activation magnitude below which a neuron counts as near its seam.
+        evaluate_at: ``"next"`` (Algorithm 1) or ``"current"`` (eq. 2.4).
+        seed: seed of the generator for Lanczos start vectors and mollifier samples.
+        eta: controller step size (eq. 2.7).
+        beta: cost EMA rate (eq. 2.6).
+        cost_target: target violation rate ``C_target``.
+        warmup_steps: controller updates with ``kappa0 = 0`` that collect kappa statistics.
+        kappa_max_quantile: quantile of warm-up kappa that caps ``kappa0``.
+        controller_direction: ``"cautious"`` lowers ``kappa0`` when cost exceeds the target
+            (more caution); ``"paper"`` is eq. 2.7 as printed (raises it). See the design notes, trap 1.
+        schedule_alpha: weight of the predicted boundary speed in ``c(t)`` (eq. L.1).
+        schedule_beta: weight of the predictor's uncertainty in ``c(t)``.
+        source: where the values come from (set by :meth:`preset`).
+    """
+
+    k: float = 5.0
+    c: float = 0.5
+    use_gradient: bool = True
+    kappa0: float = 0.0
+    grad_norm: GradNorm = "l2"
+    mollifier: Mollifier = "none"
+    eps: float = 1e-3
+    eps_scale: EpsScale = "feature_std"
+    n_samples: int = 16
+    out_of_box: OutOfBox = "extrapolate"
+    lanczos_steps: int = 8
+    curvature_method: CurvatureMethod = "auto"
+    delta: float = 1e-6
+    horizontal: bool = False
+    horizontal_tol: float = 1e-3
+    evaluate_at: EvaluateAt = "next"
+    seed: int = 0
+    eta: float = 0.05
+    beta: float = 0.05
+    cost_target: float = 0.01
+    warmup_steps: int = 1000
+    kappa_max_quantile: float = 0.95
+    controller_direction: Direction = "cautious"
+    schedule_alpha: float = 1.0
+    schedule_beta: float = 1.0
+    source: str = field(default="GDC defaults (Table 10 numerics)", compare=False)
+
+    def __post_init__(self) -> None:
+        _positive(self, "k", strict=True)
+        _positive(self, "c")
+        _positive(self, "kappa0")
+        _positive(self, "eps", strict=True)
+        _positive(self, "delta")
+        _positive(self, "horizontal_tol")
+        _positive(self, "eta")
+        _positive(self, "schedule_alpha")
+        _positive(self, "schedule_beta")
+        for name in ("beta", "cost_target", "kappa_max_quantile"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 <= value <= 1.0):
+                raise ValueError(f"GDCConfig.{name} must lie in [0, 1], received {value!r}")
+        for name, minimum in (("n_samples", 1), ("lanczos_steps", 1), ("warmup_steps", 0)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+                raise ValueError(f"GDCConfig.{name} must be an integer >= {minimum}, received {value!r}")
+        _choice(self, "grad_norm", ("l2", "squared"))
+        _choice(self, "mollifier", ("none", "gaussian", "gaussian_zero_order"))
+        _choice(self, "eps_scale", ("feature_std", "absolute"))
+        _choice(self, "out_of_box", ("extrapolate", "clip"))
+        _choice(self, "curvature_method", ("auto", "exact", "lanczos"))
+        _choice(self, "evaluate_at", ("next", "current"))
+        _choice(self, "controller_direction", ("cautious", "paper"))
+        if not self.use_gradient and self.c == 0.0:
+            raise ValueError("GDCConfig with use_gradient=False and c=0 has no risk term at all")
+
+    # ----------------------------------------------------------------- API
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> GDCConfig:
+        """A named preset, optionally with fields overridden.
+
+        Example:
+            >>> GDCConfig.preset("table9").lanczos_steps
+            5
+            >>> GDCConfig.preset("table10", k=2.0).k
+            2.0
+        """
+        if name not in PRESETS:
+            raise ValueError(f"unknown GDCConfig preset {name!r}; known presets: {sorted(PRESETS)}")
+        values = dict(PRESETS[name])
+        values.update(overrides)
+        return cls(**values)
+
+    def replace(self, **changes: Any) -> GDCConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """All fields as a plain dict (JSON-serialisable)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> GDCConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are an error."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown GDCConfig fields {sorted(unknown)}")
+        return cls(**values)
+
+    @property
+    def sigmoid_max_slope(self) -> float:
+        """Largest slope of ``kappa -> sigma``: ``k / 4`` (used by the contraction bound)."""
+        return self.k / 4.0
+
+
+def _positive(cfg: GDCConfig, name: str, strict: bool = False) -> None:
+    value = getattr(cfg, name)
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    ok = ok and (value > 0 if strict else value >= 0)
+    if not ok:
+        bound = "> 0" if strict else ">= 0"
+        raise ValueError(f"GDCConfig.{name} must be a finite number {bound}, received {value!r}")
+
+
+def _choice(cfg: GDCConfig, name: str, options: tuple[str, ...]) -> None:
+    value = getattr(cfg, name)
+    if value not in options:
+        raise ValueError(f"GDCConfig.{name} must be one of {options}, received {value!r}")
+
+
+#: Named presets. Each cites its source; fields not named keep the class defaults.
+PRESETS: dict[str, dict[str, Any]] = {
+    "table9": {
+        "k": 1.0,
+        "c": 1.0,
+        "kappa0": 0.0,
+        "lanczos_steps": 5,
+        "eta": 1e-2,
+        "beta": 0.05,
+        "cost_target": 0.01,
+        "source": "Table 9 (hyperparameters of all experiments)",
+    },
+    "table10": {
+        "k": 5.0,
+        "c": 0.5,
+        "eps": 1e-3,
+        "lanczos_steps": 8,
+        "delta": 1e-6,
+        "beta": 0.05,
+        "eta": 0.05,
+        "source": "Table 10 (default numerical choices)",
+    },
+    "relu": {
+        "k": 5.0,
+        "c": 0.5,
+        "mollifier": "gaussian",
+        "eps": 0.05,
+        "eps_scale": "absolute",
+        "n_samples": 16,
+        "lanczos_steps": 8,
+        "delta": 1e-6,
+        "beta": 0.05,
+        "eta": 0.05,
+        "source": "Table 10 numerics with a Gaussian-mollified ReLU critic (eps=0.05 absolute: "
+        "at eps=1e-3 a ReLU critic's mollified curvature is zero for almost every action)",
+    },
+}
