@@ -16,7 +16,9 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = ["box_signed_distance", "point_box_signed_distance", "segment_hits_box"]
 
 
-def box_signed_distance(points: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> NDArray[np.float64]:
+def box_signed_distance(
+    points: ArrayLike, lower: ArrayLike, upper: ArrayLike
+) -> NDArray[np.float64]:
     """Signed Euclidean distance from ``points`` to the box ``[lower, upper]``.
 
     Positive outside the box, negative inside, zero on its boundary.  Works on

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 import math
+from collections.abc import Callable
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -28,7 +28,9 @@ def validate_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as err:
-        raise ValueError(f"action must be a numeric array of shape {shape}, received {action!r}") from err
+        raise ValueError(
+            f"action must be a numeric array of shape {shape}, received {action!r}"
+        ) from err
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, received shape {a.shape}: {action!r}")
     if not np.all(np.isfinite(a)):
@@ -185,7 +187,9 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             )
         for name, point in (("start", self.start), ("goal", self.goal)):
             if point.shape != (2,) or np.any(np.abs(point) > 1.0):
-                raise ValueError(f"{name} must be a point inside [-1, 1]^2, received {point.tolist()}")
+                raise ValueError(
+                    f"{name} must be a point inside [-1, 1]^2, received {point.tolist()}"
+                )
         self.progress_scale = float(progress_scale)
         self.step_penalty = float(step_penalty)
         self.goal_bonus = float(goal_bonus)
@@ -225,7 +229,9 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def _check_start_outside_trap(self) -> None:
         lo, hi = self._trap_box()
         if box_signed_distance(self.start, lo, hi) <= self.start_jitter:
-            raise ValueError(f"start {self.start.tolist()} must lie outside the death zone [{lo}, {hi}]")
+            raise ValueError(
+                f"start {self.start.tolist()} must lie outside the death zone [{lo}, {hi}]"
+            )
 
     # -------------------------------------------------------------- gym API
     def signed_distance(self, points: ArrayLike) -> NDArray[np.float64]:
@@ -241,7 +247,9 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if options is not None and "start" in options:
             pos = np.asarray(options["start"], dtype=np.float64)
             if pos.shape != (2,) or not np.all(np.isfinite(pos)) or np.any(np.abs(pos) > 1.0):
-                raise ValueError(f"options['start'] must be a point inside [-1, 1]^2, received {options['start']!r}")
+                raise ValueError(
+                    f"options['start'] must be a point inside [-1, 1]^2, received {options['start']!r}"
+                )
             self._pos = pos.copy()
         else:
             jitter = self.np_random.uniform(-self.start_jitter, self.start_jitter, size=2)
@@ -281,11 +289,15 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         info = self._info(1.0 if crashed else 0.0, success, crashed, d_new)
         return self._get_obs(), reward, crashed or success, False, info
 
-    def _info(self, cost: float, success: bool, crashed: bool, distance_to_goal: float) -> dict[str, Any]:
+    def _info(
+        self, cost: float, success: bool, crashed: bool, distance_to_goal: float
+    ) -> dict[str, Any]:
         lo, hi = self._trap_box()
         info: dict[str, Any] = {
             "cost": cost,
-            "signed_distance": point_box_signed_distance(float(self._pos[0]), float(self._pos[1]), lo, hi),
+            "signed_distance": point_box_signed_distance(
+                float(self._pos[0]), float(self._pos[1]), lo, hi
+            ),
             "success": success,
             "crashed": crashed,
             "distance_to_goal": distance_to_goal,
@@ -308,7 +320,9 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         """
         self._overlay = None if field is None else (field, vmin, vmax)
 
-    def arena_grid(self, size: int | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def arena_grid(
+        self, size: int | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Pixel-centre coordinates ``(X, Y)`` used by :meth:`render`, row 0 at the top."""
         return Canvas((-1.0, 1.0, -1.0, 1.0), size or self.render_size).grid()
 

@@ -44,7 +44,9 @@ class WaypointPolicy:
             raise ValueError(f"waypoints must have shape (n, 2), received {self.waypoints.shape}")
         self.max_speed = float(max_speed)
         self.relative = (
-            np.zeros(len(self.waypoints), dtype=bool) if relative is None else np.asarray(relative, dtype=bool)
+            np.zeros(len(self.waypoints), dtype=bool)
+            if relative is None
+            else np.asarray(relative, dtype=bool)
         )
         self.reset()
 
@@ -85,7 +87,9 @@ class WaypointPolicy:
         return np.clip(move / self.max_speed, -1.0, 1.0).astype(np.float32)
 
 
-def _trap_geometry(env: Any) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
+def _trap_geometry(
+    env: Any,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
     base = env.unwrapped
     return base.trap_lower, base.trap_upper, base.goal, base.max_speed
 

@@ -7,6 +7,8 @@ Functions:
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -61,7 +63,9 @@ class Canvas:
         """Arena coordinates ``(X, Y)`` of every pixel centre, each ``(size, size)``."""
         return np.meshgrid(self.xs, self.ys)
 
-    def field(self, values: ArrayLike, vmin: float | None = None, vmax: float | None = None) -> None:
+    def field(
+        self, values: ArrayLike, vmin: float | None = None, vmax: float | None = None
+    ) -> None:
         """Paint a scalar field of shape ``(size, size)`` (row 0 = top) as a heatmap."""
         v = np.asarray(values, dtype=np.float64)
         if v.shape[:2] != (self.size, self.size) or v.ndim != 2:
@@ -82,7 +86,9 @@ class Canvas:
         rows = (self.ys >= lo[1]) & (self.ys <= hi[1])
         self._blend(np.outer(rows, cols), color, alpha)
 
-    def box_outline(self, lower: ArrayLike, upper: ArrayLike, color: ArrayLike, width: int = 2) -> None:
+    def box_outline(
+        self, lower: ArrayLike, upper: ArrayLike, color: ArrayLike, width: int = 2
+    ) -> None:
         """Draw the outline of an axis-aligned box."""
         lo = np.asarray(lower, dtype=np.float64)
         hi = np.asarray(upper, dtype=np.float64)
@@ -91,7 +97,9 @@ class Canvas:
             (self.ys >= lo[1] - px) & (self.ys <= hi[1] + px),
             (self.xs >= lo[0] - px) & (self.xs <= hi[0] + px),
         )
-        inner = np.outer((self.ys > lo[1]) & (self.ys < hi[1]), (self.xs > lo[0]) & (self.xs < hi[0]))
+        inner = np.outer(
+            (self.ys > lo[1]) & (self.ys < hi[1]), (self.xs > lo[0]) & (self.xs < hi[0])
+        )
         self._blend(outer & ~inner, color, 1.0)
 
     def disc(self, center: ArrayLike, radius: float, color: ArrayLike, alpha: float = 1.0) -> None:
@@ -107,7 +115,7 @@ class Canvas:
             return
         r = radius if radius is not None else 1.5 * (self.bounds[1] - self.bounds[0]) / self.size
         dense = [pts[:1]]
-        for a, b in zip(pts[:-1], pts[1:], strict=True):
+        for a, b in itertools.pairwise(pts):
             n = max(2, int(np.ceil(np.linalg.norm(b - a) / r)))
             dense.append(a + np.linspace(0.0, 1.0, n)[1:, None] * (b - a))
         allpts = np.concatenate(dense)

@@ -119,7 +119,9 @@ class GDCConfig:
         for name, minimum in (("n_samples", 1), ("lanczos_steps", 1), ("warmup_steps", 0)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-                raise ValueError(f"GDCConfig.{name} must be an integer >= {minimum}, received {value!r}")
+                raise ValueError(
+                    f"GDCConfig.{name} must be an integer >= {minimum}, received {value!r}"
+                )
         _choice(self, "grad_norm", ("l2", "squared"))
         _choice(self, "mollifier", ("none", "gaussian", "gaussian_zero_order"))
         _choice(self, "eps_scale", ("feature_std", "absolute"))

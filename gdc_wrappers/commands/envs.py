@@ -11,7 +11,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="list the GDC environments and run one random episode of each",
         description="List the registered GDC/... environment ids; with --rollout, run one seeded random episode of each.",
     )
-    p.add_argument("--rollout", action="store_true", help="run one seeded random-action episode per id")
+    p.add_argument(
+        "--rollout", action="store_true", help="run one seeded random-action episode per id"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the rollout (default: 0)")
     p.set_defaults(command="envs")
 
