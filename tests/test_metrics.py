@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -107,7 +108,7 @@ def test_hull_is_nondominated_concave_and_supports_all_points(pts: np.ndarray) -
     # Support: no input point lies above any hull edge or beyond the end vertices.
     assert np.all(pts[:, 1] <= hull[0, 1])
     assert np.all(pts[:, 0] <= hull[-1, 0])
-    for a, b in zip(hull[:-1], hull[1:], strict=True):
+    for a, b in itertools.pairwise(hull):
         for q in pts:
             assert _cross(a, b, q) <= 0
 
