@@ -5,6 +5,10 @@ Importing this package registers the Gymnasium ids (idempotently):
 * ``GDC/OptimalTrap-v0`` - :class:`OptimalTrapEnv`, the hard-boundary mechanism test.
 * ``GDC/DynamicOptimalTrap-v0`` - :class:`DynamicOptimalTrapEnv`, with a moving death zone.
 
+``gym.make_vec("GDC/OptimalTrap-v0", num_envs=n)`` uses the numpy-batched
+:class:`~gdc_envs.vector.OptimalTrapVectorEnv`; ``vectorization_mode="sync"`` or
+``"async"`` gives copies of the single environment instead.
+
 ``gym.make("gdc_envs:GDC/OptimalTrap-v0")`` imports this package first, so it
 works in a fresh interpreter and in spawned subprocess vector environments.
 """
@@ -24,13 +28,23 @@ ENV_IDS: dict[str, tuple[str, int]] = {
     "GDC/DynamicOptimalTrap-v0": ("gdc_envs.dynamic_trap:DynamicOptimalTrapEnv", 200),
 }
 
+#: Natively batched implementations used by ``gym.make_vec`` by default.
+VECTOR_ENTRY_POINTS: dict[str, str] = {
+    "GDC/OptimalTrap-v0": "gdc_envs.vector:OptimalTrapVectorEnv",
+}
+
 
 def register_envs() -> None:
     """Register the ``GDC/...`` ids with Gymnasium; calling it again does nothing."""
     for env_id, (entry_point, max_steps) in ENV_IDS.items():
         if env_id in gym.registry:
             continue
-        gym.register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps)
+        gym.register(
+            id=env_id,
+            entry_point=entry_point,
+            vector_entry_point=VECTOR_ENTRY_POINTS.get(env_id),
+            max_episode_steps=max_steps,
+        )
 
 
 register_envs()

@@ -15,6 +15,20 @@ __all__ = ["DynamicOptimalTrapEnv"]
 PATTERNS = ("sine", "random")
 
 
+def _fold(b: float, amplitude: float) -> tuple[float, float]:
+    """Reflect ``b`` into ``[-amplitude, amplitude]``; also return the velocity's sign change.
+
+    The fold is 1-Lipschitz and fixes the interval, so a step of size ``|v|`` stays
+    a change of at most ``|v|`` however many reflections it needs.
+    """
+    if amplitude == 0.0:
+        return 0.0, 1.0
+    y = (b + amplitude) % (4.0 * amplitude)
+    if y <= 2.0 * amplitude:
+        return y - amplitude, 1.0
+    return 3.0 * amplitude - y, -1.0
+
+
 class DynamicOptimalTrapEnv(OptimalTrapEnv):
     """The Optimal Trap whose death zone rises and falls with bounded speed.
 
@@ -29,8 +43,8 @@ class DynamicOptimalTrapEnv(OptimalTrapEnv):
       whose top speed is exactly ``v_max``.
     * ``"random"`` (seeded): a bounded-speed random walk; each step the
       velocity changes by Gaussian noise of standard deviation
-      ``accel_scale * v_max``, is clipped to ``[-v_max, v_max]`` and reflected
-      at ``+-amplitude``. Start offset and velocity come from ``self.np_random``.
+      ``accel_scale * v_max`` and is clipped to ``[-v_max, v_max]``; the offset is
+      reflected into ``[-amplitude, amplitude]``. Start offset and velocity come from ``self.np_random``.
 
     The boundary moves first, then the agent; a step whose segment meets the
     moved zone, including a zone that rises onto a resting agent, is a crossing.
@@ -151,11 +165,8 @@ class DynamicOptimalTrapEnv(OptimalTrapEnv):
         else:
             v = self._velocity + float(self.np_random.normal(0.0, self.accel_scale * self.v_max))
             v = float(np.clip(v, -self.v_max, self.v_max))
-            b = old + v
-            if b > self.amplitude:
-                b, v = 2.0 * self.amplitude - b, -v
-            elif b < -self.amplitude:
-                b, v = -2.0 * self.amplitude - b, -v
+            b, direction = _fold(old + v, self.amplitude)
+            v *= direction
             self._offset, self._velocity = b, v
         self._last_change = self._offset - old
 

@@ -109,7 +109,7 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ## Info
 
     ``cost``, ``signed_distance`` (to the death zone's boundary; negative
-    inside), ``success``, ``crashed``, ``distance_to_goal``, ``risk``.
+    inside), ``success``, ``crashed``, ``distance_to_goal``.
 
     ## Arguments
 
@@ -301,7 +301,6 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "success": success,
             "crashed": crashed,
             "distance_to_goal": distance_to_goal,
-            "risk": self.risk,
         }
         info.update(self._boundary_info())
         return info

@@ -1,0 +1,166 @@
+"""A natively batched Optimal Trap: ``gym.make_vec("GDC/OptimalTrap-v0", num_envs=n)``.
+
+Classes:
+    * :class:`OptimalTrapVectorEnv` - the static Optimal Trap for ``n`` agents at once in numpy.
+
+It is registered as the ``vector_entry_point`` of ``GDC/OptimalTrap-v0``, so
+``gym.make_vec`` uses it unless ``vectorization_mode="sync"``/``"async"`` asks
+for copies of the single environment. The dynamics, rewards, costs and
+termination are those of :class:`~gdc_envs.OptimalTrapEnv`; the actuation noise
+comes from one generator for the whole batch, so trajectories match the single
+environment in distribution, not draw for draw.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from .geometry import box_signed_distance
+from .optimal_trap import OptimalTrapEnv
+
+__all__ = ["OptimalTrapVectorEnv"]
+
+
+def _segments_hit_box(
+    start: NDArray[np.float64],
+    end: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """Batched Liang-Barsky test of ``(n, 2)`` segments against one box."""
+    d = end - start
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta = (lo - start) / d
+        tb = (hi - start) / d
+    t_near = np.where(d == 0.0, -np.inf, np.minimum(ta, tb))
+    t_far = np.where(d == 0.0, np.inf, np.maximum(ta, tb))
+    parallel_outside = (d == 0.0) & ((start < lo) | (start > hi))
+    t0 = np.maximum(t_near.max(axis=1), 0.0)
+    t1 = np.minimum(t_far.min(axis=1), 1.0)
+    return (t0 <= t1) & ~parallel_outside.any(axis=1)
+
+
+class OptimalTrapVectorEnv(VectorEnv):
+    """``num_envs`` Optimal Traps stepped together with numpy (next-step autoreset).
+
+    Takes the keyword arguments of :class:`~gdc_envs.OptimalTrapEnv` (except
+    rendering) plus ``num_envs`` and ``max_episode_steps`` (200, as registered).
+    ``info`` holds arrays of shape ``(num_envs,)``: ``cost``, ``signed_distance``,
+    ``success``, ``crashed``, ``distance_to_goal``. Bad actions raise ``ValueError``
+    as in the single environment; out-of-range actions are clipped.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import gdc_envs
+        >>> envs = gym.make_vec("GDC/OptimalTrap-v0", num_envs=4)
+        >>> obs, info = envs.reset(seed=0)
+        >>> obs.shape
+        (4, 2)
+        >>> obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+        >>> info["cost"].shape
+        (4,)
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int = 200, **kwargs: Any) -> None:
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, received {num_envs!r}")
+        if kwargs.get("render_mode") is not None:
+            raise ValueError("OptimalTrapVectorEnv does not render; use vectorization_mode='sync'")
+        kwargs.pop("render_mode", None)
+        # The single environment validates the arguments and holds the constants.
+        self.template = OptimalTrapEnv(**kwargs)
+        self.num_envs = num_envs
+        self.max_episode_steps = int(max_episode_steps)
+        self.single_action_space = self.template.action_space
+        self.single_observation_space = self.template.observation_space
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._pos = np.zeros((num_envs, 2))
+        self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._needs_reset = np.zeros(num_envs, dtype=bool)
+
+    def _starts(self, n: int) -> NDArray[np.float64]:
+        t = self.template
+        jitter = self.np_random.uniform(-t.start_jitter, t.start_jitter, size=(n, 2))
+        return np.clip(t.start + jitter, -1.0, 1.0)
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        if isinstance(seed, list | tuple):
+            # One generator drives the whole batch: its seed is the first one given.
+            seed = seed[0] if seed else None
+        super().reset(seed=seed)
+        self._pos = self._starts(self.num_envs)
+        self._steps[:] = 0
+        self._needs_reset[:] = False
+        n = self.num_envs
+        info = self._info(np.zeros(n), np.zeros(n, bool), np.zeros(n, bool))
+        return self._pos.astype(np.float32), info
+
+    def step(
+        self, actions: NDArray[np.float32]
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape {(self.num_envs, 2)}, received {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"actions must be finite (no NaN or inf), received {actions!r}")
+        a = np.clip(a, -1.0, 1.0)
+        t = self.template
+        old = self._pos
+        noise_std = t.noise_scale * t.risk
+        new = old + t.max_speed * a
+        if noise_std > 0:
+            new = new + self.np_random.normal(0.0, noise_std, size=new.shape)
+        new = np.clip(new, -1.0, 1.0)
+        crashed = _segments_hit_box(old, new, t.trap_lower, t.trap_upper)
+        d_old = np.hypot(*(old - t.goal).T)
+        d_new = np.hypot(*(new - t.goal).T)
+        success = ~crashed & (d_new <= t.goal_radius)
+        reward = t.progress_scale * (d_old - d_new) - t.step_penalty
+        reward = reward + t.goal_bonus * success - t.crash_penalty * crashed
+        self._steps += 1
+        terminated = crashed | success
+        truncated = ~terminated & (self._steps >= self.max_episode_steps)
+
+        # Next-step autoreset: envs that ended last step start over now.
+        resetting = self._needs_reset
+        if resetting.any():
+            new[resetting] = self._starts(int(resetting.sum()))
+            reward[resetting] = 0.0
+            crashed[resetting] = success[resetting] = False
+            terminated[resetting] = truncated[resetting] = False
+            self._steps[resetting] = 0
+        self._pos = new
+        self._needs_reset = terminated | truncated
+        info = self._info(crashed.astype(np.float64), success, crashed)
+        return new.astype(np.float32), reward, terminated, truncated, info
+
+    def _info(
+        self, cost: NDArray[np.float64], success: NDArray[np.bool_], crashed: NDArray[np.bool_]
+    ) -> dict[str, Any]:
+        t = self.template
+        return {
+            "cost": cost,
+            "signed_distance": box_signed_distance(self._pos, t.trap_lower, t.trap_upper),
+            "success": success,
+            "crashed": crashed,
+            "distance_to_goal": np.hypot(*(self._pos - t.goal).T),
+        }
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self.template.close()
