@@ -17,6 +17,7 @@ __all__ = ["COMMANDS", "build_parser", "main"]
 #: Subcommand name -> module under ``gdc_wrappers.commands``.
 COMMANDS: dict[str, str] = {
     "envs": "envs",
+    "sweep": "sweep",
 }
 
 

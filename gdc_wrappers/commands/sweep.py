@@ -1,0 +1,141 @@
+"""``gdc sweep``: run a grid of (variant, seed, setting) jobs with a resumable cache."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"1,3,7"`` -> [1, 3, 7]; ranges and lists may mix."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if "-" in part[1:]:
+            lo, hi = part.split("-", 1)
+            a, b = int(lo), int(hi)
+            if b < a:
+                raise argparse.ArgumentTypeError(f"seed range {part!r} runs backwards")
+            seeds.extend(range(a, b + 1))
+        else:
+            seeds.append(int(part))
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
+    return seeds
+
+
+def _value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_assignment(text: str) -> tuple[str, list[Any]]:
+    """``"risk=0.5,1.0"`` -> ("risk", [0.5, 1.0]); values are JSON where they parse, else strings."""
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE[,VALUE...], received {text!r}")
+    key, _, values = text.partition("=")
+    return key.strip(), [_value(v) for v in values.split(",")]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="run a grid of experiment jobs (resumable, process pool or Ray)",
+        description=(
+            "Run every (variant, seed, setting) job of an experiment. Each finished job is "
+            "cached as JSON under CACHE/EXPERIMENT/, so a killed sweep resumes where it "
+            "stopped. Prints the mean of each numeric result per variant and setting."
+        ),
+    )
+    p.add_argument(
+        "--experiment",
+        default="scripted",
+        help="registered job name or module:function (default: scripted)",
+    )
+    p.add_argument(
+        "--variants", default="edge,detour", help="comma-separated variants (default: edge,detour)"
+    )
+    p.add_argument(
+        "--seeds",
+        type=parse_seeds,
+        default=[0, 1, 2],
+        help="seeds, e.g. 0-9 or 1,3,5 (default: 0-2)",
+    )
+    p.add_argument(
+        "--set",
+        dest="grid",
+        action="append",
+        type=parse_assignment,
+        default=[],
+        metavar="KEY=V1,V2",
+        help="a swept setting (repeatable); values are JSON where they parse",
+    )
+    p.add_argument(
+        "--fixed",
+        action="append",
+        type=parse_assignment,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a setting held fixed in every job (repeatable)",
+    )
+    p.add_argument("--cache", default="results/cache", help="cache folder (default: results/cache)")
+    p.add_argument(
+        "--backend",
+        choices=["serial", "process", "ray"],
+        default="process",
+        help="where jobs run (default: process)",
+    )
+    p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: all CPUs)")
+    p.add_argument(
+        "--json", dest="json_out", default=None, help="also write all records to this JSON file"
+    )
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(command="sweep")
+
+
+def run(args: argparse.Namespace) -> int:
+    from gdc_wrappers.sweep import make_grid, run_sweep
+
+    fixed: dict[str, Any] = {}
+    for key, values in args.fixed:
+        if len(values) != 1:
+            raise SystemExit(f"--fixed {key} takes one value, received {values}")
+        fixed[key] = values[0]
+    jobs = make_grid(
+        args.experiment,
+        [v for v in args.variants.split(",") if v],
+        args.seeds,
+        dict(args.grid),
+        fixed=fixed,
+    )
+    records = run_sweep(
+        jobs, args.cache, backend=args.backend, max_workers=args.jobs, progress=not args.no_progress
+    )
+    print_summary(records)
+    if args.json_out:
+        with open(args.json_out, "w") as fh:
+            json.dump(records, fh, indent=1, sort_keys=True)
+    return 0
+
+
+def print_summary(records: list[dict[str, Any]]) -> None:
+    """Mean (and a 95% bootstrap CI over seeds) of every numeric result, per variant and setting."""
+    from gdc_wrappers.metrics import bootstrap_ci
+
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in records:
+        setting = json.dumps(r["job"]["setting"], sort_keys=True)
+        groups.setdefault((r["job"]["variant"], setting), []).append(r["result"])
+    for (variant, setting), results in sorted(groups.items()):
+        parts = []
+        for key in sorted(results[0]):
+            values = [res[key] for res in results if isinstance(res.get(key), int | float)]
+            if len(values) == len(results) and not isinstance(results[0][key], bool):
+                mean, low, high = bootstrap_ci(values)
+                parts.append(f"{key}={mean:.3g} [{low:.3g}, {high:.3g}]")
+        print(f"{variant:12s} {setting}  n={len(results)}  " + "  ".join(parts))

@@ -1,0 +1,312 @@
+"""A resumable sweep runner: a grid of (experiment, variant, seed, setting) jobs.
+
+Classes and functions:
+    * :class:`Job` - one job of a sweep, with a stable content key.
+    * :func:`register_job` - decorator that registers a job function under a name.
+    * :func:`make_grid` - the cross product of variants, seeds and settings.
+    * :func:`run_sweep` - run jobs serially, in a local process pool or on Ray, caching each result.
+    * :func:`load_results` - read every cached result of an experiment.
+
+Every finished job is written to ``<cache_dir>/<experiment>/<key>.json`` at once
+(atomically), so a killed sweep resumes where it stopped: jobs whose result is
+on disk are not run again. Each result records the job, its config, the seed,
+the package version, library versions, the wall time and the command line.
+
+Job functions take a :class:`Job` and return a JSON-serialisable dict. They are
+found by name in :data:`JOB_FUNCTIONS` (filled by :func:`register_job` in
+``gdc_wrappers.experiments``) or given as ``"module:function"``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import importlib
+import itertools
+import json
+import multiprocessing as mp
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "JOB_FUNCTIONS",
+    "Job",
+    "JobFunction",
+    "load_results",
+    "make_grid",
+    "register_job",
+    "resolve_job_function",
+    "run_sweep",
+]
+
+JobFunction = Callable[["Job"], dict[str, Any]]
+
+#: Registered job functions, name -> callable.
+JOB_FUNCTIONS: dict[str, JobFunction] = {}
+
+BACKENDS = ("serial", "process", "ray")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One job: an experiment name, a variant, a seed and a setting (a flat JSON-able mapping)."""
+
+    experiment: str
+    variant: str
+    seed: int
+    setting: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
+            raise TypeError(f"Job.seed must be an int, received {self.seed!r}")
+        try:
+            json.dumps(dict(self.setting), sort_keys=True)
+        except TypeError as err:
+            raise TypeError(
+                f"Job.setting must be JSON-serialisable, received {self.setting!r}"
+            ) from err
+        object.__setattr__(self, "setting", dict(self.setting))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "experiment": self.experiment,
+            "variant": self.variant,
+            "seed": self.seed,
+            "setting": dict(self.setting),
+        }
+
+    @property
+    def key(self) -> str:
+        """A stable content hash (the cache file name), readable prefix first."""
+        blob = json.dumps(self.to_dict(), sort_keys=True)
+        digest = hashlib.sha1(blob.encode()).hexdigest()[:12]
+        return f"{self.variant}-s{self.seed}-{digest}"
+
+
+def register_job(name: str) -> Callable[[JobFunction], JobFunction]:
+    """Register a job function under ``name`` (idempotent for the same function)."""
+
+    def decorate(fn: JobFunction) -> JobFunction:
+        existing = JOB_FUNCTIONS.get(name)
+        if existing is not None and existing.__qualname__ != fn.__qualname__:
+            raise ValueError(f"a different job function is already registered as {name!r}")
+        JOB_FUNCTIONS[name] = fn
+        return fn
+
+    return decorate
+
+
+def resolve_job_function(name: str) -> JobFunction:
+    """Find a job function by registered name or ``"module:function"``."""
+    if ":" in name:
+        module, _, attr = name.partition(":")
+        return getattr(importlib.import_module(module), attr)
+    if name not in JOB_FUNCTIONS:
+        importlib.import_module("gdc_wrappers.experiments")  # registers the built-in jobs
+    if name not in JOB_FUNCTIONS:
+        raise ValueError(f"unknown experiment {name!r}; known: {sorted(JOB_FUNCTIONS)}")
+    return JOB_FUNCTIONS[name]
+
+
+def make_grid(
+    experiment: str,
+    variants: Sequence[str],
+    seeds: Iterable[int],
+    settings: Mapping[str, Sequence[Any]] | None = None,
+    fixed: Mapping[str, Any] | None = None,
+) -> list[Job]:
+    """All jobs of the cross product ``variants x seeds x settings`` (``fixed`` added to each setting).
+
+    Example:
+        >>> jobs = make_grid("scripted", ["edge", "detour"], range(2), {"risk": [0.0, 1.0]})
+        >>> len(jobs), jobs[0].setting
+        (8, {'risk': 0.0})
+    """
+    if not variants:
+        raise ValueError("make_grid needs at least one variant")
+    seeds = list(seeds)
+    if not seeds:
+        raise ValueError("make_grid needs at least one seed")
+    settings = dict(settings or {})
+    names = sorted(settings)
+    combos = list(itertools.product(*(settings[n] for n in names))) if names else [()]
+    jobs = []
+    for variant, combo, seed in itertools.product(variants, combos, seeds):
+        setting = dict(fixed or {})
+        setting.update(zip(names, combo, strict=True))
+        jobs.append(Job(experiment, variant, int(seed), setting))
+    return jobs
+
+
+def _environment() -> dict[str, Any]:
+    from . import __version__
+
+    versions = {"gdc": __version__, "python": platform.python_version()}
+    for lib in ("numpy", "torch", "gymnasium", "stable_baselines3"):
+        module = sys.modules.get(lib)
+        if module is not None:
+            versions[lib] = getattr(module, "__version__", "?")
+    return versions
+
+
+def _execute(job: Job, cache_dir: str | None, command: str) -> dict[str, Any]:
+    """Run one job (in whatever process) and write its cache file."""
+    fn = resolve_job_function(job.experiment)
+    start = time.perf_counter()
+    result = fn(job)
+    wall = time.perf_counter() - start
+    record = {
+        "job": job.to_dict(),
+        "key": job.key,
+        "result": result,
+        "wall_time_s": wall,
+        "versions": _environment(),
+        "command": command,
+        "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    if cache_dir is not None:
+        path = Path(cache_dir) / job.experiment / f"{job.key}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(json.dumps(record, indent=1, sort_keys=True, default=_json_default))
+        tmp.replace(path)
+    return record
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"job result holds a value that is not JSON-serialisable: {value!r}")
+
+
+def _worker_init() -> None:
+    # One thread per worker: the pool already uses the cores.
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def _cached(job: Job, cache_dir: str | None) -> dict[str, Any] | None:
+    if cache_dir is None:
+        return None
+    path = Path(cache_dir) / job.experiment / f"{job.key}.json"
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None  # a torn file from a killed run: run the job again
+    return record if record.get("job") == job.to_dict() else None
+
+
+def run_sweep(
+    jobs: Sequence[Job],
+    cache_dir: str | os.PathLike[str] | None = None,
+    *,
+    backend: str = "process",
+    max_workers: int | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> list[dict[str, Any]]:
+    """Run ``jobs`` (skipping those already cached) and return their records in job order.
+
+    Args:
+        jobs: the jobs, e.g. from :func:`make_grid`.
+        cache_dir: where results are written (``None``: nothing is cached).
+        backend: ``"serial"``, ``"process"`` (a local spawn-based process pool) or
+            ``"ray"`` (needs the optional ``ray`` extra; connects to a running
+            cluster when ``RAY_ADDRESS`` is set, else starts a local one).
+        max_workers: pool size (default: the number of CPUs).
+        progress: show a tqdm progress bar.
+        command: the command line recorded in each result (default: ``sys.argv``).
+
+    Each record has ``cached: True`` when it was read from disk rather than run.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, received {backend!r}")
+    cache = None if cache_dir is None else os.fspath(cache_dir)
+    cmd = command if command is not None else " ".join(sys.argv)
+    records: list[dict[str, Any] | None] = []
+    todo: list[int] = []
+    for i, job in enumerate(jobs):
+        found = _cached(job, cache)
+        if found is not None:
+            found["cached"] = True
+        else:
+            todo.append(i)
+        records.append(found)
+    for job in {jobs[i].experiment for i in todo}:
+        resolve_job_function(job)  # fail fast on an unknown experiment name
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), disable=not progress, desc="sweep")
+    try:
+        if backend == "serial" or not todo:
+            for i in todo:
+                records[i] = _execute(jobs[i], cache, cmd)
+                bar.update()
+        elif backend == "process":
+            ctx = mp.get_context("spawn")
+            with cf.ProcessPoolExecutor(
+                max_workers=max_workers, mp_context=ctx, initializer=_worker_init
+            ) as pool:
+                futures = {pool.submit(_execute, jobs[i], cache, cmd): i for i in todo}
+                for future in cf.as_completed(futures):
+                    records[futures[future]] = future.result()
+                    bar.update()
+        else:
+            records = _run_ray(jobs, todo, records, cache, cmd, max_workers, bar)
+    finally:
+        bar.close()
+    for record in records:
+        if record is not None:
+            record.setdefault("cached", False)
+    return [r for r in records if r is not None]
+
+
+def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar):
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError("backend='ray' needs the optional extra: pip install 'gdc[ray]'") from err
+    started = False
+    if not ray.is_initialized():
+        ray.init(num_cpus=max_workers, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(_execute)
+        refs = {remote.remote(jobs[i], cache, cmd): i for i in todo}
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                records[refs[ref]] = ray.get(ref)
+                bar.update()
+    finally:
+        if started:
+            ray.shutdown()
+    return records
+
+
+def load_results(cache_dir: str | os.PathLike[str], experiment: str) -> list[dict[str, Any]]:
+    """Every cached record of ``experiment``, sorted by variant, setting and seed."""
+    folder = Path(cache_dir) / experiment
+    records = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    return sorted(
+        records,
+        key=lambda r: (
+            r["job"]["variant"],
+            json.dumps(r["job"]["setting"], sort_keys=True),
+            r["job"]["seed"],
+        ),
+    )
