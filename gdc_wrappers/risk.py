@@ -1,0 +1,414 @@
+"""The batched geometric risk metric ``kappa`` of a critic (eq. 2.1).
+
+Functions:
+    * :func:`geometric_risk` - ``kappa = g + c * max(0, -(lambda_min(H) - delta))`` for a batch.
+
+Classes:
+    * :class:`RiskEstimate` - ``kappa`` and its parts, per sample, plus fallback bookkeeping.
+
+Here ``g = ||grad_a Q_eps(s, a)||`` (or its square, ``grad_norm="squared"``,
+Lemma A.1's form) and ``H = hess_aa Q_eps(s, a)``, optionally restricted to the
+horizontal subspace (:mod:`gdc_wrappers.horizontal`): ``g = ||U^T grad||`` and
+``H = U^T hess U``.
+
+How the derivatives are obtained (one pure function, batched, no loop over samples):
+
+* ``mollifier="none"``: exact autodiff derivatives of the critic. The per-sample
+  gradients are ``torch.func.grad`` of the batch sum (a critic that treats rows
+  independently has a block-diagonal Jacobian, so this gives every sample's own
+  gradient in one batched backward). Hessian-vector products for all samples at
+  once come from ``torch.func.vjp`` of that gradient function: the gradient graph
+  is built once and re-used by every product (reverse-over-reverse, the batched
+  form of the source's Algorithm 2). It computes the same ``H v`` as
+  forward-over-reverse (``jvp`` of ``grad``), but that one re-runs the forward and
+  backward pass for every product and measured about 3x slower per product here.
+  This is correct for smooth critics (tanh, SiLU, ...). **For a ReLU critic the
+  Hessian is exactly zero almost everywhere**, so the curvature term is always 0
+  (``lambda_min = 0``): use a Gaussian mollifier for ReLU critics (trap 3).
+* ``mollifier="gaussian"`` / ``"gaussian_zero_order"``: Stein estimators of the
+  derivatives of ``Q_eps`` from ``n_samples`` antithetic pairs
+  (:mod:`gdc_wrappers.mollifier`); the same samples define one fixed symmetric
+  matrix for the whole Lanczos run.
+
+Curvature: ``curvature_method="exact"`` forms the (restricted) ``d x d`` matrix
+(``d`` HVPs, batched with ``vmap``) and takes ``torch.linalg.eigvalsh``;
+``"lanczos"`` runs :func:`gdc_wrappers.lanczos.lanczos_min_eig` for
+``lanczos_steps`` steps (its Ritz value is ``>= lambda_min``, so ``m < d``
+under-reports negative curvature); ``"auto"`` is exact when the (horizontal)
+dimension is at most ``lanczos_steps``. ``c == 0`` skips the curvature entirely.
+
+Requirements on the critic: ``critic(obs, actions)`` returns ``(B,)`` or ``(B, 1)``,
+is a pure function of its inputs and treats the rows of a batch independently.
+A module whose output for one row depends on other rows (batch normalisation in
+training mode, for instance) gives wrong per-sample derivatives: put it in
+``eval()`` mode first. The critic's parameters are never differentiated and their
+``.grad`` is left untouched.
+
+Numerical trouble (a non-finite critic value, gradient, Hessian entry or Lanczos
+coefficient for a sample) never raises: that sample gets ``kappa = +inf``
+(maximally risky, the cautious side), ``fallback = True``, and is counted in
+``n_fallback``; a warning is logged.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch.func import grad, vjp, vmap
+
+from .config import GDCConfig
+from .horizontal import find_mlp, horizontal_basis
+from .lanczos import lanczos_min_eig
+from .mollifier import (
+    SampledHessian,
+    antithetic_actions,
+    bandwidth,
+    draw_directions,
+    first_order_stein,
+    zero_order_stein,
+)
+
+__all__ = ["RiskEstimate", "geometric_risk"]
+
+logger = logging.getLogger(__name__)
+
+Critic = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+@dataclass(frozen=True)
+class RiskEstimate:
+    """Geometric risk of a batch and its parts (all tensors detached, shape ``(B,)``).
+
+    Attributes:
+        kappa: ``g + c * curvature`` (``g`` left out when ``use_gradient=False``);
+            ``+inf`` where the sample fell back, never NaN.
+        grad_norm: ``||grad_a Q_eps||`` (its square for ``grad_norm="squared"``);
+            ``+inf`` where the sample fell back.
+        lambda_min: estimate of ``lambda_min(hess_aa Q_eps)`` minus ``delta``; NaN where the
+            sample fell back, and NaN everywhere when the curvature was skipped (``c == 0``).
+        curvature: ``max(0, -lambda_min)``; zeros when skipped, ``+inf`` where the sample fell back.
+        fallback: bool, the sample had non-finite values and is treated as maximally risky.
+        n_fallback: number of fallback samples.
+        horizontal_dim: ``(B,)`` long, dimension of the horizontal subspace used, or ``None``.
+        method: ``"exact"``, ``"lanczos"`` or ``"none"`` (curvature skipped, ``c == 0``).
+    """
+
+    kappa: torch.Tensor
+    grad_norm: torch.Tensor
+    lambda_min: torch.Tensor
+    curvature: torch.Tensor
+    fallback: torch.Tensor
+    n_fallback: int
+    horizontal_dim: torch.Tensor | None
+    method: str
+
+
+# --------------------------------------------------------------------- validation
+def _check_tensor(name: str, value: object) -> torch.Tensor:
+    if not isinstance(value, torch.Tensor):
+        raise TypeError(f"geometric_risk: {name} must be a torch.Tensor, received {type(value)}")
+    return value
+
+
+def _validate(obs: torch.Tensor, actions: torch.Tensor) -> None:
+    _check_tensor("obs", obs)
+    _check_tensor("actions", actions)
+    if actions.ndim != 2 or actions.shape[0] == 0 or actions.shape[1] == 0:
+        raise ValueError(
+            f"geometric_risk: actions must have shape (B, action_dim) with B, action_dim >= 1, "
+            f"received {tuple(actions.shape)}"
+        )
+    if not actions.is_floating_point():
+        raise ValueError(
+            f"geometric_risk: actions must be floating point, received {actions.dtype}"
+        )
+    if obs.ndim < 1 or obs.shape[0] != actions.shape[0]:
+        raise ValueError(
+            f"geometric_risk: obs must have shape (B, ...) with B = {actions.shape[0]} rows like "
+            f"actions, received {tuple(obs.shape)}"
+        )
+    if not bool(torch.isfinite(actions).all()):
+        raise ValueError("geometric_risk: actions contain NaN or inf")
+    if obs.is_floating_point() and not bool(torch.isfinite(obs).all()):
+        raise ValueError("geometric_risk: obs contain NaN or inf")
+
+
+def _curvature_weight(
+    c: float | torch.Tensor | None, config: GDCConfig, batch: int, like: torch.Tensor
+) -> torch.Tensor:
+    value = config.c if c is None else c
+    weight = torch.as_tensor(value, dtype=like.dtype, device=like.device)
+    if weight.ndim == 0:
+        weight = weight.expand(batch)
+    elif weight.shape != (batch,):
+        raise ValueError(
+            f"geometric_risk: c must be a scalar or have shape ({batch},), received "
+            f"{tuple(weight.shape)}"
+        )
+    if not bool(torch.all(torch.isfinite(weight) & (weight >= 0))):
+        raise ValueError("geometric_risk: c must be finite and >= 0")
+    return weight
+
+
+def _box(
+    config: GDCConfig, low: object, high: object, like: torch.Tensor
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    if config.out_of_box != "clip" or config.mollifier == "none":
+        return None, None
+    if low is None or high is None:
+        raise ValueError(
+            "geometric_risk: out_of_box='clip' with a mollifier needs action_low and action_high"
+        )
+    d = like.shape[1]
+    lo = torch.as_tensor(low, dtype=like.dtype, device=like.device).expand(d)
+    hi = torch.as_tensor(high, dtype=like.dtype, device=like.device).expand(d)
+    if not bool(torch.all(lo < hi)):
+        raise ValueError(f"geometric_risk: need action_low < action_high, received {lo}, {hi}")
+    return lo, hi
+
+
+# ----------------------------------------------------------------- critic access
+def _critic_values(critic: Critic, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    out = critic(obs, actions)
+    if not isinstance(out, torch.Tensor):
+        raise TypeError(f"critic must return a torch.Tensor, returned {type(out).__name__}")
+    rows = actions.shape[0]
+    if out.shape == (rows, 1):
+        return out[:, 0]
+    if out.shape != (rows,):
+        raise ValueError(
+            f"critic(obs, actions) must return shape ({rows},) or ({rows}, 1) for a batch of "
+            f"{rows}, returned {tuple(out.shape)}"
+        )
+    return out
+
+
+def _gradient_fn(
+    critic: Critic, obs: torch.Tensor
+) -> Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
+    """``a -> (per-row action-gradients, per-row values)`` via the gradient of the batch sum."""
+
+    def total(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        q = _critic_values(critic, obs, a)
+        return q.sum(), q
+
+    return grad(total, has_aux=True)
+
+
+def _rows_finite(t: torch.Tensor) -> torch.Tensor:
+    return torch.isfinite(t.reshape(t.shape[0], -1)).all(dim=1)
+
+
+# ------------------------------------------------------------------ curvature
+def _min_eig_dense(
+    hess: torch.Tensor, dim: torch.Tensor | None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Smallest eigenvalue of a batch of (restricted, zero-padded) matrices; ``(lam, ok)``."""
+    hess = 0.5 * (hess + hess.transpose(-1, -2))
+    ok = _rows_finite(hess)
+    hess = torch.where(ok[:, None, None], hess, 0.0)
+    if dim is not None:
+        d = hess.shape[-1]
+        padded = torch.arange(d, device=hess.device)[None, :] >= dim[:, None]
+        shift = torch.linalg.matrix_norm(hess) + 1.0  # Frobenius norm >= spectral norm
+        hess = hess + torch.diag_embed(padded * shift[:, None])
+    lam = torch.linalg.eigvalsh(hess)[:, 0]
+    return torch.where(ok, lam, torch.nan), ok
+
+
+def _restrict_matvec(
+    matvec: Callable[[torch.Tensor], torch.Tensor], basis: torch.Tensor | None
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    if basis is None:
+        return matvec
+    return lambda w: torch.einsum("bdk,bd->bk", basis, matvec(torch.einsum("bdk,bk->bd", basis, w)))
+
+
+def _restrict_dense(hess: torch.Tensor, basis: torch.Tensor | None) -> torch.Tensor:
+    if basis is None:
+        return hess
+    return basis.transpose(-1, -2) @ hess @ basis
+
+
+# ---------------------------------------------------------------------- main
+def geometric_risk(
+    critic: Critic,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    config: GDCConfig,
+    *,
+    feature_std: torch.Tensor | float | None = None,
+    c: float | torch.Tensor | None = None,
+    action_low: torch.Tensor | float | None = None,
+    action_high: torch.Tensor | float | None = None,
+    generator: torch.Generator | None = None,
+) -> RiskEstimate:
+    """Geometric risk ``kappa(s, a)`` of ``critic`` for a batch (eq. 2.1, Algorithm 1 line 8).
+
+    Args:
+        critic: callable ``critic(obs, actions) -> (B,)`` or ``(B, 1)`` (an ``nn.Module``, or
+            e.g. ``lambda s, a: torch.min(q1(s, a), q2(s, a))``), pure and row-independent.
+        obs: ``(B, ...)`` observations.
+        actions: ``(B, d)`` actions (floating point; sets the output dtype and device).
+        config: :class:`~gdc_wrappers.config.GDCConfig`.
+        feature_std: per-action-dimension std (scalar or ``(d,)``) used for the bandwidth when
+            ``config.eps_scale == "feature_std"``; ``None`` means 1.
+        c: curvature weight overriding ``config.c`` (scalar or ``(B,)``, for a dynamic schedule).
+        action_low: lower action bound, used only with ``config.out_of_box == "clip"``.
+        action_high: upper action bound, used only with ``config.out_of_box == "clip"``.
+        generator: optional CPU ``torch.Generator`` for the mollifier samples and the
+            Lanczos start vectors; by default a fresh one seeded with ``config.seed``
+            (every call then draws the same samples).
+
+    Returns:
+        :class:`RiskEstimate`.
+
+    Raises:
+        ValueError: bad shapes, NaN/inf inputs, a critic output that is not ``(B,)``/``(B, 1)``.
+        TypeError: ``horizontal=True`` with a critic that is not an introspectable MLP.
+
+    Example:
+        >>> A = torch.diag(torch.tensor([-1.0, 2.0]))
+        >>> critic = lambda s, a: 0.5 * ((a @ A) * a).sum(-1)
+        >>> cfg = GDCConfig(c=1.0, delta=0.0)
+        >>> est = geometric_risk(critic, torch.zeros(3, 1), torch.tensor([[1.0, 0.0]] * 3), cfg)
+        >>> est.method, est.lambda_min.tolist(), est.kappa.tolist()
+        ('exact', [-1.0, -1.0, -1.0], [2.0, 2.0, 2.0])
+    """
+    _validate(obs, actions)
+    if not isinstance(config, GDCConfig):
+        raise TypeError(f"geometric_risk: config must be a GDCConfig, received {type(config)}")
+    actions = actions.detach()
+    obs = obs.detach()
+    batch, d = actions.shape
+    dtype, device = actions.dtype, actions.device
+    weight = _curvature_weight(c, config, batch, actions)
+    low, high = _box(config, action_low, action_high, actions)
+    need_curvature = bool((weight > 0).any())
+    if generator is None:
+        generator = torch.Generator().manual_seed(config.seed)
+
+    # Function transforms ignore the outer no_grad; it keeps the critic's parameters
+    # out of any autograd graph (their .grad is never touched).
+    with torch.no_grad():
+        basis = dim = None
+        if config.horizontal:
+            mlp = find_mlp(critic, obs, actions)
+            hb = horizontal_basis(mlp, obs, actions, config.horizontal_tol)
+            basis, dim = hb.basis, hb.dim
+        eff_dim = int(dim.max()) if dim is not None else d
+        if not need_curvature:
+            method = "none"
+        elif config.curvature_method == "auto":
+            method = "exact" if eff_dim <= config.lanczos_steps else "lanczos"
+        else:
+            method = config.curvature_method
+
+        ok = torch.ones(batch, dtype=torch.bool, device=device)
+        matvec: Callable[[torch.Tensor], torch.Tensor] | None = None
+        dense: torch.Tensor | None = None
+
+        if config.mollifier == "none":
+            grad_fn = _gradient_fn(critic, obs)
+            if method == "none":
+                gradient, values = grad_fn(actions)
+            else:
+                gradient, hvp_fn, values = vjp(grad_fn, actions, has_aux=True)
+                if method == "exact":
+                    tangents = (
+                        basis if basis is not None else torch.eye(d, dtype=dtype, device=device)
+                    )
+                    tangents = tangents.expand(batch, d, d).permute(2, 0, 1)
+                    h_cols = vmap(lambda t: hvp_fn(t)[0])(tangents)  # (k, B, d) = H u_k
+                    h_u = h_cols.permute(1, 2, 0)
+                    dense = h_u if basis is None else basis.transpose(-1, -2) @ h_u
+                else:
+                    matvec = _restrict_matvec(lambda v: hvp_fn(v)[0], basis)
+            ok &= torch.isfinite(values)
+        else:
+            sigma = bandwidth(
+                config.eps, config.eps_scale, feature_std, d, dtype=dtype, device=device
+            )
+            u = draw_directions(generator, batch, config.n_samples, d, dtype=dtype, device=device)
+            points = antithetic_actions(actions, u, sigma, low=low, high=high)
+            rows = points.reshape(batch * 2 * config.n_samples, d)
+            obs_rows = obs.repeat_interleave(2 * config.n_samples, dim=0)
+            hess: SampledHessian
+            if config.mollifier == "gaussian":
+                grads, values = _gradient_fn(critic, obs_rows)(rows)
+                grads = grads.reshape(batch, 2 * config.n_samples, d)
+                gradient, hess = first_order_stein(grads, u, sigma)
+                ok &= _rows_finite(grads)
+            else:
+                values = _critic_values(critic, obs_rows, rows)
+                center = _critic_values(critic, obs, actions)
+                gradient, hess = zero_order_stein(
+                    values.reshape(batch, 2 * config.n_samples), center, u, sigma
+                )
+                ok &= torch.isfinite(center)
+            ok &= _rows_finite(values.reshape(batch, -1))
+            if method == "exact":
+                dense = _restrict_dense(hess.dense(), basis)
+            elif method == "lanczos":
+                matvec = _restrict_matvec(hess.matvec, basis)
+
+        if basis is not None:
+            gradient = torch.einsum("bdk,bd->bk", basis, gradient)
+        ok &= _rows_finite(gradient)
+        gnorm = gradient.norm(dim=-1)
+        if config.grad_norm == "squared":
+            gnorm = gnorm.square()
+
+        if method == "none":
+            lam = torch.full((batch,), torch.nan, dtype=dtype, device=device)
+            curvature = torch.zeros(batch, dtype=dtype, device=device)
+        else:
+            if dense is not None:
+                lam, lam_ok = _min_eig_dense(dense, dim)
+            elif matvec is not None:
+                v0 = torch.randn(batch, d, generator=generator, dtype=torch.float64)
+                v0 = v0.to(device=device, dtype=dtype)
+                if dim is not None:
+                    v0 = v0 * (torch.arange(d, device=device)[None, :] < dim[:, None])
+                result = lanczos_min_eig(matvec, v0, config.lanczos_steps, dim=dim)
+                lam, lam_ok = result.ritz_min, ~result.breakdown
+            else:  # pragma: no cover - every branch above sets one of them
+                raise RuntimeError(f"geometric_risk: no curvature operator for method {method!r}")
+            if dim is not None:  # no horizontal direction: the restricted form is 0
+                lam = torch.where(dim == 0, torch.zeros_like(lam), lam)
+                lam_ok = lam_ok | (dim == 0)
+            ok &= lam_ok & torch.isfinite(lam)
+            lam = lam - config.delta
+            curvature = torch.clamp(-lam, min=0.0)
+
+        kappa = weight * curvature
+        if config.use_gradient:
+            kappa = kappa + gnorm
+        fallback = ~ok
+        n_fallback = int(fallback.sum())
+        if n_fallback:
+            logger.warning(
+                "geometric_risk: %d of %d samples had non-finite critic values or derivatives; "
+                "they get kappa=+inf (treated as maximally risky)",
+                n_fallback,
+                batch,
+            )
+        inf = torch.tensor(torch.inf, dtype=dtype, device=device)
+        kappa = torch.where(fallback, inf, kappa)
+        gnorm = torch.where(fallback, inf, gnorm)
+        curvature = torch.where(fallback, inf, curvature)
+        lam = torch.where(fallback, torch.nan, lam)
+
+    return RiskEstimate(
+        kappa=kappa.detach(),
+        grad_norm=gnorm.detach(),
+        lambda_min=lam.detach(),
+        curvature=curvature.detach(),
+        fallback=fallback.detach(),
+        n_fallback=n_fallback,
+        horizontal_dim=None if dim is None else dim.detach(),
+        method=method,
+    )
