@@ -1,0 +1,608 @@
+"""GDC-Dynamic: the curvature schedule ``c(t)`` and the boundary-velocity predictor (App. L).
+
+Classes:
+    * :class:`CurvatureSchedule` - ``c(t) = c0 (1 + alpha ||B'(t)|| + beta Unc(t))`` (eq. L.1).
+    * :class:`BoundaryPredictor` - a small torch model that predicts the death zone's
+      velocity from the last ``H`` observations of ``GDC/DynamicOptimalTrap-v0``,
+      trained with an MAE loss, with a Laplace-scale uncertainty head calibrated by
+      temperature scaling.
+    * :class:`DynamicRiskSchedule` - a predictor plus a schedule: observation
+      histories in, ``c(t)`` per sample out (for the SAC integrations).
+
+Functions:
+    * :func:`collect_boundary_data` - roll out the dynamic trap and return
+      ``(histories, velocity targets)``.
+    * :func:`calibration_report` - MAE (and the zero-velocity baseline), CRPS and a
+      reliability table of central-interval coverage.
+    * :func:`laplace_crps` - closed-form CRPS of a Laplace forecast.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import nn
+
+__all__ = [
+    "BoundaryPredictor",
+    "CurvatureSchedule",
+    "DynamicRiskSchedule",
+    "calibration_report",
+    "collect_boundary_data",
+    "laplace_crps",
+]
+
+DEFAULT_LEVELS = (0.5, 0.8, 0.9, 0.95)
+
+
+# --------------------------------------------------------------------------- schedule
+def _nonneg_number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise TypeError(f"{name} must be a real number >= 0, received {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f"{name} must be a finite number >= 0, received {value!r}")
+    return value
+
+
+def _check_nonneg(name: str, value: Any) -> None:
+    if isinstance(value, torch.Tensor):
+        ok = bool((value >= 0).all()) and bool(torch.isfinite(value).all())
+    else:
+        if isinstance(value, str | bytes | bool) or value is None:
+            raise TypeError(f"{name} must be a number, array or tensor, received {value!r}")
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "iuf":
+            raise TypeError(f"{name} must hold real numbers, received dtype {arr.dtype}")
+        ok = bool(np.all(arr >= 0)) and bool(np.all(np.isfinite(arr)))
+    if not ok:
+        raise ValueError(f"{name} must be finite and >= 0, received {value!r}")
+
+
+class CurvatureSchedule:
+    """The GDC-Dynamic curvature weight ``c(t) = c0 (1 + alpha ||B'(t)|| + beta Unc(t))`` (eq. L.1).
+
+    The faster (``speed = ||B'(t)||``) or the more uncertain (``Unc(t)``) the
+    predicted boundary motion, the larger the curvature weight, so the
+    agent reacts earlier. ``c(t)`` is non-decreasing in both inputs and equals
+    ``c0`` for a resting, perfectly predicted boundary.
+
+    Args:
+        c0: base curvature weight (the static ``c``), >= 0.
+        alpha: weight of the speed, >= 0 (``GDCConfig.schedule_alpha``).
+        beta: weight of the uncertainty, >= 0 (``GDCConfig.schedule_beta``; not the cost EMA rate).
+
+    Example:
+        >>> CurvatureSchedule(0.5, alpha=2.0, beta=1.0)(0.25, 0.5)
+        1.0
+    """
+
+    def __init__(self, c0: float, alpha: float, beta: float) -> None:
+        self.c0 = _nonneg_number("c0", c0)
+        self.alpha = _nonneg_number("alpha", alpha)
+        self.beta = _nonneg_number("beta", beta)
+
+    @classmethod
+    def from_config(cls, config: Any) -> CurvatureSchedule:
+        """``c0 = config.c``, ``alpha = config.schedule_alpha``, ``beta = config.schedule_beta``."""
+        return cls(config.c, config.schedule_alpha, config.schedule_beta)
+
+    def __call__(self, speed: Any, uncertainty: Any) -> Any:
+        """``c(t)`` for speeds and uncertainties (floats, arrays or tensors; both >= 0)."""
+        _check_nonneg("speed", speed)
+        _check_nonneg("uncertainty", uncertainty)
+        if isinstance(speed, torch.Tensor) or isinstance(uncertainty, torch.Tensor):
+            ref = speed if isinstance(speed, torch.Tensor) else uncertainty
+            dtype = ref.dtype if ref.is_floating_point() else torch.get_default_dtype()
+            s = torch.as_tensor(speed, dtype=dtype, device=ref.device)
+            u = torch.as_tensor(uncertainty, dtype=dtype, device=ref.device)
+            return self.c0 * (1.0 + self.alpha * s + self.beta * u)
+        out = self.c0 * (
+            1.0
+            + self.alpha * np.asarray(speed, dtype=np.float64)
+            + self.beta * np.asarray(uncertainty, dtype=np.float64)
+        )
+        return float(out) if np.ndim(out) == 0 else out
+
+    def __repr__(self) -> str:
+        return f"CurvatureSchedule(c0={self.c0}, alpha={self.alpha}, beta={self.beta})"
+
+
+# --------------------------------------------------------------------------- Laplace helpers
+def laplace_crps(y: Any, loc: Any, scale: Any) -> NDArray[np.float64]:
+    """CRPS of a Laplace forecast: ``b (|z| + exp(-|z|) - 3/4)`` with ``z = (y - loc) / b``.
+
+    A zero scale gives the point-forecast CRPS ``|y - loc|``.
+
+    Example:
+        >>> float(laplace_crps(0.0, 0.0, 1.0))
+        0.25
+    """
+    y, loc, b = (np.asarray(v, dtype=np.float64) for v in (y, loc, scale))
+    if np.any(b < 0):
+        raise ValueError("scale must be >= 0")
+    err = np.abs(y - loc)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.where(b > 0, err / np.where(b > 0, b, 1.0), 0.0)
+    return np.where(b > 0, b * (z + np.exp(-z) - 0.75), err)
+
+
+def _halfwidth(scale: NDArray[np.float64], level: float) -> NDArray[np.float64]:
+    """Half-width of the central ``level`` interval of a Laplace distribution."""
+    return -scale * math.log1p(-level)
+
+
+# --------------------------------------------------------------------------- predictor
+class BoundaryPredictor(nn.Module):
+    """Predict the death zone's velocity (2-D) from the last ``H`` observations.
+
+    Inputs are histories ``X`` of shape ``(N, H, obs_dim)`` of
+    ``GDC/DynamicOptimalTrap-v0`` observations ``(x, y, b_x, b_y)``; the velocity
+    is not observed. The model reads only the offset channels
+    ``obs[offset_slice]`` (the agent's position says nothing about how the
+    boundary moves): the latest offset and the ``H - 1`` successive offset
+    differences, standardised with training statistics, feed an MLP with two
+    heads:
+
+    * the velocity ``mu``, trained with the mean absolute error (App. L);
+    * a Laplace scale ``b`` (softplus plus a floor), trained by the Laplace
+      negative log-likelihood ``log(2 b) + |y - stop_grad(mu)| / b``, so the
+      uncertainty head does not pull on the mean.
+
+    After training, a scalar temperature ``T`` is fitted on a held-out split:
+    the minimiser of the Laplace NLL of the validation residuals under scale
+    ``T b`` is in closed form, ``T = mean(|r| / b)``. :meth:`predict` returns
+    ``(mu, T b)``.
+
+    Target dimensions that are constant in the training data (``b_x`` never
+    moves in either pattern of the dynamic trap) are *inactive*: they are
+    predicted as that constant with scale 0, and left out of the losses, the
+    temperature and the calibration metrics.
+
+    Args:
+        history: ``H``, observations per input.
+        obs_dim: observation size (4 for the dynamic trap).
+        hidden: width of the two hidden layers.
+        offset_slice: the observation channels that hold the boundary offset.
+        seed: seed of the initial weights (:meth:`fit` re-initialises from its own seed).
+
+    Example:
+        >>> X, y = collect_boundary_data("GDC/DynamicOptimalTrap-v0", 2, history=4, seed=0)
+        >>> model = BoundaryPredictor(history=4)
+        >>> _ = model.fit(X, y, epochs=2, seed=0)
+        >>> mu, scale = model.predict(X[:3])
+        >>> mu.shape, scale.shape, bool((scale >= 0).all())
+        ((3, 2), (3, 2), True)
+    """
+
+    min_scale: float = 1e-3  # floor of the Laplace scale, in standardised target units
+
+    def __init__(
+        self,
+        history: int = 4,
+        obs_dim: int = 4,
+        hidden: int = 64,
+        offset_slice: tuple[int, int] = (2, 4),
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        for name, value, minimum in (
+            ("history", history, 1),
+            ("obs_dim", obs_dim, 1),
+            ("hidden", hidden, 1),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise ValueError(f"{name} must be an integer >= {minimum}, received {value!r}")
+        lo, hi = offset_slice
+        if not (0 <= lo < hi <= obs_dim and hi - lo == 2):
+            raise ValueError(
+                f"offset_slice must select 2 channels inside obs_dim={obs_dim}, received {offset_slice!r}"
+            )
+        self.history, self.obs_dim, self.hidden = history, obs_dim, hidden
+        self.offset_slice = (lo, hi)
+        n_features = 2 + 2 * (history - 1)
+        self.register_buffer("feature_mean", torch.zeros(n_features))
+        self.register_buffer("feature_std", torch.ones(n_features))
+        self.register_buffer("target_mean", torch.zeros(2, dtype=torch.float64))
+        self.register_buffer("target_std", torch.ones(2, dtype=torch.float64))
+        self.register_buffer("active", torch.ones(2, dtype=torch.bool))
+        self.register_buffer("temperature", torch.ones((), dtype=torch.float64))
+        self.register_buffer("speed_ref", torch.ones((), dtype=torch.float64))
+        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.trunk = nn.Sequential(
+                nn.Linear(n_features, hidden), nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU()
+            )
+            self.mean_head = nn.Linear(hidden, 2)
+            self.scale_head = nn.Linear(hidden, 2)
+
+    # ------------------------------------------------------------ internals
+    def _reset_parameters(self, seed: int) -> None:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            for module in self.modules():
+                if isinstance(module, nn.Linear):
+                    module.reset_parameters()
+
+    def _check_X(self, X: Any) -> torch.Tensor:
+        if isinstance(X, str | bytes) or X is None:
+            raise TypeError(f"X must be an array or tensor of histories, received {X!r}")
+        x = torch.as_tensor(np.asarray(X) if not isinstance(X, torch.Tensor) else X)
+        if x.is_complex() or x.dtype == torch.bool:
+            raise TypeError(f"X must be real-valued, received dtype {x.dtype}")
+        if x.ndim != 3 or x.shape[1:] != (self.history, self.obs_dim):
+            raise ValueError(
+                f"X must have shape (N, {self.history}, {self.obs_dim}), received {tuple(x.shape)}"
+            )
+        return x.to(torch.float64)
+
+    def _raw_features(self, x: torch.Tensor) -> torch.Tensor:
+        lo, hi = self.offset_slice
+        offsets = x[:, :, lo:hi]
+        diffs = (offsets[:, 1:] - offsets[:, :-1]).reshape(len(x), -1)
+        return torch.cat([offsets[:, -1], diffs], dim=1)
+
+    def _features(self, x: torch.Tensor) -> torch.Tensor:
+        z = (self._raw_features(x) - self.feature_mean.double()) / self.feature_std.double()
+        return z.to(torch.float32)
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Standardised ``(mean, scale)`` for standardised features (scale before temperature)."""
+        h = self.trunk(features)
+        scale = nn.functional.softplus(self.scale_head(h)) + self.min_scale
+        return self.mean_head(h), scale
+
+    def _standardised_residual(
+        self, x: torch.Tensor, y_std: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, b = self(self._features(x))
+        act = self.active
+        return (y_std[:, act] - mu[:, act]).double(), b[:, act].double()
+
+    # ------------------------------------------------------------------ API
+    def fit(
+        self,
+        X: Any,
+        y: Any,
+        epochs: int = 60,
+        lr: float = 3e-3,
+        seed: int = 0,
+        val_fraction: float = 0.25,
+        batch_size: int = 256,
+    ) -> dict[str, Any]:
+        """Train on histories ``X`` ``(N, H, obs_dim)`` and velocities ``y`` ``(N, 2)``.
+
+        The weights are re-initialised from ``seed``; a random ``val_fraction`` of
+        the rows (drawn from ``seed``) is held out for the temperature. Equal
+        seeds and data give identical weights.
+
+        Returns:
+            ``{"train_loss": [...per epoch], "val_mae": [...per epoch], "val_mae_zero",
+            "val_nll_uncalibrated", "val_nll", "temperature", "n_train", "n_val"}``
+            (MAE and NLL in velocity units over the active dimensions).
+        """
+        x = self._check_X(X)
+        yt = torch.as_tensor(np.asarray(y, dtype=np.float64))
+        if yt.shape != (len(x), 2):
+            raise ValueError(f"y must have shape ({len(x)}, 2), received {tuple(yt.shape)}")
+        if not (bool(torch.isfinite(x).all()) and bool(torch.isfinite(yt).all())):
+            raise ValueError("X and y must be finite")
+        for name, value, minimum in (("epochs", epochs, 1), ("batch_size", batch_size, 1)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise ValueError(f"{name} must be an integer >= {minimum}, received {value!r}")
+        if not (isinstance(lr, int | float) and math.isfinite(lr) and lr > 0):
+            raise ValueError(f"lr must be a finite number > 0, received {lr!r}")
+        if not (isinstance(val_fraction, int | float) and 0.0 < val_fraction < 1.0):
+            raise ValueError(f"val_fraction must lie in (0, 1), received {val_fraction!r}")
+        n = len(x)
+        n_val = round(n * val_fraction)
+        if n_val < 1 or n - n_val < 2:
+            raise ValueError(
+                f"need at least 2 training and 1 validation rows, received N={n} with val_fraction={val_fraction}"
+            )
+        perm = torch.as_tensor(np.random.default_rng(seed).permutation(n))
+        val_idx, train_idx = perm[:n_val], perm[n_val:]
+
+        # Statistics from the training rows only.
+        feats = self._raw_features(x[train_idx])
+        f_std = feats.std(dim=0)
+        self.feature_mean.copy_(feats.mean(dim=0).float())
+        self.feature_std.copy_(torch.where(f_std > 1e-12, f_std, torch.ones_like(f_std)).float())
+        y_train = yt[train_idx]
+        t_std = y_train.std(dim=0)
+        self.active.copy_(t_std > 1e-12)
+        if not bool(self.active.any()):
+            raise ValueError("every target dimension is constant: nothing to learn")
+        self.target_mean.copy_(y_train.mean(dim=0))
+        self.target_std.copy_(torch.where(self.active, t_std, torch.ones_like(t_std)))
+        self.speed_ref.copy_(torch.linalg.vector_norm(y_train, dim=1).max().clamp_min(1e-12))
+        y_stdz = (yt - self.target_mean) / self.target_std
+        act = self.active
+
+        self._reset_parameters(seed)
+        self.train()
+        opt = torch.optim.Adam(self.parameters(), lr=lr)
+        steps = epochs * math.ceil(len(train_idx) / batch_size)
+        # Cosine decay to 5% of lr: the last epochs settle instead of jittering.
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps, eta_min=0.05 * lr)
+        gen = torch.Generator().manual_seed(seed)
+        f_train = self._features(x[train_idx])
+        y_train_z = y_stdz[train_idx].float()
+        history: dict[str, Any] = {"train_loss": [], "val_mae": []}
+        for _ in range(epochs):
+            order = torch.randperm(len(train_idx), generator=gen)
+            total = 0.0
+            for start in range(0, len(order), batch_size):
+                rows = order[start : start + batch_size]
+                mu, b = self(f_train[rows])
+                target = y_train_z[rows][:, act]
+                mu, b = mu[:, act], b[:, act]
+                mae = (mu - target).abs().mean()
+                nll = (torch.log(2 * b) + (target - mu.detach()).abs() / b).mean()
+                loss = mae + nll
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(rows)
+                sched.step()
+            history["train_loss"].append(total / len(order))
+            history["val_mae"].append(self._val_mae(x[val_idx], yt[val_idx]))
+        self.eval()
+
+        with torch.no_grad():
+            r, b = self._standardised_residual(x[val_idx], y_stdz[val_idx])
+            temperature = float((r.abs() / b).mean())
+            scale_units = self.target_std[act]
+            r_units, b_units = r * scale_units, b * scale_units
+            nll_raw = float((torch.log(2 * b_units) + r_units.abs() / b_units).mean())
+            bt = b_units * temperature
+            nll_cal = float((torch.log(2 * bt) + r_units.abs() / bt).mean())
+        self.temperature.fill_(temperature)
+        self.fitted.fill_(True)
+        history.update(
+            val_mae_zero=float(yt[val_idx][:, act].abs().mean()),
+            val_nll_uncalibrated=nll_raw,
+            val_nll=nll_cal,
+            temperature=temperature,
+            n_train=len(train_idx),
+            n_val=n_val,
+        )
+        return history
+
+    def _val_mae(self, x: torch.Tensor, y: torch.Tensor) -> float:
+        with torch.no_grad():
+            mu, _ = self._predict_tensor(x)
+        return float((mu - y)[:, self.active].abs().mean())
+
+    def _predict_tensor(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mu_z, b_z = self(self._features(x))
+        mu = mu_z.double() * self.target_std + self.target_mean
+        b = b_z.double() * self.target_std * self.temperature
+        mu = torch.where(self.active, mu, self.target_mean.expand_as(mu))
+        b = torch.where(self.active, b, torch.zeros_like(b))
+        return mu, b
+
+    def predict(self, X: Any) -> tuple[Any, Any]:
+        """``(velocity, scale)``: the predicted velocity and calibrated Laplace scale, ``(N, 2)`` each.
+
+        A numpy input gives float64 numpy outputs, a tensor input float64 tensors.
+        The central ``p`` interval is ``velocity +- scale * log(1 / (1 - p))``.
+        """
+        if not bool(self.fitted):
+            raise RuntimeError("BoundaryPredictor.predict called before fit (or load_state_dict)")
+        x = self._check_X(X)
+        was_training = self.training
+        self.eval()
+        with torch.no_grad():
+            mu, b = self._predict_tensor(x)
+        self.train(was_training)
+        if isinstance(X, torch.Tensor):
+            return mu, b
+        return mu.numpy(), b.numpy()
+
+
+def calibration_report(
+    predictor: BoundaryPredictor,
+    X: Any,
+    y: Any,
+    levels: Sequence[float] = DEFAULT_LEVELS,
+) -> dict[str, Any]:
+    """Accuracy and calibration of a fitted predictor on ``(X, y)`` (held-out data).
+
+    Over the predictor's active target dimensions:
+
+    * ``mae`` and ``mae_zero`` (the "predict zero velocity" baseline);
+    * ``crps``: mean closed-form Laplace CRPS (:func:`laplace_crps`);
+    * ``reliability``: rows ``(nominal level, observed coverage)`` of the central
+      Laplace intervals ``mu +- b log(1 / (1 - level))``; ``coverage`` is the same as a dict.
+    """
+    mu, b = predictor.predict(np.asarray(X))
+    yv = np.asarray(y, dtype=np.float64)
+    act = predictor.active.numpy()
+    err = np.abs(yv - mu)[:, act]
+    scale = b[:, act]
+    rows = []
+    for level in levels:
+        if not 0.0 < level < 1.0:
+            raise ValueError(f"levels must lie in (0, 1), received {level!r}")
+        rows.append((float(level), float(np.mean(err <= _halfwidth(scale, level)))))
+    return {
+        "mae": float(err.mean()),
+        "mae_zero": float(np.abs(yv[:, act]).mean()),
+        "crps": float(laplace_crps(yv[:, act], mu[:, act], scale).mean()),
+        "reliability": rows,
+        "coverage": dict(rows),
+        "n": len(yv),
+    }
+
+
+# --------------------------------------------------------------------------- data
+PolicyLike = str | Callable[..., Any] | None
+
+
+def _make_policy(env: gym.Env, policy: PolicyLike, seed: int) -> Callable[[Any], Any]:
+    if policy is None or policy == "random":
+        env.action_space.seed(seed)
+        return lambda obs: env.action_space.sample()
+    if policy in ("edge", "detour"):
+        from gdc_envs.policies import detour_policy, edge_policy
+
+        return edge_policy(env) if policy == "edge" else detour_policy(env)
+    if callable(policy):
+        return policy
+    raise ValueError(
+        f"policy must be None, 'random', 'edge', 'detour' or a callable obs -> action, received {policy!r}"
+    )
+
+
+def collect_boundary_data(
+    env_id_or_env: str | gym.Env,
+    n_episodes: int,
+    history: int,
+    seed: int,
+    policy: PolicyLike = None,
+    *,
+    lead: int = 1,
+    env_kwargs: dict[str, Any] | None = None,
+) -> tuple[NDArray[np.float32], NDArray[np.float64]]:
+    """Roll out the dynamic trap; return observation histories and boundary velocities.
+
+    Episode ``i`` is reset with ``seed + i``. Each row pairs the history of the
+    last ``history`` observations up to step ``t`` (the first observation is
+    repeated while fewer exist) with ``info["boundary_velocity"]`` of step
+    ``t + lead``:
+
+    * ``lead=1`` (default): the velocity of the *coming* step, which is what a
+      reaction needs; it is not in the history (the random pattern's next
+      velocity carries fresh noise);
+    * ``lead=0``: the velocity of the step that produced observation ``t``
+      (a finite difference of the last two offsets, up to float32 rounding).
+
+    Args:
+        env_id_or_env: an env id (made with ``env_kwargs`` and closed afterwards) or an env.
+        n_episodes: episodes to roll out (>= 1).
+        history: ``H`` (>= 1).
+        seed: base seed of the resets and of the random policy.
+        policy: ``None``/``"random"`` (seeded uniform actions), ``"edge"``, ``"detour"``
+            (the scripted policies of :mod:`gdc_envs.policies`) or a callable
+            ``obs -> action`` (its ``reset()`` is called at each episode start if it has one).
+
+    Returns:
+        ``X`` float32 ``(N, history, obs_dim)`` and ``y`` float64 ``(N, 2)``.
+    """
+    for name, value, minimum in (("n_episodes", n_episodes, 1), ("history", history, 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            raise ValueError(f"{name} must be an integer >= {minimum}, received {value!r}")
+    if lead not in (0, 1):
+        raise ValueError(f"lead must be 0 or 1, received {lead!r}")
+    own = isinstance(env_id_or_env, str)
+    env = gym.make(env_id_or_env, **(env_kwargs or {})) if own else env_id_or_env
+    try:
+        act = _make_policy(env, policy, seed)
+        xs: list[NDArray[np.float32]] = []
+        ys: list[NDArray[np.float64]] = []
+        for episode in range(n_episodes):
+            obs, info = env.reset(seed=seed + episode)
+            if "boundary_velocity" not in info:
+                raise ValueError(
+                    "the environment reports no info['boundary_velocity']; use GDC/DynamicOptimalTrap-v0"
+                )
+            if hasattr(act, "reset"):
+                act.reset()
+            window = [np.asarray(obs, dtype=np.float32)] * history
+            while True:
+                past = np.stack(window)
+                obs, _, terminated, truncated, info = env.step(act(obs))
+                velocity = np.asarray(info["boundary_velocity"], dtype=np.float64)
+                window = [*window[1:], np.asarray(obs, dtype=np.float32)]
+                if lead == 1:
+                    xs.append(past)
+                    ys.append(velocity)
+                else:
+                    xs.append(np.stack(window))
+                    ys.append(velocity)
+                if terminated or truncated:
+                    break
+    finally:
+        if own:
+            env.close()
+    return np.stack(xs), np.stack(ys)
+
+
+# --------------------------------------------------------------------------- glue
+class DynamicRiskSchedule:
+    """A fitted :class:`BoundaryPredictor` plus a :class:`CurvatureSchedule`: histories in, ``c(t)`` out.
+
+    ``speed = ||mu|| / speed_scale`` and ``Unc = ||b|| / speed_scale`` (the
+    Euclidean norms of the predicted velocity and of its calibrated Laplace
+    scales), so with the default ``speed_scale`` (the top speed in the
+    predictor's training targets) ``alpha`` and ``beta`` weigh fractions of
+    the top boundary speed. A non-finite prediction falls back to the cautious
+    side, ``speed = Unc = 1`` (top speed, fully uncertain), and is counted in
+    ``n_fallback``.
+
+    Example:
+        >>> X, y = collect_boundary_data("GDC/DynamicOptimalTrap-v0", 2, history=4, seed=0)
+        >>> model = BoundaryPredictor(history=4)
+        >>> _ = model.fit(X, y, epochs=2, seed=0)
+        >>> c = DynamicRiskSchedule(model, CurvatureSchedule(0.5, 1.0, 1.0))(X[:5])
+        >>> c.shape, bool((c >= 0.5).all())
+        (torch.Size([5]), True)
+    """
+
+    def __init__(
+        self,
+        predictor: BoundaryPredictor,
+        schedule: CurvatureSchedule,
+        speed_scale: float | None = None,
+    ) -> None:
+        if not isinstance(predictor, BoundaryPredictor):
+            raise TypeError(
+                f"predictor must be a BoundaryPredictor, received {type(predictor).__name__}"
+            )
+        if not isinstance(schedule, CurvatureSchedule):
+            raise TypeError(
+                f"schedule must be a CurvatureSchedule, received {type(schedule).__name__}"
+            )
+        self.predictor = predictor
+        self.schedule = schedule
+        if speed_scale is not None:
+            speed_scale = _nonneg_number("speed_scale", speed_scale)
+            if speed_scale == 0.0:
+                raise ValueError("speed_scale must be > 0")
+        self._speed_scale = speed_scale
+        self.n_fallback = 0
+
+    @property
+    def speed_scale(self) -> float:
+        """Speed unit of ``alpha`` and ``beta``."""
+        if self._speed_scale is not None:
+            return self._speed_scale
+        return float(self.predictor.speed_ref)
+
+    def components(self, histories: Any) -> tuple[torch.Tensor, torch.Tensor]:
+        """Normalised ``(speed, Unc)``, float64 tensors of shape ``(N,)``."""
+        x = (
+            histories
+            if isinstance(histories, torch.Tensor)
+            else torch.as_tensor(np.asarray(histories))
+        )
+        mu, b = self.predictor.predict(x.detach().cpu())
+        speed = torch.linalg.vector_norm(mu, dim=1) / self.speed_scale
+        unc = torch.linalg.vector_norm(b, dim=1) / self.speed_scale
+        bad = ~(torch.isfinite(speed) & torch.isfinite(unc))
+        self.n_fallback += int(bad.sum())
+        one = torch.ones_like(speed)
+        return torch.where(bad, one, speed), torch.where(bad, one, unc)
+
+    def __call__(self, histories: Any) -> torch.Tensor:
+        """``c(t)`` per history, a float32 tensor of shape ``(N,)``."""
+        speed, unc = self.components(histories)
+        return self.schedule(speed, unc).to(torch.float32)
