@@ -212,7 +212,10 @@ class AdaptiveThreshold:
         if np.any((c < 0) | (c > 1)):
             bad = c[(c < 0) | (c > 1)][:5].tolist()
             raise ValueError(f"costs must lie in [0, 1], received {bad}")
-        k = None if kappa is None else _to_numpy("kappa", kappa)
+        if isinstance(kappa, str | bytes):
+            raise TypeError(f"kappa must be None, an array or a tensor, received {kappa!r}")
+        # kappa is only read during warm-up; afterwards it is not even copied off the device.
+        k = None if kappa is None or not self.in_warmup else _to_numpy("kappa", kappa)
 
         cfg = self.config
         self._cost_ema = (1.0 - cfg.beta) * self._cost_ema + cfg.beta * float(np.mean(c))
@@ -271,16 +274,23 @@ class AdaptiveThreshold:
         n_updates = state["n_updates"]
         if isinstance(n_updates, bool) or not isinstance(n_updates, int) or n_updates < 0:
             raise ValueError(f"state_dict['n_updates'] must be an int >= 0, received {n_updates!r}")
+        size = state["reservoir_size"]
+        if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+            raise ValueError(f"state_dict['reservoir_size'] must be an int >= 1, received {size!r}")
         reservoir = [float(x) for x in state["reservoir"]]
-        if len(reservoir) > state["reservoir_size"]:
+        if len(reservoir) > size:
             raise ValueError("state_dict['reservoir'] is larger than its reservoir_size")
+        kappa_max = _decode_float(state["kappa_max"], "kappa_max")
+        if (kappa_max is None) != (n_updates < self.config.warmup_steps):
+            raise ValueError("state_dict['kappa_max'] must be None exactly while in warm-up")
         rng = np.random.default_rng()
         rng.bit_generator.state = state["rng_state"]
-        self.reservoir_size = int(state["reservoir_size"])
+        # Everything is decoded and checked: now assign (a failed load changes nothing).
+        self.reservoir_size = size
         self._n_updates = n_updates
         self._cost_ema = float(state["cost_ema"])
         self._kappa0 = float(state["kappa0"])
-        self._kappa_max = _decode_float(state["kappa_max"], "kappa_max")
+        self._kappa_max = kappa_max
         self._reservoir = reservoir
         self._n_kappa_seen = int(state["n_kappa_seen"])
         self._n_kappa_ignored = int(state["n_kappa_ignored"])

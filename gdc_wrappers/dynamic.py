@@ -241,7 +241,7 @@ class BoundaryPredictor(nn.Module):
             raise ValueError(
                 f"X must have shape (N, {self.history}, {self.obs_dim}), received {tuple(x.shape)}"
             )
-        return x.to(torch.float64)
+        return x.to(device=self.feature_mean.device, dtype=torch.float64)
 
     def _raw_features(self, x: torch.Tensor) -> torch.Tensor:
         lo, hi = self.offset_slice
@@ -493,6 +493,7 @@ def collect_boundary_data(
         policy: ``None``/``"random"`` (seeded uniform actions), ``"edge"``, ``"detour"``
             (the scripted policies of :mod:`gdc_envs.policies`) or a callable
             ``obs -> action`` (its ``reset()`` is called at each episode start if it has one).
+            The random policy seeds the env's ``action_space`` with ``seed``.
 
     Returns:
         ``X`` float32 ``(N, history, obs_dim)`` and ``y`` float64 ``(N, 2)``.

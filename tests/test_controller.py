@@ -124,6 +124,21 @@ def test_state_validation() -> None:
         make(eta=0.3).load_state_dict(state)
     with pytest.raises(TypeError, match="dict"):
         ctl.load_state_dict([])  # type: ignore[arg-type]
+    ctl.update([1.0, 0.0])
+    before = ctl.state_dict()
+    with pytest.raises(ValueError, match="kappa_max"):
+        ctl.load_state_dict({**state, "n_updates": 5, "kappa_max": "huge"})
+    with pytest.raises(ValueError, match="warm-up"):
+        ctl.load_state_dict({**state, "kappa_max": None})
+    assert ctl.state_dict() == before  # a failed load changes nothing
+
+
+def test_kappa_is_only_read_during_warmup() -> None:
+    ctl = AdaptiveThreshold(GDCConfig(warmup_steps=1))
+    ctl.update([0.0], kappa=[1.0, math.nan])
+    assert ctl.n_kappa_ignored == 1
+    ctl.update([0.0], kappa=[math.nan] * 3)
+    assert ctl.n_kappa_ignored == 1 and ctl.kappa_max == 1.0
 
 
 def test_bad_inputs() -> None:
