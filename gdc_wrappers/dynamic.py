@@ -234,7 +234,11 @@ class BoundaryPredictor(nn.Module):
     def _check_X(self, X: Any) -> torch.Tensor:
         if isinstance(X, str | bytes) or X is None:
             raise TypeError(f"X must be an array or tensor of histories, received {X!r}")
-        x = torch.as_tensor(np.asarray(X) if not isinstance(X, torch.Tensor) else X)
+        if not isinstance(X, torch.Tensor):
+            X = np.asarray(X)
+            if X.dtype.kind not in "iuf":
+                raise TypeError(f"X must hold real numbers, received dtype {X.dtype}")
+        x = torch.as_tensor(X)
         if x.is_complex() or x.dtype == torch.bool:
             raise TypeError(f"X must be real-valued, received dtype {x.dtype}")
         if x.ndim != 3 or x.shape[1:] != (self.history, self.obs_dim):
@@ -405,7 +409,7 @@ class BoundaryPredictor(nn.Module):
         self.train(was_training)
         if isinstance(X, torch.Tensor):
             return mu, b
-        return mu.numpy(), b.numpy()
+        return mu.cpu().numpy(), b.cpu().numpy()
 
 
 def calibration_report(

@@ -190,6 +190,8 @@ def test_predictor_validation() -> None:
         model.fit(np.zeros((10, 3, 4)), np.zeros((10, 2)))
     with pytest.raises(ValueError, match="history"):
         BoundaryPredictor(history=0)
+    with pytest.raises(TypeError, match="real numbers"):
+        model.fit(np.full((10, 3, 4), "a"), np.zeros((10, 2)))
 
 
 def test_dynamic_risk_schedule(trained: Trained) -> None:
