@@ -72,6 +72,7 @@ __all__ = [
     "lagged_map_without_fixed_point",
     "pair_ratio",
     "random_mdp",
+    "risk_kappa",
     "search_modulus",
     "sine_probe",
     "theorem33_counterexample",
@@ -886,16 +887,27 @@ def _exact_kappa(
     return kappa
 
 
-def risk_kappa(critic: Any, obs: Any, actions: Any, config: Any, feature_std: Any = None) -> Any:
-    """``kappa`` of ``critic`` on a batch: :func:`gdc_wrappers.geometric_risk` when the module
-    is available, otherwise exact autodiff derivatives (only for ``mollifier="none"``)."""
+def risk_kappa(
+    critic: Any, obs: Any, actions: Any, config: Any, feature_std: Any = None, seed: int = 0
+) -> Any:
+    """``kappa`` of ``critic`` on a batch.
+
+    Uses :func:`gdc_wrappers.geometric_risk` with a generator seeded by ``seed`` (so that
+    two critics compared with the same seed see the same Monte-Carlo samples); falls back
+    to exact autodiff derivatives for ``mollifier="none"`` when that module is missing.
+    """
+    import torch
+
     try:
         from gdc_wrappers.risk import geometric_risk
     except ImportError:
         if config.mollifier != "none":
             raise
         return _exact_kappa(critic, obs, actions, config.c, config.delta, config.use_gradient)
-    return geometric_risk(critic, obs, actions, config, feature_std=feature_std).kappa
+    gen = torch.Generator().manual_seed(seed)
+    return geometric_risk(
+        critic, obs, actions, config, feature_std=feature_std, generator=gen
+    ).kappa
 
 
 def contraction_margin(
@@ -950,7 +962,7 @@ def contraction_margin(
     gen = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         q0 = critic(obs, actions).reshape(-1)
-    k0 = risk_kappa(critic, obs, actions, config, feature_std).detach().reshape(-1)
+    k0 = risk_kappa(critic, obs, actions, config, feature_std, seed).detach().reshape(-1)
     ratios: list[float] = []
     n_bad = 0
     for _ in range(n_perturbations):
@@ -960,7 +972,7 @@ def contraction_margin(
                 rms = p.detach().pow(2).mean().sqrt().clamp_min(1e-12)
                 p.add_(perturb_scale * rms * torch.randn(p.shape, generator=gen, dtype=p.dtype))
             q1 = other(obs, actions).reshape(-1)
-        k1 = risk_kappa(other, obs, actions, config, feature_std).detach().reshape(-1)
+        k1 = risk_kappa(other, obs, actions, config, feature_std, seed).detach().reshape(-1)
         dq = float((q1 - q0).abs().max())
         dk = float((k1 - k0).abs().max())
         if not (math.isfinite(dq) and math.isfinite(dk)) or dq == 0.0:
