@@ -30,6 +30,10 @@ _LAZY: dict[str, str] = {
     "AdaptiveThreshold": ".controller",
     "CurvatureSchedule": ".dynamic",
     "BoundaryPredictor": ".dynamic",
+    "DynamicRiskSchedule": ".dynamic",
+    "collect_boundary_data": ".dynamic",
+    "calibration_report": ".dynamic",
+    "laplace_crps": ".dynamic",
     # SAC integration
     "gdc_shaped_rewards": ".hook",
     "ShapedBatch": ".hook",
