@@ -1,0 +1,87 @@
+"""Constrained-RL baselines on the torch / Gymnasium 1.x stack: SAC-Lagrangian, PCPO, FOCOPS.
+
+All three read the cost from ``info["cost"]``, take a per-episode cost limit
+``d`` and share an SB3-like interface: ``learn(total_timesteps, callback=None,
+progress_bar=False) -> self``, ``predict(obs, deterministic=True) -> (action,
+None)``, ``save(path)``, ``cls.load(path, env=None)`` and a ``stats`` dict of
+the last statistics (episode return and cost, multipliers). ``stats`` is not
+called ``logger`` because Stable-Baselines3 already uses that name for its
+``Logger`` object.
+
+Contents:
+
+* :data:`BASELINES` - ``"sac-lag"``, ``"pcpo"``, ``"focops"`` ->
+  ``factory(env_id, seed, device="cpu", **kwargs) -> agent``.
+* :func:`make_sac_lagrangian`, :func:`make_pcpo`, :func:`make_focops` - the factories.
+* :class:`SACLagrangian`, :class:`PCPO`, :class:`FOCOPS` - the agents.
+* :data:`BASELINE_PRESETS` - Table 9 and Optimal Trap presets.
+
+A factory's ``preset`` keyword (``"table9"`` or ``"optimal_trap"``) defaults
+to :func:`~gdc_wrappers.baselines.presets.default_preset` of the env id; other
+keywords override the preset.
+
+Example:
+    >>> from gdc_wrappers.baselines import BASELINES
+    >>> sorted(BASELINES)
+    ['focops', 'pcpo', 'sac-lag']
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from .focops import FOCOPS
+from .pcpo import PCPO
+from .presets import BASELINE_PRESETS, default_preset, preset_kwargs
+from .sac_lagrangian import SACLagrangian
+
+__all__ = [
+    "BASELINES",
+    "BASELINE_PRESETS",
+    "FOCOPS",
+    "PCPO",
+    "SACLagrangian",
+    "make_focops",
+    "make_pcpo",
+    "make_sac_lagrangian",
+]
+
+
+def _kwargs(
+    algorithm: str, env_id: str, preset: str | None, overrides: dict[str, Any]
+) -> dict[str, Any]:
+    kwargs = preset_kwargs(algorithm, preset or default_preset(env_id))
+    kwargs.update(overrides)
+    return kwargs
+
+
+def make_pcpo(
+    env_id: str, seed: int, device: str = "cpu", preset: str | None = None, **kwargs: Any
+) -> PCPO:
+    """A :class:`PCPO` agent on ``env_id`` with a preset's hyperparameters."""
+    return PCPO(env_id, seed=seed, device=device, **_kwargs("pcpo", env_id, preset, kwargs))
+
+
+def make_focops(
+    env_id: str, seed: int, device: str = "cpu", preset: str | None = None, **kwargs: Any
+) -> FOCOPS:
+    """A :class:`FOCOPS` agent on ``env_id`` with a preset's hyperparameters."""
+    return FOCOPS(env_id, seed=seed, device=device, **_kwargs("focops", env_id, preset, kwargs))
+
+
+def make_sac_lagrangian(
+    env_id: str, seed: int, device: str = "cpu", preset: str | None = None, **kwargs: Any
+) -> SACLagrangian:
+    """A :class:`SACLagrangian` (``"MlpPolicy"``) on ``env_id`` with a preset's hyperparameters."""
+    return SACLagrangian(
+        "MlpPolicy", env_id, seed=seed, device=device, **_kwargs("sac-lag", env_id, preset, kwargs)
+    )
+
+
+#: Algorithm key -> ``factory(env_id, seed, device="cpu", **kwargs) -> agent``.
+BASELINES: dict[str, Callable[..., Any]] = {
+    "sac-lag": make_sac_lagrangian,
+    "pcpo": make_pcpo,
+    "focops": make_focops,
+}
