@@ -9,10 +9,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode
 
 import gdc_envs  # noqa: F401  (registers the ids)
 from gdc_envs.policies import detour_policy, edge_policy
 from gdc_wrappers.wrappers.cost import RecordEpisodeCost
+from gdc_wrappers.wrappers.vector import RecordEpisodeCost as VectorRecordEpisodeCost
 
 ENV_ID = "GDC/OptimalTrap-v0"
 
@@ -133,3 +135,99 @@ def test_record_episode_cost_passes_check_env() -> None:
         warnings.simplefilter("error")
         warnings.filterwarnings("ignore", message=".*different from the unwrapped")
         check_env(RecordEpisodeCost(gym.make(ENV_ID).unwrapped), skip_render_check=True)
+
+
+# ------------------------------------------------------------------ vector envs
+
+MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED]
+
+
+def _action_stream(n_steps: int, n_envs: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    # Biased toward the lower right: many episodes end in the death zone, some at the goal.
+    drift = np.array([1.0, -0.35])
+    return np.clip(drift + rng.normal(0.0, 0.6, size=(n_steps, n_envs, 2)), -1, 1).astype(
+        np.float32
+    )
+
+
+def _single_env_oracle(
+    actions: np.ndarray, seed: int, mode: AutoresetMode, sps: float
+) -> list[dict[str, Any]]:
+    """The episodes one sub-environment sees, replayed on a single wrapped env."""
+    env = RecordEpisodeCost(gym.make(ENV_ID, risk=3.0), steps_per_second=sps)
+    env.reset(seed=seed)
+    episodes, skip_next = [], False
+    for action in actions:
+        if skip_next:  # NEXT_STEP: this vector step only resets the sub-environment
+            skip_next = False
+            continue
+        _, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            episodes.append(info["episode_cost"])
+            env.reset()
+            skip_next = mode == AutoresetMode.NEXT_STEP
+    return episodes
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+def test_vector_record_episode_cost_matches_single_env(mode: AutoresetMode) -> None:
+    n_envs, n_steps, seeds, sps = 3, 120, [11, 12, 13], 2.0
+    actions = _action_stream(n_steps, n_envs, seed=0)
+    envs = gym.make_vec(
+        ENV_ID,
+        num_envs=n_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": mode},
+        risk=3.0,
+    )
+    envs = VectorRecordEpisodeCost(envs, steps_per_second=sps)
+    envs.reset(seed=seeds)
+    got: list[list[dict[str, Any]]] = [[] for _ in range(n_envs)]
+    for step_actions in actions:
+        _, _, term, trunc, info = envs.step(step_actions)
+        if "_episode_cost" in info:
+            for i in np.flatnonzero(info["_episode_cost"]):
+                got[i].append({k: v[i].item() for k, v in info["episode_cost"].items()})
+        if mode == AutoresetMode.DISABLED and (term | trunc).any():
+            envs.reset(options={"reset_mask": term | trunc})
+    for i in range(n_envs):
+        expected = _single_env_oracle(actions[:, i], seeds[i], mode, sps)
+        assert len(expected) >= 2
+        assert len(got[i]) == len(expected)
+        for g, e in zip(got[i], expected, strict=True):
+            assert g.keys() == e.keys()
+            assert g["erl"] == pytest.approx(e["erl"], rel=1e-12)
+            assert {k: v for k, v in g.items() if k != "erl"} == {
+                k: v for k, v in e.items() if k != "erl"
+            }
+    assert envs.episode_count == sum(len(g) for g in got)
+    assert any(ep["violation"] for g in got for ep in g)
+
+
+def test_vector_record_episode_cost_hazard_fn_and_errors() -> None:
+    envs = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync")
+    wrapped = VectorRecordEpisodeCost(
+        envs, hazard_fn=lambda info: info["signed_distance"] < 0.1, steps_per_second=1.0
+    )
+    assert VectorRecordEpisodeCost(envs).steps_per_second == 30.0
+    wrapped.reset(seed=0)
+    n_near = np.zeros(2, dtype=int)
+    for t in range(300):
+        _, _, term, trunc, info = wrapped.step(np.tile([1.0, -1.0], (2, 1)).astype(np.float32))
+        n_near += info["signed_distance"] < 0.1
+        if "_episode_cost" in info:
+            done = info["_episode_cost"]
+            np.testing.assert_array_equal(info["episode_cost"]["hazard_steps"][done], n_near[done])
+            assert np.all(info["episode_cost"]["length"][done] == t + 1)
+            break
+    else:
+        pytest.fail("no episode ended")
+    with pytest.raises(TypeError, match="VectorEnv"):
+        VectorRecordEpisodeCost(gym.make(ENV_ID))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="steps_per_second"):
+        VectorRecordEpisodeCost(envs, steps_per_second=-1.0)
+    bad = VectorRecordEpisodeCost(gym.make_vec("Pendulum-v1", num_envs=2))
+    bad.reset(seed=0)
+    with pytest.raises(ValueError, match="no 'cost'"):
+        bad.step(np.zeros((2, 1), dtype=np.float32))

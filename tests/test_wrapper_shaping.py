@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import gdc_envs  # noqa: F401  (registers the ids)
 from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.wrappers.shaping import GDCShapeReward
+from gdc_wrappers.wrappers.vector import GDCShapeReward as VectorGDCShapeReward
 
 ENV_ID = "GDC/OptimalTrap-v0"
 M = np.array([[0.5, -1.0], [1.0, 0.3]])
@@ -195,3 +197,59 @@ def test_shaping_wrapper_passes_check_env() -> None:
         warnings.simplefilter("error")
         warnings.filterwarnings("ignore", message=".*different from the unwrapped")
         check_env(env, skip_render_check=True)
+
+
+# ------------------------------------------------------------------ vector envs
+
+
+def batch_policy(obs: np.ndarray) -> np.ndarray:
+    return np.stack([policy(o) for o in np.asarray(obs)])
+
+
+@pytest.mark.parametrize(
+    "mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=lambda m: m.name
+)
+def test_vector_shaping_matches_closed_form_per_sub_env(mode: AutoresetMode) -> None:
+    cfg = GDCConfig(k=2.0, c=0.5, delta=0.0)
+    kappa0, n_envs = 2.0, 3
+    envs = gym.make_vec(
+        ENV_ID, num_envs=n_envs, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}
+    )
+    envs = VectorGDCShapeReward(envs, critic, batch_policy, cfg, kappa0=kappa0, dtype=torch.float64)
+    envs.reset(seed=[1, 2, 3])
+    rng = np.random.default_rng(0)
+    finished = 0
+    for _ in range(60):
+        drift = np.array([1.0, -0.3])
+        actions = np.clip(drift + rng.normal(0, 0.6, (n_envs, 2)), -1, 1).astype(np.float32)
+        obs, rewards, term, trunc, info = envs.step(actions)
+        done = term | trunc
+        finished += int(done.sum())
+        for i in range(n_envs):
+            nxt = info["final_obs"][i] if mode == AutoresetMode.SAME_STEP and done[i] else obs[i]
+            kappa = kappa_oracle(nxt, policy(nxt), cfg.c)
+            assert info["gdc_kappa"][i] == pytest.approx(kappa, rel=1e-12)
+            raw = info["raw_reward"][i]
+            assert rewards[i] == pytest.approx(shaped_oracle(raw, kappa, kappa0, cfg.k), rel=1e-12)
+        assert info["_gdc_sigma"].all()
+    assert finished > 0  # the autoreset path was exercised
+
+
+def test_vector_shaping_current_state_and_validation() -> None:
+    cfg = GDCConfig(k=1.0, c=0.5, delta=0.0, evaluate_at="current")
+    envs = VectorGDCShapeReward(
+        gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync"),
+        critic,
+        batch_policy,
+        cfg,
+        dtype=torch.float64,
+    )
+    obs, _ = envs.reset(seed=0)
+    actions = np.array([[1.0, 0.0], [0.5, 0.5]], dtype=np.float32)
+    _, _, _, _, info = envs.step(actions)
+    for i in range(2):
+        assert info["gdc_kappa"][i] == pytest.approx(kappa_oracle(obs[i], actions[i], 0.5))
+    with pytest.raises(TypeError, match="VectorEnv"):
+        VectorGDCShapeReward(gym.make(ENV_ID), critic, batch_policy, cfg)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="kappa0"):
+        envs.kappa0 = math.inf

@@ -21,7 +21,7 @@ reward (``info["raw_reward"]``) if you may want to relabel later.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -124,9 +124,10 @@ class ShapingCore:
             raise ValueError(f"feature_std must be finite and > 0, received {std.tolist()}")
         return std.to(self.device)
 
-    def reseed(self, seed: int) -> None:
-        """Re-seed the mollifier/Lanczos generator from ``(config.seed, seed)``."""
-        state = np.random.SeedSequence([self.config.seed, int(seed)]).generate_state(1)[0]
+    def reseed(self, seed: int | Sequence[int]) -> None:
+        """Re-seed the mollifier/Lanczos generator from ``(config.seed, *seed)``."""
+        seeds = [int(seed)] if isinstance(seed, int | np.integer) else [int(x) for x in seed]
+        state = np.random.SeedSequence([self.config.seed, *seeds]).generate_state(1)[0]
         self.generator.manual_seed(int(state))
 
     def policy_actions(self, obs: NDArray[Any], batch: int) -> NDArray[np.float64]:
