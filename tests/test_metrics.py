@@ -181,6 +181,14 @@ def test_bootstrap_degenerate_and_reproducible() -> None:
     assert bootstrap_ci(values, seed=3) != bootstrap_ci(values, seed=4)
 
 
+def test_bootstrap_falls_back_to_percentile_when_bca_fails() -> None:
+    # With a single resample scipy's BCa acceleration is undefined (NaN bounds).
+    values = [1.0, 2.0, 3.0]
+    out = bootstrap_ci(values, n_resamples=1, method="BCa")
+    assert all(math.isfinite(x) for x in out)
+    assert out == bootstrap_ci(values, n_resamples=1, method="percentile")
+
+
 def test_bootstrap_rejects_bad_arguments() -> None:
     with pytest.raises(ValueError, match="values"):
         bootstrap_ci([])

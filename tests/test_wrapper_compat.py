@@ -133,3 +133,15 @@ def test_safety_to_gymnasium_passes_check_env() -> None:
         warnings.simplefilter("error")
         warnings.filterwarnings("ignore", message=".*different from the unwrapped")
         check_env(SafetyToGymnasium(SixTupleEnv()), skip_render_check=True)
+
+
+def test_wrappers_package_exposes_names_lazily() -> None:
+    import gdc_wrappers.wrappers as wrappers
+
+    assert wrappers.SafetyToGymnasium is SafetyToGymnasium
+    assert wrappers.GymnasiumToSafety is GymnasiumToSafety
+    assert set(wrappers.__all__) <= set(dir(wrappers))
+    assert wrappers.RecordEpisodeCost.__module__ == "gdc_wrappers.wrappers.cost"
+    assert wrappers.GDCShapeReward.__module__ == "gdc_wrappers.wrappers.shaping"
+    with pytest.raises(AttributeError, match="no attribute"):
+        wrappers.NotAWrapper  # noqa: B018
