@@ -34,6 +34,18 @@ _LAZY: dict[str, str] = {
     "collect_boundary_data": ".dynamic",
     "calibration_report": ".dynamic",
     "laplace_crps": ".dynamic",
+    # Gymnasium wrappers
+    "GDCShapeReward": ".wrappers.shaping",
+    "RecordEpisodeCost": ".wrappers.cost",
+    "SafetyToGymnasium": ".wrappers.compat",
+    "GymnasiumToSafety": ".wrappers.compat",
+    # metrics (App. G)
+    "violation_rate": ".metrics",
+    "erl": ".metrics",
+    "safety_auc": ".metrics",
+    "pareto_upper_hull": ".metrics",
+    "bootstrap_ci": ".metrics",
+    "summarize_episodes": ".metrics",
     # SAC integration
     "gdc_shaped_rewards": ".hook",
     "ShapedBatch": ".hook",
