@@ -1,0 +1,63 @@
+"""``gdc verify``: check the theory claims of the source and print what holds and what does not.
+
+Usage: ``gdc verify [--model PATH] [--quick] [--seed N] [--json OUT]``. With ``--model`` the
+critic is ``min(q1, q2)`` of a saved Stable-Baselines3 SAC zip; without it a fresh critic.
+The table goes to stdout; ``--json`` also writes the full report (numbers and witnesses).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "verify",
+        help="check Lemma 3.1/3.2, Theorem 3.3, Proposition 4.1 and the App. K margin numerically",
+        description=(
+            "Check every theory claim of the source numerically: true statements are confirmed, "
+            "false ones refuted with a computed witness. Prints a table; --json writes the full report."
+        ),
+    )
+    p.add_argument("--model", default=None, help="saved SB3 SAC zip; its critic is min(q1, q2)")
+    p.add_argument("--quick", action="store_true", help="small critic, batch and searches")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default: 0)")
+    p.add_argument(
+        "--json", dest="json_out", default=None, metavar="OUT", help="write the report as JSON"
+    )
+    p.add_argument(
+        "--preset",
+        default="table10",
+        help="GDCConfig preset for k, c, eps and the mollifier (default: table10)",
+    )
+    p.add_argument(
+        "--env-id",
+        default="GDC/OptimalTrap-v0",
+        help="environment of the critic (default: GDC/OptimalTrap-v0)",
+    )
+    p.set_defaults(command="verify")
+
+
+def run(args: argparse.Namespace) -> int:
+    from gdc_theory.report import load_sb3_critic, verify
+    from gdc_wrappers.config import GDCConfig
+
+    critic = None
+    if args.model is not None:
+        critic, _, _ = load_sb3_critic(args.model)
+    report = verify(
+        critic,
+        GDCConfig.preset(args.preset),
+        env_id=args.env_id,
+        seed=args.seed,
+        quick=args.quick,
+    )
+    print(report.to_table())
+    print(f"\n{len(report.claims)} claims checked in {report.seconds:.1f} s (seed {args.seed}).")
+    if args.json_out is not None:
+        with open(args.json_out, "w", encoding="utf-8") as fh:
+            fh.write(report.to_json())
+        print(f"report written to {args.json_out}")
+    return 0
