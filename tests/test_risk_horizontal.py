@@ -86,8 +86,14 @@ def test_restricted_smooth_critic_matches_projected_hessian_oracle():
     hb = horizontal_basis(critic.net, obs, act, tol)
     assert (hb.dim < d).any() and (hb.dim > 0).all()
     for method in ("exact", "lanczos"):
-        cfg = GDCConfig(c=1.0, delta=0.0, horizontal=True, horizontal_tol=tol,
-                        curvature_method=method, lanczos_steps=d)  # fmt: skip
+        cfg = GDCConfig(
+            c=1.0,
+            delta=0.0,
+            horizontal=True,
+            horizontal_tol=tol,
+            curvature_method=method,
+            lanczos_steps=d,
+        )
         est = geometric_risk(critic, obs, act, cfg)
         assert est.method == method
         assert torch.equal(est.horizontal_dim, hb.dim)
@@ -115,8 +121,15 @@ def test_horizontal_restriction_removes_the_seam_curvature():
     obs = torch.zeros(3, 0, dtype=F64)
     act = torch.tensor([[0.0, 0.1], [0.0005, -0.2], [0.0, 0.4]], dtype=F64)
     eps = 0.05
-    base = GDCConfig(c=1.0, delta=0.0, mollifier="gaussian", eps=eps, eps_scale="absolute",
-                     n_samples=2048, horizontal_tol=1e-3)  # fmt: skip
+    base = GDCConfig(
+        c=1.0,
+        delta=0.0,
+        mollifier="gaussian",
+        eps=eps,
+        eps_scale="absolute",
+        n_samples=2048,
+        horizontal_tol=1e-3,
+    )
     full = geometric_risk(critic, obs, act, base)
     restricted = geometric_risk(critic, obs, act, base.replace(horizontal=True))
     assert restricted.horizontal_dim.tolist() == [1, 1, 1]
@@ -136,8 +149,12 @@ def test_no_horizontal_direction_gives_zero_restricted_terms():
         net[0].weight.fill_(1.0)
         net[0].bias.zero_()
     critic = MLPCritic(net)
-    est = geometric_risk(critic, torch.zeros(2, 0, dtype=F64), torch.zeros(2, 1, dtype=F64),
-                         GDCConfig(c=1.0, delta=0.0, horizontal=True))  # fmt: skip
+    est = geometric_risk(
+        critic,
+        torch.zeros(2, 0, dtype=F64),
+        torch.zeros(2, 1, dtype=F64),
+        GDCConfig(c=1.0, delta=0.0, horizontal=True),
+    )
     assert est.horizontal_dim.tolist() == [0, 0]
     assert est.grad_norm.tolist() == [0.0, 0.0] and est.lambda_min.tolist() == [0.0, 0.0]
     assert est.n_fallback == 0

@@ -73,8 +73,9 @@ def test_first_order_stein_matches_smoothed_sine(eps_scale):
     assert ((h_raw - h_true).abs() > 10 * se_h).any()
 
     # through geometric_risk: same seed, same samples, so the same estimate
-    cfg = GDCConfig(c=1.0, delta=0.0, mollifier="gaussian", eps=eps, eps_scale=eps_scale,
-                    n_samples=n, seed=1)  # fmt: skip
+    cfg = GDCConfig(
+        c=1.0, delta=0.0, mollifier="gaussian", eps=eps, eps_scale=eps_scale, n_samples=n, seed=1
+    )
     est = geometric_risk(sin_critic, obs, act, cfg, feature_std=std)
     torch.testing.assert_close(est.grad_norm, g_hat.norm(dim=-1))
     torch.testing.assert_close(est.lambda_min, torch.linalg.eigvalsh(h_hat)[:, 0])
@@ -86,9 +87,14 @@ def test_zero_order_stein_matches_smoothed_sine():
     obs, act = _sin_batch()
     eps, n = 0.5, 8192
     cfg = GDCConfig(
-        c=1.0, delta=0.0, mollifier="gaussian_zero_order", eps=eps, eps_scale="absolute",
-        n_samples=n, grad_norm="l2",
-    )  # fmt: skip
+        c=1.0,
+        delta=0.0,
+        mollifier="gaussian_zero_order",
+        eps=eps,
+        eps_scale="absolute",
+        n_samples=n,
+        grad_norm="l2",
+    )
     est = geometric_risk(sin_critic, obs, act, cfg)
     g_true, h_true = sin_smoothed(obs, act, torch.full((3,), eps, dtype=F64))
     se = float(W.norm() ** 2) * 3.0 / math.sqrt(n)
@@ -143,9 +149,16 @@ def test_relu_critic_smoothed_hessian_closed_form(method):
     assert ((h_hat - h_true).abs() <= 5 * se_h + 1e-12).all()
     assert (h_true.abs() > 20 * se_h).any()  # the closed form is far from 0: the test can fail
     cfg = GDCConfig(
-        c=1.0, delta=0.0, mollifier="gaussian", eps=eps, eps_scale="absolute", n_samples=n,
-        lanczos_steps=3, curvature_method=method, seed=0,
-    )  # fmt: skip
+        c=1.0,
+        delta=0.0,
+        mollifier="gaussian",
+        eps=eps,
+        eps_scale="absolute",
+        n_samples=n,
+        lanczos_steps=3,
+        curvature_method=method,
+        seed=0,
+    )
     est = geometric_risk(critic, obs, act, cfg)
     assert est.method == method
     torch.testing.assert_close(est.lambda_min, torch.linalg.eigvalsh(h_hat)[:, 0])
@@ -157,16 +170,18 @@ def test_relu_critic_smoothed_hessian_closed_form(method):
 def test_relu_kink_curvature_needs_the_mollifier():
     # a concave kink (v < 0) 0.02 away from the action
     critic = OneLayerReLU(
-        torch.tensor([[1.0, 0.0]], dtype=F64), torch.tensor([0.0], dtype=F64),
+        torch.tensor([[1.0, 0.0]], dtype=F64),
+        torch.tensor([0.0], dtype=F64),
         torch.tensor([-2.0], dtype=F64),
-    )  # fmt: skip
+    )
     obs = torch.zeros(4, 1, dtype=F64)
     act = torch.tensor([[0.02, 0.1], [-0.02, 0.3], [0.01, -0.5], [0.0, 0.0]], dtype=F64)
     plain = geometric_risk(critic, obs, act, GDCConfig(c=1.0, delta=0.0))
     assert torch.equal(plain.lambda_min, torch.zeros(4, dtype=F64))  # ReLU: Hessian exactly 0
     assert torch.equal(plain.curvature, torch.zeros(4, dtype=F64))
-    cfg = GDCConfig(c=1.0, delta=0.0, mollifier="gaussian", eps=0.05, eps_scale="absolute",
-                    n_samples=512)  # fmt: skip
+    cfg = GDCConfig(
+        c=1.0, delta=0.0, mollifier="gaussian", eps=0.05, eps_scale="absolute", n_samples=512
+    )
     smooth = geometric_risk(critic, obs, act, cfg)
     _, h_true = relu_smoothed(critic, obs, act, torch.full((2,), 0.05, dtype=F64))
     true_curv = -torch.linalg.eigvalsh(h_true)[:, 0]
@@ -200,9 +215,10 @@ def test_false_negative_curvature_shrinks_with_more_samples():
     (lambda_min is concave, so noise biases it down). Measure its rate and size.
     """
     critic = OneLayerReLU(
-        torch.tensor([[1.0, 1.0, 0.0]], dtype=F64), torch.tensor([0.0], dtype=F64),
+        torch.tensor([[1.0, 1.0, 0.0]], dtype=F64),
+        torch.tensor([0.0], dtype=F64),
         torch.tensor([1.0], dtype=F64),
-    )  # fmt: skip
+    )
     g = torch.Generator().manual_seed(3)
     obs = torch.zeros(64, 1, dtype=F64)
     act = 0.05 * torch.randn(64, 3, generator=g, dtype=F64)
@@ -210,8 +226,9 @@ def test_false_negative_curvature_shrinks_with_more_samples():
     assert torch.linalg.eigvalsh(h_true)[:, 0].abs().max() < 1e-12
     size, rate = {}, {}
     for n in (4, 64, 1024):
-        cfg = GDCConfig(c=1.0, delta=0.0, mollifier="gaussian", eps=0.1, eps_scale="absolute",
-                        n_samples=n)  # fmt: skip
+        cfg = GDCConfig(
+            c=1.0, delta=0.0, mollifier="gaussian", eps=0.1, eps_scale="absolute", n_samples=n
+        )
         lam = geometric_risk(critic, obs, act, cfg).lambda_min
         size[n] = float(lam.clamp(max=0).abs().mean())
         rate[n] = float((lam < -1e-3).double().mean())
@@ -225,13 +242,21 @@ def test_lanczos_sees_one_fixed_matrix():
     critic = _relu_critic(seed=4, d=6, hidden=12)
     obs = torch.zeros(5, 1, dtype=F64)
     act = 0.2 * torch.randn(5, 6, dtype=F64, generator=torch.Generator().manual_seed(5))
-    cfg = GDCConfig(c=1.0, delta=0.0, mollifier="gaussian", eps=0.2, eps_scale="absolute",
-                    n_samples=16, lanczos_steps=6)  # fmt: skip
+    cfg = GDCConfig(
+        c=1.0,
+        delta=0.0,
+        mollifier="gaussian",
+        eps=0.2,
+        eps_scale="absolute",
+        n_samples=16,
+        lanczos_steps=6,
+    )
     exact = geometric_risk(critic, obs, act, cfg.replace(curvature_method="exact"))
     lanczos = geometric_risk(critic, obs, act, cfg.replace(curvature_method="lanczos"))
     torch.testing.assert_close(lanczos.lambda_min, exact.lambda_min, rtol=0, atol=1e-9)
-    short = geometric_risk(critic, obs, act, cfg.replace(curvature_method="lanczos",
-                                                         lanczos_steps=2))  # fmt: skip
+    short = geometric_risk(
+        critic, obs, act, cfg.replace(curvature_method="lanczos", lanczos_steps=2)
+    )
     assert torch.all(short.lambda_min >= exact.lambda_min - 1e-9)
 
 
@@ -245,8 +270,9 @@ def test_out_of_box_clip_keeps_the_critic_inside_the_box():
     base = GDCConfig(c=1.0, mollifier="gaussian", eps=0.05, eps_scale="absolute", n_samples=64)
     ext = geometric_risk(boxed, obs, act, base)
     assert ext.fallback[:2].all()  # extrapolation leaves the box near the edge
-    clip = geometric_risk(boxed, obs, act, base.replace(out_of_box="clip"),
-                          action_low=-1.0, action_high=1.0)  # fmt: skip
+    clip = geometric_risk(
+        boxed, obs, act, base.replace(out_of_box="clip"), action_low=-1.0, action_high=1.0
+    )
     assert clip.n_fallback == 0
     with pytest.raises(ValueError, match="action_low"):
         geometric_risk(boxed, obs, act, base.replace(out_of_box="clip"))

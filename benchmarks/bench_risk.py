@@ -1,0 +1,259 @@
+"""Cost of the batched risk metric relative to one critic forward+backward.
+
+Prints, for a batch of 256 and the source's critic ``[obs + act, 256, 256, 1]``
+with ReLU (obs dim 17, the size of HalfCheetah's observation), the median time
+of :func:`gdc_wrappers.risk.geometric_risk` divided by the median time of one
+critic forward+backward on the same batch (measured in the same run):
+
+* action dim 2 (exact Hessian + ``eigvalsh``) and 17 (Lanczos, ``m = 8``),
+* ``mollifier="none"`` and ``"gaussian"`` with several ``n_samples``,
+* the speed-up over a literal per-sample Python loop of the source's
+  Algorithms 2-3 (one double-backward HVP per call, Lanczos per sample), timed on
+  a subset of the batch and scaled to the full batch,
+* for reference, the same batched Lanczos with forward-over-reverse HVPs
+  (``jvp`` of ``grad``), which re-runs forward and backward for every product.
+
+Two denominators are printed: ``f+b`` is a forward pass plus ``loss.backward()``
+into the parameters *and* the actions (a critic update that also needs the
+action gradient), ``f+b(a)`` a forward pass plus the action gradient only.
+
+Usage::
+
+    python benchmarks/bench_risk.py            # full table
+    python benchmarks/bench_risk.py --quick    # fewer repeats and sample counts
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+
+import torch
+from torch import nn
+
+from gdc_wrappers.config import GDCConfig
+from gdc_wrappers.lanczos import lanczos_min_eig
+from gdc_wrappers.risk import geometric_risk
+
+__all__ = ["main"]
+
+
+class Critic(nn.Module):
+    """The source's critic: ``[obs + act, 256, 256, 1]`` with ReLU."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 256) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(obs_dim + act_dim, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, 1),
+        )
+
+    def forward(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([s, a], -1))
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def median_time(fn: Callable[[], object], repeats: int, device: torch.device) -> float:
+    """Median wall time of ``fn`` over ``repeats`` runs (after one warm-up run)."""
+    fn()
+    _sync(device)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        _sync(device)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def forward_backward(critic: Critic, obs: torch.Tensor, act: torch.Tensor, params: bool) -> None:
+    """One forward pass and one backward pass (into parameters and actions, or actions only)."""
+    a = act.detach().requires_grad_(True)
+    q = critic(obs, a).sum()
+    if params:
+        q.backward()
+    else:
+        torch.autograd.grad(q, a)
+
+
+def paper_loop(critic: Critic, obs: torch.Tensor, act: torch.Tensor, steps: int) -> torch.Tensor:
+    """Algorithms 2-3 as printed, one sample at a time (gradient norm + Lanczos)."""
+    out = []
+    gen = torch.Generator().manual_seed(0)
+    for s, a0 in zip(obs, act, strict=True):
+        s = s[None]
+
+        def hvp(v: torch.Tensor, s: torch.Tensor = s, a0: torch.Tensor = a0) -> torch.Tensor:
+            a = a0[None].clone().requires_grad_(True)  # Algorithm 2, line 1
+            q = critic(s, a).sum()
+            (g,) = torch.autograd.grad(q, a, create_graph=True)
+            (h,) = torch.autograd.grad((g * v).sum(), a, allow_unused=True)
+            return torch.zeros_like(v) if h is None else h[0]
+
+        a = a0[None].clone().requires_grad_(True)
+        (g,) = torch.autograd.grad(critic(s, a).sum(), a)
+        d = a0.shape[0]
+        v = torch.randn(d, generator=gen).to(a0)
+        v = v / v.norm()
+        v_prev = torch.zeros_like(v)
+        beta = 0.0
+        alphas, betas = [], []
+        for _ in range(min(steps, d)):  # Algorithm 3
+            w = hvp(v)
+            alpha = float(w @ v)
+            w = w - alpha * v - beta * v_prev
+            beta = float(w.norm())
+            alphas.append(alpha)
+            if beta < 1e-8:
+                break
+            betas.append(beta)
+            v_prev, v = v, w / beta
+        k = len(alphas)
+        tri = torch.diag(torch.tensor(alphas))
+        if k > 1:
+            off = torch.tensor(betas[: k - 1])
+            tri = tri + torch.diag(off, 1) + torch.diag(off, -1)
+        lam = torch.linalg.eigvalsh(tri)[0]
+        out.append(g.norm() + torch.clamp(-lam, min=0))
+    return torch.stack(out)
+
+
+def fwd_over_rev_lanczos(critic: Critic, obs: torch.Tensor, act: torch.Tensor, steps: int) -> None:
+    """Batched Lanczos with forward-over-reverse HVPs (jvp of grad) for comparison."""
+    grad_fn = torch.func.grad(lambda a: critic(obs, a).sum())
+    v0 = torch.randn(act.shape, generator=torch.Generator().manual_seed(0)).to(act)
+    with torch.no_grad():
+        lanczos_min_eig(lambda v: torch.func.jvp(grad_fn, (act,), (v,))[1], v0, steps)
+
+
+def paired(
+    fn: Callable[[], object], base: Callable[[], object], repeats: int, device: torch.device
+) -> tuple[float, float]:
+    """Median time of ``fn`` and median of the per-repeat ratios ``time(fn) / time(base)``.
+
+    ``fn`` and ``base`` run alternately, so that both see the same machine load.
+    """
+    fn()
+    base()
+    times, ratios = [], []
+    for _ in range(repeats):
+        t_base = median_time(base, 1, device)
+        t_fn = median_time(fn, 1, device)
+        times.append(t_fn)
+        ratios.append(t_fn / t_base)
+    return statistics.median(times), statistics.median(ratios)
+
+
+def _critic(obs_dim: int, act_dim: int, activation: str, device: torch.device) -> Critic:
+    critic = Critic(obs_dim, act_dim).to(device)
+    if activation == "tanh":
+        critic.net[1] = nn.Tanh()
+        critic.net[3] = nn.Tanh()
+    return critic
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and sample counts")
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--obs-dim", type=int, default=17)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (CPU)")
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--loop-subset", type=int, default=16, help="samples timed in the loop")
+    args = parser.parse_args(argv)
+
+    torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    repeats = 5 if args.quick else 15
+    sample_counts = (4, 16) if args.quick else (4, 16, 64)
+    torch.manual_seed(0)
+    print(
+        f"batch {args.batch}, critic [{args.obs_dim}+act, 256, 256, 1], device {device}, "
+        f"threads {torch.get_num_threads()}, medians of {repeats} paired repeats"
+    )
+    print("ratios: x f+b = time / (forward + loss.backward() into parameters and actions),")
+    print("        x f+b(a) = time / (forward + gradient into the actions only)")
+    header = f"{'case':<52} {'ms':>9} {'x f+b':>7} {'x f+b(a)':>9} {'loop/batched':>13}"
+    print(header)
+    print("-" * len(header))
+    for activation in ("relu", "tanh"):
+        for act_dim in (2, 17):
+            critic = _critic(args.obs_dim, act_dim, activation, device)
+            obs = torch.randn(args.batch, args.obs_dim, device=device)
+            act = torch.rand(args.batch, act_dim, device=device) * 2 - 1
+
+            def fb(critic=critic, obs=obs, act=act) -> None:
+                forward_backward(critic, obs, act, True)
+
+            def fba(critic=critic, obs=obs, act=act) -> None:
+                forward_backward(critic, obs, act, False)
+
+            tag = f"{activation} d={act_dim}"
+
+            def row(
+                label: str,
+                fn: Callable[[], object],
+                speedup_of: float | None = None,
+                tag: str = tag,
+                fb=fb,
+                fba=fba,
+            ) -> float:
+                t, r = paired(fn, fb, repeats, device)
+                _, ra = paired(fn, fba, max(3, repeats // 3), device)
+                extra = f"{speedup_of / t:12.0f}x" if speedup_of is not None else ""
+                print(f"{tag + ': ' + label:<52} {1e3 * t:9.3f} {r:7.2f} {ra:9.2f} {extra}")
+                return t
+
+            base = median_time(fb, repeats, device)
+            print(f"{tag + ': critic forward+backward':<52} {1e3 * base:9.3f} {1.0:7.2f}")
+            cfg = GDCConfig(c=0.5, lanczos_steps=8, mollifier="none")
+            method = "exact" if act_dim <= cfg.lanczos_steps else "lanczos m=8"
+            sub = min(args.loop_subset, args.batch)
+            loop = median_time(
+                lambda critic=critic, obs=obs, act=act, sub=sub, m=cfg.lanczos_steps: paper_loop(
+                    critic, obs[:sub], act[:sub], m
+                ),
+                max(3, repeats // 3),
+                device,
+            ) * (args.batch / sub)
+            row(
+                f"risk none ({method})",
+                lambda c=critic, o=obs, a=act, g=cfg: geometric_risk(c, o, a, g),
+                loop,
+            )
+            print(f"{tag + ': per-sample loop, Alg. 2-3 (scaled)':<52} {1e3 * loop:9.3f}")
+            if act_dim > cfg.lanczos_steps:
+                row(
+                    "batched Lanczos, fwd-over-rev HVP",
+                    lambda c=critic, o=obs, a=act: fwd_over_rev_lanczos(c, o, a, 8),
+                )
+            if activation == "relu":
+                for n in sample_counts:
+                    cfg_n = GDCConfig(
+                        c=0.5,
+                        lanczos_steps=8,
+                        mollifier="gaussian",
+                        eps=0.05,
+                        eps_scale="absolute",
+                        n_samples=n,
+                    )
+                    row(
+                        f"risk gaussian n={n} ({method})",
+                        lambda c=critic, o=obs, a=act, g=cfg_n: geometric_risk(c, o, a, g),
+                    )
+    print("relu + mollifier none: the Hessian is exactly 0, so Lanczos (batched and looped)")
+    print("stops after one step; the tanh rows show the cost when all m steps run.")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
