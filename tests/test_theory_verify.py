@@ -184,3 +184,24 @@ def test_theory_verify_command_loads_sb3_model(tmp_path, capsys):
     printed = capsys.readouterr().out
     row = next(line for line in printed.splitlines() if line.startswith("Lemma 3.2 (gradient)"))
     assert "holds" in row  # bounds ordering on the loaded twin critic's first head
+
+
+def test_theory_package_exports_match_module_all():
+    import importlib
+    import subprocess
+    import sys
+
+    import gdc_theory
+
+    for name, module in gdc_theory._LAZY.items():
+        mod = importlib.import_module(module, "gdc_theory")
+        assert name in mod.__all__, (name, module)
+        assert getattr(gdc_theory, name) is getattr(mod, name)
+    for module in set(gdc_theory._LAZY.values()):
+        mod = importlib.import_module(module, "gdc_theory")
+        assert set(mod.__all__) <= set(gdc_theory._LAZY), module
+    code = (
+        "import sys, gdc_theory; print(any(m in sys.modules for m in ('torch', 'sympy', 'cvxpy')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"  # the package import stays light
