@@ -6,6 +6,8 @@ import logging
 
 import pytest
 import torch
+from hypothesis import given
+from hypothesis import strategies as st
 from torch import nn
 
 from gdc_wrappers.config import GDCConfig
@@ -124,6 +126,20 @@ def test_smooth_mlp_matches_per_sample_hessian(act, method):
     torch.testing.assert_close(est.lambda_min, lam_true - 1e-3, rtol=0, atol=1e-9)
     curv = torch.clamp(-(lam_true - 1e-3), min=0)
     torch.testing.assert_close(est.kappa, g_true.norm(dim=-1) + 0.7 * curv, rtol=1e-9, atol=1e-10)
+
+
+@given(d=st.integers(1, 9), m=st.integers(1, 10), seed=st.integers(0, 1000))
+def test_lanczos_risk_bounds_the_exact_risk_from_below(d, m, seed):
+    """Ritz value >= lambda_min, so Lanczos kappa <= exact kappa; equal once m >= d."""
+    critic = Quadratic(d, seed=seed)
+    obs, a = _data(3, 2, d, seed=seed)
+    cfg = GDCConfig(c=1.0, delta=0.0, lanczos_steps=m, seed=seed)
+    exact = geometric_risk(critic, obs, a, cfg.replace(curvature_method="exact"))
+    lan = geometric_risk(critic, obs, a, cfg.replace(curvature_method="lanczos"))
+    assert torch.all(lan.lambda_min >= exact.lambda_min - 1e-9)
+    assert torch.all(lan.kappa <= exact.kappa + 1e-9)
+    if m >= d:
+        torch.testing.assert_close(lan.kappa, exact.kappa, rtol=0, atol=1e-9)
 
 
 def test_tikhonov_shift_moves_lambda_by_delta_only():

@@ -133,6 +133,11 @@ def test_horizontal_restriction_removes_the_seam_curvature():
     full = geometric_risk(critic, obs, act, base)
     restricted = geometric_risk(critic, obs, act, base.replace(horizontal=True))
     assert restricted.horizontal_dim.tolist() == [1, 1, 1]
+    lanczos = geometric_risk(
+        critic, obs, act, base.replace(horizontal=True, curvature_method="lanczos")
+    )
+    assert lanczos.method == "lanczos"
+    torch.testing.assert_close(lanczos.lambda_min, restricted.lambda_min, rtol=0, atol=1e-9)
     # closed form of the kink's smoothed curvature: -2 * phi(z / eps) / eps ~ -32
     z = act[:, 0]
     kink = 2.0 * torch.exp(-0.5 * (z / eps) ** 2) / math.sqrt(2 * math.pi) / eps

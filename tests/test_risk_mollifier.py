@@ -238,14 +238,15 @@ def test_false_negative_curvature_shrinks_with_more_samples():
 
 
 # ----------------------------------------------------- samples and the box
-def test_lanczos_sees_one_fixed_matrix():
+@pytest.mark.parametrize("mollifier", ["gaussian", "gaussian_zero_order"])
+def test_lanczos_sees_one_fixed_matrix(mollifier):
     critic = _relu_critic(seed=4, d=6, hidden=12)
     obs = torch.zeros(5, 1, dtype=F64)
     act = 0.2 * torch.randn(5, 6, dtype=F64, generator=torch.Generator().manual_seed(5))
     cfg = GDCConfig(
         c=1.0,
         delta=0.0,
-        mollifier="gaussian",
+        mollifier=mollifier,
         eps=0.2,
         eps_scale="absolute",
         n_samples=16,
@@ -258,6 +259,7 @@ def test_lanczos_sees_one_fixed_matrix():
         critic, obs, act, cfg.replace(curvature_method="lanczos", lanczos_steps=2)
     )
     assert torch.all(short.lambda_min >= exact.lambda_min - 1e-9)
+    assert torch.any(short.lambda_min > exact.lambda_min + 1e-6)
 
 
 def test_out_of_box_clip_keeps_the_critic_inside_the_box():
