@@ -106,8 +106,11 @@ class ActionMollifier:
     truncated at ``truncate * eps``. **Boundary handling**: ``Q`` is extended beyond the
     grid by its edge values (constant extension), i.e. the sum runs over the padded grid.
     Its first and second derivatives at the grid points are the same sums with
-    ``phi_eps'`` and ``phi_eps''``: the derivative-of-Gaussian kernels are exact for the
-    discretised convolution (no finite differences).
+    ``phi_eps'`` and ``phi_eps''`` (derivative-of-Gaussian kernels, no finite differences),
+    with moment corrections that make all three kernels exact on quadratics: the Riemann
+    sum of a truncated ``phi''`` does not sum to zero, and without the correction a
+    constant shift of ``Q`` would change its curvature (a discretisation artefact, not
+    the effect under study).
 
     All three maps are linear in ``Q``; :attr:`w1`, :attr:`w2` are their kernels.
 
@@ -115,8 +118,8 @@ class ActionMollifier:
         >>> import numpy as np
         >>> m = ActionMollifier(np.linspace(-1, 1, 201), eps=0.1)
         >>> d1, d2 = m.derivatives(np.linspace(-1, 1, 201) ** 2)
-        >>> round(float(d1[100]), 6), round(float(d2[100]), 2)  # exact: 0 and 2 (4-sigma truncation)
-        (0.0, 1.98)
+        >>> round(float(d1[100]), 9), round(float(d2[100]), 9)
+        (0.0, 2.0)
     """
 
     def __init__(self, grid: ArrayLike, eps: float, truncate: float = 4.0) -> None:
@@ -136,9 +139,18 @@ class ActionMollifier:
         self.m = max(1, math.ceil(self.truncate * self.eps / h))
         t = h * np.arange(-self.m, self.m + 1, dtype=np.float64)
         phi = np.exp(-0.5 * (t / self.eps) ** 2) / (math.sqrt(2.0 * math.pi) * self.eps)
-        self.w0 = h * phi
-        self.w1 = h * (-t / self.eps**2) * phi
-        self.w2 = h * ((t**2 / self.eps**4) - 1.0 / self.eps**2) * phi
+        w0 = h * phi
+        w1 = h * (-t / self.eps**2) * phi
+        w2 = h * ((t**2 / self.eps**4) - 1.0 / self.eps**2) * phi
+        # Moment corrections: truncated Riemann sums of phi'' do not sum to zero, so without
+        # them a constant shift of Q would move the curvature term. After them the three
+        # kernels are exact on quadratics: sum w0 = 1; sum w1 = 0, -sum w1 t = 1;
+        # sum w2 = 0, sum w2 t = 0, sum w2 t^2 = 2.
+        w0 = w0 / w0.sum()
+        w1 = w1 / float(-(w1 * t).sum())
+        w2 = w2 - w2.sum() * w0
+        w2 = w2 * (2.0 / float((w2 * t**2).sum()))
+        self.w0, self.w1, self.w2 = w0, w1, w2
 
     @property
     def n(self) -> int:

@@ -33,24 +33,28 @@ from gdc_theory.strategies import gdc_operators, q_tables
 
 
 def _reference_T(P, R, gamma, grid, k, c, kappa0, eps, Q, truncate=4.0):
-    """The current-variant operator written from scratch: explicit sums over padded points."""
+    """The current-variant operator written from scratch: explicit sums over padded points
+    with moment-corrected derivative-of-Gaussian weights."""
     h = grid[1] - grid[0]
     m = max(1, math.ceil(truncate * eps / h))
     S, n = Q.shape
     kappa = np.empty_like(Q)
     for s in range(S):
         padded = np.concatenate([np.full(m, Q[s, 0]), Q[s], np.full(m, Q[s, -1])])
-        pos = np.concatenate(
-            [grid[0] - h * np.arange(m, 0, -1), grid, grid[-1] + h * np.arange(1, m + 1)]
-        )
+        offsets = h * np.arange(-m, m + 1)
+        phi = np.exp(-0.5 * (offsets / eps) ** 2)
+        k0 = phi / phi.sum()
+        k1 = -offsets * phi
+        k1 = k1 / -(k1 * offsets).sum()  # exact on a: -sum k1 t = 1
+        k2 = (offsets**2 / eps**2 - 1.0) * phi
+        k2 = k2 - k2.sum() * k0  # constants have no curvature
+        k2 = k2 * 2.0 / (k2 * offsets**2).sum()  # exact on a^2
         d1 = np.zeros(n)
         d2 = np.zeros(n)
         for j in range(2 * m + 1):
-            # padded point j + i sits at offset t = a_i - pos_{i + j}
-            t = grid - pos[j : j + n]
-            phi = np.exp(-0.5 * (t / eps) ** 2) / (math.sqrt(2 * math.pi) * eps)
-            d1 += h * (-t / eps**2) * phi * padded[j : j + n]
-            d2 += h * (t**2 / eps**4 - 1 / eps**2) * phi * padded[j : j + n]
+            # padded point i + j sits at offset t = a_i - pos_{i + j} = offsets[2m - j]
+            d1 += k1[2 * m - j] * padded[j : j + n]
+            d2 += k2[2 * m - j] * padded[j : j + n]
         kappa[s] = np.abs(d1) + c * np.maximum(0.0, -d2)
     sigma = 1.0 / (1.0 + np.exp(-k * (kappa - kappa0)))
     RG = (1 - sigma) * R + sigma * np.minimum(0.0, R)
@@ -62,7 +66,7 @@ def _reference_T(P, R, gamma, grid, k, c, kappa0, eps, Q, truncate=4.0):
 
 def test_theory_derivative_kernels_exact_on_quadratics():
     grid = np.linspace(-1, 1, 401)
-    mol = ActionMollifier(grid, eps=0.05, truncate=10.0)
+    mol = ActionMollifier(grid, eps=0.05)
     d1, d2 = mol.derivatives(3.0 * grid**2 - 2.0 * grid + 1.0)
     inner = slice(mol.m, grid.size - mol.m)
     np.testing.assert_allclose(d1[inner], 6.0 * grid[inner] - 2.0, atol=1e-9)
@@ -92,18 +96,29 @@ def test_theory_L_kappa_equals_matrix_norm_and_is_attained(eps, c, n):
 
 
 def test_theory_L_kappa_grows_like_inverse_eps_squared():
-    # L(eps) eps^2 -> int |eps phi' + c phi''| of the standard normal, which lies between
-    # c 4 phi(1) - sqrt(2/pi) eps and c 4 phi(1) + sqrt(2/pi) eps
+    # continuum oracle: L(eps) = int |phi_eps' + c phi_eps''| = int |eps phi'(x) + c phi''(x)| dx / eps^2,
+    # between (c 4 phi(1) - sqrt(2/pi) eps) / eps^2 and (c 4 phi(1) + sqrt(2/pi) eps) / eps^2
+    from scipy.integrate import quad
+
     c = 1.0
+
+    def phi(x):
+        return math.exp(-0.5 * x * x) / math.sqrt(2 * math.pi)
+
     for eps in (0.02, 0.01, 0.005):
         grid = np.linspace(-1, 1, round(2 / (eps / 20)) + 1)
         L = L_kappa_mollified(eps, c, grid)
-        assert L <= L_kappa_continuum(eps, c) * (1 + 1e-6)
-        assert (
-            c * GAUSS_D2_L1 - GAUSS_D1_L1 * eps - 1e-3
-            <= L * eps**2
-            <= L_kappa_continuum(eps, c) * eps**2
-        )
+        exact = quad(
+            lambda x, e=eps: abs(-e * x * phi(x) + c * (x * x - 1) * phi(x)),
+            -12,
+            12,
+            points=[-1, 0, 1],
+            limit=200,
+        )[0]
+        exact /= eps**2
+        # 4-sigma truncation plus the moment corrections move the discrete constant by < 1 %
+        assert L == pytest.approx(exact, rel=1e-2)
+        assert (c * GAUSS_D2_L1 - GAUSS_D1_L1 * eps) / eps**2 <= exact <= L_kappa_continuum(eps, c)
 
 
 def test_theory_no_sup_norm_constant_without_mollifier():
@@ -172,7 +187,7 @@ def test_theory_theorem33_printed_condition_refuted_with_witness(k, c):
     # (a) the printed condition cannot hold even at tau = 0
     assert f.printed_rho > 1e4
     assert f.eps_needed > 1.0  # bandwidth wider than the action box [-1, 1] would be needed
-    assert f.L_kappa <= f.L_kappa_continuum
+    assert 0.9 < f.L_kappa / f.L_kappa_continuum < 1.1  # coarse grid: 2 points per bandwidth
     # (b) the witness, re-evaluated with an independent implementation, expands distances
     s = f.settings
     rng = np.random.default_rng(0)
