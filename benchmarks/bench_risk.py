@@ -29,6 +29,7 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import torch
 from torch import nn
@@ -135,22 +136,57 @@ def fwd_over_rev_lanczos(critic: Critic, obs: torch.Tensor, act: torch.Tensor, s
         lanczos_min_eig(lambda v: torch.func.jvp(grad_fn, (act,), (v,))[1], v0, steps)
 
 
-def paired(
-    fn: Callable[[], object], base: Callable[[], object], repeats: int, device: torch.device
-) -> tuple[float, float]:
-    """Median time of ``fn`` and median of the per-repeat ratios ``time(fn) / time(base)``.
+@dataclass
+class Timing:
+    """Times of one case, each repeat run right after the two baselines (same machine load)."""
 
-    ``fn`` and ``base`` run alternately, so that both see the same machine load.
-    """
-    fn()
-    base()
-    times, ratios = [], []
+    case: list[float] = field(default_factory=list)
+    fb: list[float] = field(default_factory=list)
+    fba: list[float] = field(default_factory=list)
+
+    @property
+    def median_ms(self) -> float:
+        return 1e3 * statistics.median(self.case)
+
+    @property
+    def median_ratio(self) -> float:
+        """Median over repeats of ``time(case) / time(f+b)`` measured back to back."""
+        return statistics.median(c / b for c, b in zip(self.case, self.fb, strict=True))
+
+    @property
+    def best_ratio(self) -> float:
+        """``min time(case) / min time(f+b)``: the least load-sensitive figure."""
+        return min(self.case) / min(self.fb)
+
+    @property
+    def best_ratio_action(self) -> float:
+        return min(self.case) / min(self.fba)
+
+
+def measure(
+    fn: Callable[[], object],
+    fb: Callable[[], object],
+    fba: Callable[[], object],
+    repeats: int,
+    device: torch.device,
+) -> Timing:
+    """Run ``fb``, ``fba`` and ``fn`` alternately ``repeats`` times (after a warm-up)."""
+    timing = Timing()
+    for f in (fn, fb, fba):
+        f()
     for _ in range(repeats):
-        t_base = median_time(base, 1, device)
-        t_fn = median_time(fn, 1, device)
-        times.append(t_fn)
-        ratios.append(t_fn / t_base)
-    return statistics.median(times), statistics.median(ratios)
+        timing.fb.append(_once(fb, device))
+        timing.fba.append(_once(fba, device))
+        timing.case.append(_once(fn, device))
+    return timing
+
+
+def _once(fn: Callable[[], object], device: torch.device) -> float:
+    _sync(device)
+    start = time.perf_counter()
+    fn()
+    _sync(device)
+    return time.perf_counter() - start
 
 
 def _critic(obs_dim: int, act_dim: int, activation: str, device: torch.device) -> Critic:
@@ -173,23 +209,30 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
-    repeats = 5 if args.quick else 15
+    repeats = 5 if args.quick else 25
     sample_counts = (4, 16) if args.quick else (4, 16, 64)
+    sub = min(args.loop_subset, args.batch)
     torch.manual_seed(0)
     print(
         f"batch {args.batch}, critic [{args.obs_dim}+act, 256, 256, 1], device {device}, "
-        f"threads {torch.get_num_threads()}, medians of {repeats} paired repeats"
+        f"threads {torch.get_num_threads()}, {repeats} repeats"
     )
-    print("ratios: x f+b = time / (forward + loss.backward() into parameters and actions),")
-    print("        x f+b(a) = time / (forward + gradient into the actions only)")
-    header = f"{'case':<52} {'ms':>9} {'x f+b':>7} {'x f+b(a)':>9} {'loop/batched':>13}"
+    print("f+b = critic forward + loss.backward() into parameters and actions (a critic update);")
+    print("f+b(a) = forward + gradient into the actions only. 'median' = median over repeats of")
+    print("back-to-back ratios; 'best' = min time / min time (least sensitive to machine load).")
+    print(f"The per-sample loop (Algorithms 2-3) is timed on {sub} samples and scaled.")
+    header = (
+        f"{'case':<46} {'ms':>9} {'x f+b':>7} {'x f+b':>7} {'x f+b(a)':>9} {'loop/batched':>13}"
+    )
     print(header)
+    print(f"{'':<46} {'median':>9} {'median':>7} {'best':>7} {'best':>9} {'best':>13}")
     print("-" * len(header))
     for activation in ("relu", "tanh"):
         for act_dim in (2, 17):
             critic = _critic(args.obs_dim, act_dim, activation, device)
             obs = torch.randn(args.batch, args.obs_dim, device=device)
             act = torch.rand(args.batch, act_dim, device=device) * 2 - 1
+            tag = f"{activation} d={act_dim}"
 
             def fb(critic=critic, obs=obs, act=act) -> None:
                 forward_backward(critic, obs, act, True)
@@ -197,59 +240,54 @@ def main(argv: list[str] | None = None) -> int:
             def fba(critic=critic, obs=obs, act=act) -> None:
                 forward_backward(critic, obs, act, False)
 
-            tag = f"{activation} d={act_dim}"
+            def row(label: str, timing: Timing, loop: Timing | None = None, tag=tag) -> None:
+                speed = f"{min(loop.case) / min(timing.case):12.0f}x" if loop else ""
+                print(
+                    f"{tag + ': ' + label:<46} {timing.median_ms:9.2f} {timing.median_ratio:7.2f} "
+                    f"{timing.best_ratio:7.2f} {timing.best_ratio_action:9.2f} {speed}"
+                )
 
-            def row(
-                label: str,
-                fn: Callable[[], object],
-                speedup_of: float | None = None,
-                tag: str = tag,
-                fb=fb,
-                fba=fba,
-            ) -> float:
-                t, r = paired(fn, fb, repeats, device)
-                _, ra = paired(fn, fba, max(3, repeats // 3), device)
-                extra = f"{speedup_of / t:12.0f}x" if speedup_of is not None else ""
-                print(f"{tag + ': ' + label:<52} {1e3 * t:9.3f} {r:7.2f} {ra:9.2f} {extra}")
-                return t
-
-            base = median_time(fb, repeats, device)
-            print(f"{tag + ': critic forward+backward':<52} {1e3 * base:9.3f} {1.0:7.2f}")
             cfg = GDCConfig(c=0.5, lanczos_steps=8, mollifier="none")
             method = "exact" if act_dim <= cfg.lanczos_steps else "lanczos m=8"
-            sub = min(args.loop_subset, args.batch)
-            loop = median_time(
-                lambda critic=critic, obs=obs, act=act, sub=sub, m=cfg.lanczos_steps: paper_loop(
-                    critic, obs[:sub], act[:sub], m
-                ),
-                max(3, repeats // 3),
-                device,
-            ) * (args.batch / sub)
-            row(
-                f"risk none ({method})",
+            risk = measure(
                 lambda c=critic, o=obs, a=act, g=cfg: geometric_risk(c, o, a, g),
-                loop,
+                fb,
+                fba,
+                repeats,
+                device,
             )
-            print(f"{tag + ': per-sample loop, Alg. 2-3 (scaled)':<52} {1e3 * loop:9.3f}")
+            loop = measure(
+                lambda c=critic, o=obs[:sub], a=act[:sub]: paper_loop(c, o, a, 8),
+                fb,
+                fba,
+                max(3, repeats // 5),
+                device,
+            )
+            loop.case = [t * args.batch / sub for t in loop.case]
+            row(f"risk none ({method})", risk, loop)
+            row("per-sample loop, Alg. 2-3 (scaled)", loop)
             if act_dim > cfg.lanczos_steps:
-                row(
-                    "batched Lanczos, fwd-over-rev HVP",
+                fwd = measure(
                     lambda c=critic, o=obs, a=act: fwd_over_rev_lanczos(c, o, a, 8),
+                    fb,
+                    fba,
+                    repeats,
+                    device,
                 )
+                row("batched Lanczos, fwd-over-rev HVP", fwd)
             if activation == "relu":
                 for n in sample_counts:
-                    cfg_n = GDCConfig(
-                        c=0.5,
-                        lanczos_steps=8,
-                        mollifier="gaussian",
-                        eps=0.05,
-                        eps_scale="absolute",
-                        n_samples=n,
+                    cfg_n = cfg.replace(
+                        mollifier="gaussian", eps=0.05, eps_scale="absolute", n_samples=n
                     )
-                    row(
-                        f"risk gaussian n={n} ({method})",
+                    timing = measure(
                         lambda c=critic, o=obs, a=act, g=cfg_n: geometric_risk(c, o, a, g),
+                        fb,
+                        fba,
+                        max(3, repeats // 3),
+                        device,
                     )
+                    row(f"risk gaussian n={n} ({method})", timing)
     print("relu + mollifier none: the Hessian is exactly 0, so Lanczos (batched and looped)")
     print("stops after one step; the tanh rows show the cost when all m steps run.")
     return 0

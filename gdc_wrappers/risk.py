@@ -143,6 +143,8 @@ def _curvature_weight(
     weight = torch.as_tensor(value, dtype=like.dtype, device=like.device)
     if weight.ndim == 0:
         weight = weight.expand(batch)
+    elif weight.shape == (batch, 1):
+        weight = weight[:, 0]
     elif weight.shape != (batch,):
         raise ValueError(
             f"geometric_risk: c must be a scalar or have shape ({batch},), received "
@@ -233,6 +235,86 @@ def _restrict_dense(hess: torch.Tensor, basis: torch.Tensor | None) -> torch.Ten
     return basis.transpose(-1, -2) @ hess @ basis
 
 
+_Derivatives = tuple[
+    torch.Tensor,
+    torch.Tensor,
+    torch.Tensor | None,
+    Callable[[torch.Tensor], torch.Tensor] | None,
+]
+"""(gradient (B, d), finite (B,), dense restricted Hessian or None, restricted matvec or None)."""
+
+
+def _autodiff_derivatives(
+    critic: Critic,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    method: str,
+    basis: torch.Tensor | None,
+) -> _Derivatives:
+    """Exact derivatives: gradient of the batch sum, HVPs by ``vjp`` of the gradient."""
+    batch, d = actions.shape
+    grad_fn = _gradient_fn(critic, obs)
+    dense = matvec = None
+    if method == "none":
+        gradient, values = grad_fn(actions)
+    else:
+        # The gradient graph is built once; every HVP below re-uses it.
+        gradient, hvp_fn, values = vjp(grad_fn, actions, has_aux=True)
+        if method == "exact":
+            if basis is None:
+                basis_or_eye = torch.eye(d, dtype=actions.dtype, device=actions.device)
+            else:
+                basis_or_eye = basis
+            tangents = basis_or_eye.expand(batch, d, d).permute(2, 0, 1)
+            h_cols = vmap(lambda t: hvp_fn(t)[0])(tangents)  # (k, B, d): H u_k
+            h_u = h_cols.permute(1, 2, 0)
+            dense = h_u if basis is None else basis.transpose(-1, -2) @ h_u
+        else:
+            matvec = _restrict_matvec(lambda v: hvp_fn(v)[0], basis)
+    return gradient, torch.isfinite(values), dense, matvec
+
+
+def _stein_derivatives(
+    critic: Critic,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    config: GDCConfig,
+    method: str,
+    basis: torch.Tensor | None,
+    feature_std: torch.Tensor | float | None,
+    low: torch.Tensor | None,
+    high: torch.Tensor | None,
+    generator: torch.Generator,
+) -> _Derivatives:
+    """Stein estimates of the derivatives of ``Q_eps`` from ``n_samples`` antithetic pairs."""
+    batch, d = actions.shape
+    n = config.n_samples
+    sigma = bandwidth(
+        config.eps, config.eps_scale, feature_std, d, dtype=actions.dtype, device=actions.device
+    )
+    u = draw_directions(generator, batch, n, d, dtype=actions.dtype, device=actions.device)
+    rows = antithetic_actions(actions, u, sigma, low=low, high=high).reshape(batch * 2 * n, d)
+    obs_rows = obs.repeat_interleave(2 * n, dim=0)
+    hess: SampledHessian
+    if config.mollifier == "gaussian":
+        grads, values = _gradient_fn(critic, obs_rows)(rows)
+        grads = grads.reshape(batch, 2 * n, d)
+        gradient, hess = first_order_stein(grads, u, sigma)
+        ok = _rows_finite(grads)
+    else:
+        values = _critic_values(critic, obs_rows, rows)
+        center = _critic_values(critic, obs, actions)
+        gradient, hess = zero_order_stein(values.reshape(batch, 2 * n), center, u, sigma)
+        ok = torch.isfinite(center)
+    ok = ok & _rows_finite(values.reshape(batch, -1))
+    dense = matvec = None
+    if method == "exact":
+        dense = _restrict_dense(hess.dense(), basis)
+    elif method == "lanczos":
+        matvec = _restrict_matvec(hess.matvec, basis)
+    return gradient, ok, dense, matvec
+
+
 # ---------------------------------------------------------------------- main
 def geometric_risk(
     critic: Critic,
@@ -256,7 +338,7 @@ def geometric_risk(
         config: :class:`~gdc_wrappers.config.GDCConfig`.
         feature_std: per-action-dimension std (scalar or ``(d,)``) used for the bandwidth when
             ``config.eps_scale == "feature_std"``; ``None`` means 1.
-        c: curvature weight overriding ``config.c`` (scalar or ``(B,)``, for a dynamic schedule).
+        c: curvature weight overriding ``config.c`` (scalar, ``(B,)`` or ``(B, 1)``; for a dynamic schedule).
         action_low: lower action bound, used only with ``config.out_of_box == "clip"``.
         action_high: upper action bound, used only with ``config.out_of_box == "clip"``.
         generator: optional CPU ``torch.Generator`` for the mollifier samples and the
@@ -307,53 +389,13 @@ def geometric_risk(
         else:
             method = config.curvature_method
 
-        ok = torch.ones(batch, dtype=torch.bool, device=device)
-        matvec: Callable[[torch.Tensor], torch.Tensor] | None = None
-        dense: torch.Tensor | None = None
-
         if config.mollifier == "none":
-            grad_fn = _gradient_fn(critic, obs)
-            if method == "none":
-                gradient, values = grad_fn(actions)
-            else:
-                gradient, hvp_fn, values = vjp(grad_fn, actions, has_aux=True)
-                if method == "exact":
-                    tangents = (
-                        basis if basis is not None else torch.eye(d, dtype=dtype, device=device)
-                    )
-                    tangents = tangents.expand(batch, d, d).permute(2, 0, 1)
-                    h_cols = vmap(lambda t: hvp_fn(t)[0])(tangents)  # (k, B, d) = H u_k
-                    h_u = h_cols.permute(1, 2, 0)
-                    dense = h_u if basis is None else basis.transpose(-1, -2) @ h_u
-                else:
-                    matvec = _restrict_matvec(lambda v: hvp_fn(v)[0], basis)
-            ok &= torch.isfinite(values)
+            derivs = _autodiff_derivatives(critic, obs, actions, method, basis)
         else:
-            sigma = bandwidth(
-                config.eps, config.eps_scale, feature_std, d, dtype=dtype, device=device
+            derivs = _stein_derivatives(
+                critic, obs, actions, config, method, basis, feature_std, low, high, generator
             )
-            u = draw_directions(generator, batch, config.n_samples, d, dtype=dtype, device=device)
-            points = antithetic_actions(actions, u, sigma, low=low, high=high)
-            rows = points.reshape(batch * 2 * config.n_samples, d)
-            obs_rows = obs.repeat_interleave(2 * config.n_samples, dim=0)
-            hess: SampledHessian
-            if config.mollifier == "gaussian":
-                grads, values = _gradient_fn(critic, obs_rows)(rows)
-                grads = grads.reshape(batch, 2 * config.n_samples, d)
-                gradient, hess = first_order_stein(grads, u, sigma)
-                ok &= _rows_finite(grads)
-            else:
-                values = _critic_values(critic, obs_rows, rows)
-                center = _critic_values(critic, obs, actions)
-                gradient, hess = zero_order_stein(
-                    values.reshape(batch, 2 * config.n_samples), center, u, sigma
-                )
-                ok &= torch.isfinite(center)
-            ok &= _rows_finite(values.reshape(batch, -1))
-            if method == "exact":
-                dense = _restrict_dense(hess.dense(), basis)
-            elif method == "lanczos":
-                matvec = _restrict_matvec(hess.matvec, basis)
+        gradient, ok, dense, matvec = derivs
 
         if basis is not None:
             gradient = torch.einsum("bdk,bd->bk", basis, gradient)
