@@ -219,7 +219,12 @@ def test_float32_path_agrees_with_float64():
     critic64 = smooth_mlp(2, 3, nn.Tanh, seed=8)
     obs, a = _data(5, 2, 3, seed=8)
     critic32 = smooth_mlp(2, 3, nn.Tanh, seed=8).float()
-    for cfg in (GDCConfig(c=1.0), GDCConfig(c=1.0, curvature_method="lanczos", lanczos_steps=3)):
+    for cfg in (
+        GDCConfig(c=1.0),
+        GDCConfig(c=1.0, curvature_method="lanczos", lanczos_steps=3),
+        GDCConfig(c=1.0, mollifier="gaussian", eps=0.2, n_samples=8, lanczos_steps=2),
+        GDCConfig(c=1.0, mollifier="gaussian_zero_order", eps=0.2, n_samples=8),
+    ):
         e64 = geometric_risk(critic64, obs, a, cfg)
         e32 = geometric_risk(critic32, obs.float(), a.float(), cfg)
         assert e32.kappa.dtype == torch.float32
