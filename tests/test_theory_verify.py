@@ -95,7 +95,9 @@ def test_theory_verify_app_k_witness_recomputed_by_autodiff(report):
         lam = torch.linalg.eigvalsh(vmap(hessian(one))(act, obs))[:, 0]
         return g.norm(dim=-1) + cfg.c * torch.clamp(-(lam - cfg.delta), min=0)
 
-    ratio = float((kappa(SineBump(critic, 1e-4, 100.0)) - kappa(critic)).abs().max()) / 1e-4
+    ratio = (
+        float((kappa(SineBump(critic, 1e-4, 100.0)) - kappa(critic)).detach().abs().max()) / 1e-4
+    )
     assert ratio > c.numbers["perturbation_L"]
     assert ratio == pytest.approx(c.witness["kappa_change_over_sup_norm"], rel=1e-3)
 
