@@ -17,7 +17,11 @@ __all__ = ["COMMANDS", "build_parser", "main"]
 #: Subcommand name -> module under ``gdc_wrappers.commands``.
 COMMANDS: dict[str, str] = {
     "envs": "envs",
+    "compare": "compare",
+    "train": "train",
+    "eval": "eval",
     "sweep": "sweep",
+    "verify": "verify",
 }
 
 
