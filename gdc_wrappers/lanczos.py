@@ -96,14 +96,14 @@ def lanczos_min_eig(
         dim = torch.full((batch,), d, dtype=torch.long, device=device)
     steps = min(steps, d)
 
-    norm0 = v0.norm(dim=-1)
+    tiny = torch.finfo(dtype).tiny
+    norm0 = torch.linalg.vector_norm(v0, dim=-1)
     active = (norm0 > 0) & (dim > 0)
-    v = torch.where(active[:, None], v0 / norm0.clamp_min(torch.finfo(dtype).tiny)[:, None], 0.0)
+    v = v0 * (active.to(dtype) / norm0.clamp_min(tiny))[:, None]
     basis = v0.new_zeros(batch, steps, d)
     alphas = v0.new_zeros(batch, steps)
     betas = v0.new_zeros(batch, steps)
     n_steps = torch.zeros(batch, dtype=torch.long, device=device)
-    breakdown = torch.zeros(batch, dtype=torch.bool, device=device)
     scale = v0.new_zeros(batch)
     v_prev = torch.zeros_like(v)
     beta_prev = v0.new_zeros(batch)
@@ -115,22 +115,24 @@ def lanczos_min_eig(
         w = w - alpha[:, None] * v - beta_prev[:, None] * v_prev
         previous = basis[:, : j + 1]
         for _ in range(2):  # full reorthogonalisation, twice is enough
-            w = w - torch.einsum("bjd,bj->bd", previous, torch.einsum("bjd,bd->bj", previous, w))
-        beta = w.norm(dim=-1)
+            coeff = torch.bmm(w.unsqueeze(1), previous.transpose(1, 2))
+            w = w - torch.bmm(coeff, previous).squeeze(1)
+        beta = torch.linalg.vector_norm(w, dim=-1)
 
-        alphas[:, j] = torch.where(active, alpha, 0.0)
+        alphas[:, j] = alpha * active.to(dtype)
         n_steps = n_steps + active.long()
-        breakdown = breakdown | (active & ~(torch.isfinite(alpha) & torch.isfinite(beta)))
         scale = torch.maximum(scale, torch.maximum(alpha.abs(), beta_prev))
-        stop = (beta <= tol * scale) | (n_steps >= dim) | breakdown
-        keep = active & ~stop
-        betas[:, j] = torch.where(keep, beta, 0.0)
+        # NaN compares False: a sample with non-finite coefficients stops here as well
+        keep = active & (beta > tol * scale) & (n_steps < dim)
+        keep_f = keep.to(dtype)
+        betas[:, j] = beta * keep_f
         v_prev = v
-        v = torch.where(keep[:, None], w / beta.clamp_min(torch.finfo(dtype).tiny)[:, None], 0.0)
-        beta_prev = torch.where(keep, beta, 0.0)
+        v = w * (keep_f / beta.clamp_min(tiny))[:, None]
+        beta_prev = betas[:, j]
         active = keep
         if not bool(active.any()):
             break
+    breakdown = ~(torch.isfinite(alphas).all(dim=-1) & torch.isfinite(betas).all(dim=-1))
 
     # Tridiagonal T (B, m, m); slots beyond a sample's own steps get a diagonal entry
     # above its spectrum (Gershgorin bound), so they cannot become the minimum.
