@@ -25,6 +25,11 @@ _LAZY: dict[str, str] = {
     # risk core
     "RiskEstimate": ".risk",
     "geometric_risk": ".risk",
+    "lanczos_min_eig": ".lanczos",
+    "LanczosResult": ".lanczos",
+    "SampledHessian": ".mollifier",
+    "horizontal_basis": ".horizontal",
+    "HorizontalBasis": ".horizontal",
     "risk_switch": ".switch",
     "shape_reward": ".switch",
     "AdaptiveThreshold": ".controller",
