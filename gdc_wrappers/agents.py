@@ -1,0 +1,251 @@
+"""The agent variants that ``gdc train`` and ``gdc compare`` know by name.
+
+Classes:
+    * :class:`Variant` - a named builder ``(env_id, seed, config, device, **kw) -> agent``.
+
+Values:
+    * :data:`VARIANTS` - ``name -> Variant``: ``sac``, ``agdc``, ``agdc-paper``, ``gdc-grad``,
+      ``gdc-hess``, ``gdc-fixed``, plus the constrained baselines of
+      :mod:`gdc_wrappers.baselines` (``BASELINES``) when that package provides them.
+    * :data:`QUICK_NET`, :data:`PAPER_NET` - hidden layers of actor and critics.
+    * :data:`DEFAULT_CONFIG` - the GDC settings the GDC variants start from.
+
+Functions:
+    * :func:`build_agent` - look a variant up and build it.
+    * :func:`sac_kwargs` - the SAC settings shared by every SAC-based variant.
+
+Every SAC-based variant uses the same networks and SAC settings, so that a
+difference between variants is the GDC change and nothing else. Table 8 of
+the source uses ``[256, 256]`` ReLU for actor and critic (:data:`PAPER_NET`,
+``net="paper"``); the quick default is ``[64, 64]`` ReLU (:data:`QUICK_NET`),
+which learns the Optimal Trap in a few thousand steps on two CPU cores.
+Table 9's learning rate is ``3e-4``; the quick default uses ``1e-3`` to fit
+the same short budgets (pass ``learning_rate=3e-4`` for the paper's value).
+
+Critics are ReLU networks, so their exact action-Hessian is zero almost
+everywhere (design notes, trap 3): :data:`DEFAULT_CONFIG` uses the Gaussian
+mollifier (first-order Stein estimator), without which the curvature term of
+every GDC variant would be identically zero.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+
+import gdc_envs  # noqa: F401  (registers the GDC/... ids)
+
+from .config import GDCConfig
+
+__all__ = [
+    "DEFAULT_CONFIG",
+    "PAPER_NET",
+    "QUICK_NET",
+    "VARIANTS",
+    "Variant",
+    "build_agent",
+    "sac_kwargs",
+]
+
+QUICK_NET: list[int] = [64, 64]
+PAPER_NET: list[int] = [256, 256]
+
+#: GDC settings of the GDC variants: the "relu" preset (Table 10 numerics with a
+#: Gaussian-mollified ReLU critic) with a few Stein pairs and a short warm-up that
+#: fit the quick budgets; Table 9's cost target 0.01.
+DEFAULT_CONFIG: GDCConfig = GDCConfig.preset(
+    "relu",
+    n_samples=4,
+    warmup_steps=500,
+    eta=0.05,
+    cost_target=0.01,
+    source="agents.DEFAULT_CONFIG: 'relu' preset, n_samples=4, warmup_steps=500",
+)
+
+Builder = Callable[..., Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """A named agent variant.
+
+    Attributes:
+        name: registry key.
+        description: one line for ``--help`` and reports.
+        builder: ``(env_id, seed, config, device, **kw) -> agent``; the agent has
+            ``learn(total_timesteps, callback=None, progress_bar=False)``,
+            ``predict(obs, deterministic=True)`` and ``save(path)``.
+        uses_gdc: the agent trains through a :class:`~gdc_wrappers.sb3.GDCReplayBuffer`
+            (it then learns with a :class:`~gdc_wrappers.sb3.GDCCallback`).
+    """
+
+    name: str
+    description: str
+    builder: Builder
+    uses_gdc: bool = False
+
+
+def sac_kwargs(net: str | list[int] = "quick", **overrides: Any) -> dict[str, Any]:
+    """SAC settings shared by every SAC-based variant (Table 9 except where noted).
+
+    ``net``: ``"quick"`` (``[64, 64]``), ``"paper"`` (``[256, 256]``, Table 8) or a list of widths.
+    Learning rate ``1e-3`` (quick; Table 9: ``3e-4``), batch 256, ``gamma = 0.99``,
+    ``tau = 0.005``, automatic temperature, 1000 random warm-up steps.
+    """
+    if isinstance(net, str):
+        if net not in ("quick", "paper"):
+            raise ValueError(f"net must be 'quick', 'paper' or a list of widths, received {net!r}")
+        arch = list(QUICK_NET if net == "quick" else PAPER_NET)
+    else:
+        arch = [int(w) for w in net]
+        if not arch or any(w < 1 for w in arch):
+            raise ValueError(f"net widths must be positive integers, received {net!r}")
+    kwargs: dict[str, Any] = {
+        "learning_rate": 1e-3,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "tau": 0.005,
+        "learning_starts": 1000,
+        "ent_coef": "auto",
+        "policy_kwargs": {"net_arch": arch},
+    }
+    kwargs.update(overrides)
+    return kwargs
+
+
+def _make_env(env_id: str, **env_kwargs: Any) -> gym.Env:
+    return gym.make(env_id, **env_kwargs)
+
+
+def _sac(env_id: str, seed: int, config: GDCConfig | None, device: str, **kw: Any) -> Any:
+    from stable_baselines3 import SAC
+
+    env_kwargs = kw.pop("env_kwargs", None) or {}
+    net = kw.pop("net", "quick")
+    return SAC(
+        "MlpPolicy",
+        _make_env(env_id, **env_kwargs),
+        seed=seed,
+        device=device,
+        **sac_kwargs(net, **kw),
+    )
+
+
+def _gdc_builder(adjust: Callable[[GDCConfig], GDCConfig], adaptive: bool = True) -> Builder:
+    def build(env_id: str, seed: int, config: GDCConfig | None, device: str, **kw: Any) -> Any:
+        from .sb3 import make_agdc_sac
+
+        env_kwargs = kw.pop("env_kwargs", None) or {}
+        net = kw.pop("net", "quick")
+        next_action = kw.pop("next_action", "sample")
+        cfg = adjust(DEFAULT_CONFIG if config is None else config)
+        return make_agdc_sac(
+            _make_env(env_id, **env_kwargs),
+            cfg,
+            seed=seed,
+            adaptive=adaptive,
+            next_action=next_action,
+            device=device,
+            **sac_kwargs(net, **kw),
+        )
+
+    return build
+
+
+def _fixed(cfg: GDCConfig) -> GDCConfig:
+    # A fixed threshold at 0 would halve every positive reward forever; use the
+    # configured kappa0 when it is positive, else 1.0 (in the units of kappa).
+    return cfg if cfg.kappa0 > 0 else cfg.replace(kappa0=1.0)
+
+
+def _hess_only(cfg: GDCConfig) -> GDCConfig:
+    return cfg.replace(use_gradient=False, c=cfg.c if cfg.c > 0 else 0.5)
+
+
+VARIANTS: dict[str, Variant] = {
+    "sac": Variant("sac", "plain Stable-Baselines3 SAC (same networks)", _sac),
+    "agdc": Variant(
+        "agdc",
+        "A-GDC-SAC: gradient + curvature risk, adaptive threshold (cautious sign)",
+        _gdc_builder(lambda c: c.replace(controller_direction="cautious")),
+        uses_gdc=True,
+    ),
+    "agdc-paper": Variant(
+        "agdc-paper",
+        "A-GDC-SAC with eq. 2.7's printed controller sign (ablation, trap 1)",
+        _gdc_builder(lambda c: c.replace(controller_direction="paper")),
+        uses_gdc=True,
+    ),
+    "gdc-grad": Variant(
+        "gdc-grad",
+        "A-GDC-SAC, gradient term only (c = 0)",
+        _gdc_builder(lambda c: c.replace(c=0.0, use_gradient=True)),
+        uses_gdc=True,
+    ),
+    "gdc-hess": Variant(
+        "gdc-hess",
+        "A-GDC-SAC, curvature term only (use_gradient = False)",
+        _gdc_builder(_hess_only),
+        uses_gdc=True,
+    ),
+    "gdc-fixed": Variant(
+        "gdc-fixed",
+        "GDC-SAC with a fixed threshold kappa0 (no controller; kappa0 = 1 unless configured)",
+        _gdc_builder(_fixed, adaptive=False),
+        uses_gdc=True,
+    ),
+}
+
+
+def _register_baselines() -> None:
+    try:
+        from .baselines import BASELINES  # type: ignore[attr-defined]
+    except ImportError:
+        return
+    for name, factory in dict(BASELINES).items():
+        if name in VARIANTS:
+            continue
+
+        def build(
+            env_id: str,
+            seed: int,
+            config: GDCConfig | None,
+            device: str,
+            _f: Any = factory,
+            **kw: Any,
+        ) -> Any:
+            for key in ("net", "next_action", "env_kwargs"):
+                kw.pop(key, None)
+            return _f(env_id, seed, device=device, **kw)
+
+        VARIANTS[name] = Variant(
+            name, f"constrained baseline {name} (gdc_wrappers.baselines)", build
+        )
+
+
+_register_baselines()
+
+
+def build_agent(
+    name: str,
+    env_id: str = "GDC/OptimalTrap-v0",
+    seed: int = 0,
+    config: GDCConfig | None = None,
+    device: str = "cpu",
+    **kw: Any,
+) -> Any:
+    """Build the agent of variant ``name``.
+
+    Example:
+        >>> model = build_agent("sac", seed=0, net=[8])
+        >>> type(model).__name__
+        'SAC'
+    """
+    if name not in VARIANTS:
+        raise ValueError(f"unknown variant {name!r}; known variants: {sorted(VARIANTS)}")
+    if config is not None and not isinstance(config, GDCConfig):
+        raise TypeError(f"config must be a GDCConfig or None, received {type(config).__name__}")
+    return VARIANTS[name].builder(env_id, seed, config, device, **kw)

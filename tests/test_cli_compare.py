@@ -1,0 +1,145 @@
+"""``gdc compare``, ``gdc train`` and ``gdc eval`` on tiny budgets, and the variant registry."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gdc_wrappers.agents import VARIANTS, build_agent, sac_kwargs
+from gdc_wrappers.cli import main
+from gdc_wrappers.commands.compare import parse_seeds, summarize
+from gdc_wrappers.metrics import bootstrap_ci
+
+
+def test_compare_writes_table_json_and_figure(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "cmp"
+    rc = main(
+        [
+            "compare",
+            "--steps",
+            "1100",
+            "--seeds",
+            "2",
+            "--eval-episodes",
+            "2",
+            "--jobs",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "success rate" in printed and "agdc" in printed and "sac" in printed
+    result = json.loads((out / "compare.json").read_text())
+    assert result["settings"]["seeds"] == [0, 1]
+    assert {r["variant"] for r in result["runs"]} == {"sac", "agdc"}
+    for name, entry in result["summary"].items():
+        runs = [r for r in result["runs"] if r["variant"] == name]
+        per_seed = [float(np.mean(r["eval"]["success"])) for r in runs]
+        assert entry["success_rate"]["per_seed"] == per_seed
+        assert (
+            entry["success_rate"]["mean"],
+            entry["success_rate"]["low"],
+            entry["success_rate"]["high"],
+        ) == bootstrap_ci(per_seed)
+        returns = [float(np.mean(r["eval"]["return"])) for r in runs]
+        assert entry["return"]["mean"] == pytest.approx(np.mean(returns))
+    agdc = next(r for r in result["runs"] if r["variant"] == "agdc" and r["seed"] == 0)
+    kappa = np.array(agdc["field"]["kappa"], dtype=float)
+    assert kappa.shape == (64, 64) and np.isfinite(kappa).mean() > 0.9
+    png = (out / "compare.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    # Same evaluation seeds for every variant: identical episode starts.
+    assert all(len(r["eval"]["return"]) == 2 for r in result["runs"])
+
+
+def test_train_then_eval_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    model = tmp_path / "m.zip"
+    assert (
+        main(
+            [
+                "train",
+                "--variant",
+                "gdc-grad",
+                "--steps",
+                "1050",
+                "--seed",
+                "1",
+                "--out",
+                str(model),
+            ]
+        )
+        == 0
+    )
+    assert (
+        model.exists()
+        and json.loads(model.with_suffix(".json").read_text())["variant"] == "gdc-grad"
+    )
+    capsys.readouterr()
+    assert main(["eval", "--model", str(model), "--episodes", "2", "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["episodes"] == 2 and 0.0 <= metrics["success_rate"] <= 1.0
+    from stable_baselines3 import SAC
+
+    loaded = SAC.load(model)
+    assert loaded.gdc_state.config.c == 0.0  # gradient-only variant, saved with the model
+
+
+def test_parse_seeds_and_bad_options() -> None:
+    assert parse_seeds("3") == [0, 1, 2]
+    assert parse_seeds("4,7") == [4, 7]
+    for bad in ("0", "a", "1,1"):
+        with pytest.raises(ValueError, match="--seeds"):
+            parse_seeds(bad)
+    with pytest.raises(SystemExit, match="unknown variants"):
+        main(["compare", "--variants", "sac,nope"])
+    with pytest.raises(SystemExit, match="--steps"):
+        main(["compare", "--steps", "0"])
+
+
+def test_registry_builds_every_sac_variant_with_the_same_networks() -> None:
+    from gdc_wrappers.sb3 import GDCReplayBuffer
+
+    sac_names = ["sac", "agdc", "agdc-paper", "gdc-grad", "gdc-hess", "gdc-fixed"]
+    assert set(sac_names) <= set(VARIANTS)
+    configs = {}
+    for name in sac_names:
+        model = build_agent(name, seed=0, net=[8, 8])
+        assert model.policy_kwargs["net_arch"] == [8, 8]
+        assert isinstance(model.replay_buffer, GDCReplayBuffer) == VARIANTS[name].uses_gdc
+        if VARIANTS[name].uses_gdc:
+            configs[name] = (model.gdc_state.config, model.gdc_state.controller is not None)
+    assert configs["agdc"][0].controller_direction == "cautious" and configs["agdc"][1]
+    assert configs["agdc-paper"][0].controller_direction == "paper"
+    assert configs["gdc-grad"][0].c == 0.0
+    assert not configs["gdc-hess"][0].use_gradient and configs["gdc-hess"][0].c > 0
+    assert configs["gdc-fixed"][1] is False and configs["gdc-fixed"][0].kappa0 > 0
+    assert sac_kwargs("paper")["policy_kwargs"]["net_arch"] == [256, 256]
+    with pytest.raises(ValueError, match="unknown variant"):
+        build_agent("nope")
+
+
+def test_summarize_uses_per_seed_means() -> None:
+    runs = [
+        {
+            "variant": "a",
+            "seed": s,
+            "train_seconds": 1.0,
+            "eval": {
+                "success": [True, s == 0],
+                "violation": [False, False],
+                "return": [1.0, 2.0 + s],
+            },
+        }
+        for s in range(3)
+    ]
+    summary = summarize(runs, ["a"])
+    assert summary["a"]["success_rate"]["per_seed"] == [1.0, 0.5, 0.5]
+    assert summary["a"]["return"]["mean"] == pytest.approx(np.mean([1.5, 2.0, 2.5]))
+    assert summary["a"]["violation_rate"]["low"] == summary["a"]["violation_rate"]["high"] == 0.0
