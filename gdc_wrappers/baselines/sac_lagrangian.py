@@ -139,7 +139,7 @@ class CostReplayBuffer(ReplayBuffer):
 
 
 class LagrangeMultiplier(nn.Module):
-    """``lambda = softplus(x)`` updated by Adam ascent on ``lambda (estimate - budget)``.
+    """``lambda = softplus(x)`` updated by momentum-free Adam ascent on ``lambda (estimate - budget)``.
 
     Example:
         >>> lag = LagrangeMultiplier(init=1.0, lr=0.1)
@@ -159,7 +159,9 @@ class LagrangeMultiplier(nn.Module):
             raise ValueError(f"lr must be a finite number > 0, received {lr!r}")
         raw = math.log(math.expm1(init)) if init < 20 else init
         self.raw = nn.Parameter(torch.tensor(raw, dtype=torch.float32))
-        self.optimizer = torch.optim.Adam([self.raw], lr=lr)
+        # No momentum (beta1 = 0): the multiplier turns as soon as the sign of
+        # ``estimate - budget`` does; the second moment keeps the step near ``lr``.
+        self.optimizer = torch.optim.Adam([self.raw], lr=lr, betas=(0.0, 0.999))
 
     @property
     def value(self) -> float:
@@ -232,12 +234,13 @@ class SACLagrangian(SAC):
         self.n_cost_critics = n_cost_critics
         self.numerical_fallbacks = 0
         self.stats: dict[str, float] = {}
-        if episode_length is None and self.env is not None:
+        # ``load`` builds the model with ``_init_setup_model=False`` and then restores
+        # the saved attributes, the episode length and the budget included.
+        if episode_length is None and self.env is not None and _init_setup_model:
             spec = self.env.get_attr("spec")[0]
             episode_length = getattr(spec, "max_episode_steps", None)
             if episode_length is None:
                 raise ValueError("the env has no max_episode_steps: pass episode_length=")
-        # ``load`` builds the model without an env first and restores these afterwards.
         self.episode_length = int(episode_length) if episode_length is not None else 1
         self.cost_budget = episode_limit_to_q_budget(
             self.cost_limit, self.episode_length, self.cost_gamma
@@ -258,6 +261,16 @@ class SACLagrangian(SAC):
             self.cost_critic.parameters(), lr=self.lr_schedule(1), **self.policy.optimizer_kwargs
         )
         self.lagrange = LagrangeMultiplier(self.lagrange_init, self.lagrange_lr).to(self.device)
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict``, deterministic by default like the other baselines."""
+        return super().predict(observation, state, episode_start, deterministic)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "cost_critic", "cost_critic_target", "lagrange"]
