@@ -166,6 +166,17 @@ def test_unprojected_step_fills_the_trust_region():
     assert kl == pytest.approx(1e-4, rel=0.1)
 
 
+@pytest.mark.parametrize("field", ["adv", "cost_adv"])
+def test_non_finite_advantages_leave_the_policy_unchanged_and_are_counted(field):
+    agent = PCPO(tiny_venv(2), seed=3, n_steps=20, hidden_sizes=(8,), cost_limit=0.0)
+    batch = agent.collect_rollout()
+    getattr(batch, field)[0] = float("nan")
+    before = [p.detach().clone() for p in agent.actor.parameters()]
+    stats = agent._update_policy(batch, agent.episode_cost_estimate())
+    assert agent.numerical_fallbacks == 1 and stats["kl"] == 0.0
+    assert all(torch.equal(p, q) for p, q in zip(before, agent.actor.parameters(), strict=True))
+
+
 def _train(cost_limit: float, seed: int = 0, steps: int = 20_000) -> list[dict[str, float]]:
     agent = PCPO(
         tiny_venv(), seed=seed, n_steps=100, hidden_sizes=(64, 64), cost_limit=cost_limit,

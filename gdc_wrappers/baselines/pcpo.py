@@ -205,26 +205,32 @@ class PCPO(OnPolicyAgent):
             hv = self._flat_grad(kl_grad @ v, retain_graph=True)
             return hv + self.cg_damping * v
 
+        if not (torch.isfinite(g).all() and torch.isfinite(b).all() and math.isfinite(c)):
+            # NaN/inf in the surrogates or the cost estimate: no policy change.
+            self.numerical_fallbacks += 1
+            zero = torch.zeros_like(g)
+            return self._apply_step(zero, old, obs) | {"constraint_c": c, "projected": 0.0}
         fg = conjugate_gradient(fvp, g, self.cg_iters)
         gfg = float(g @ fg)
-        if not math.isfinite(gfg) or gfg <= 0.0 or not torch.isfinite(g).all():
+        if not math.isfinite(gfg):
             self.numerical_fallbacks += 1
-            x = torch.zeros_like(g)
-        else:
-            x = math.sqrt(2.0 * self.target_kl / gfg) * fg
-        if self.projection == "kl":
-            fb = conjugate_gradient(fvp, b, self.cg_iters)
-            step = project_step(x, b, c, inv_metric_b=fb)
-            denom = float(b @ fb)
-        else:
-            step = project_step(x, b, c)
-            denom = float(b @ b)
-        if float(b @ x) + c > 0 and not (math.isfinite(denom) and denom > 1e-12):
-            self.numerical_fallbacks += 1
+        # a zero (or numerically non-positive) g^T F^-1 g means no reward direction
+        x = math.sqrt(2.0 * self.target_kl / gfg) * fg if gfg > 1e-12 else torch.zeros_like(g)
+        inv_b = conjugate_gradient(fvp, b, self.cg_iters) if self.projection == "kl" else b
+        violated = float(b @ x) + c > 0
+        if violated and not float(b @ inv_b) > 1e-12:
+            self.numerical_fallbacks += 1  # projection undefined: project_step returns 0
+        step = project_step(x, b, c, inv_metric_b=inv_b)
         if not torch.isfinite(step).all():
             self.numerical_fallbacks += 1
             step = torch.zeros_like(step)
+        return self._apply_step(step, old, obs) | {"constraint_c": c, "projected": float(violated)}
 
+    def _apply_step(
+        self, step: torch.Tensor, old: torch.distributions.Normal, obs: torch.Tensor
+    ) -> dict[str, float]:
+        """Apply ``step`` with the optional KL backtracking; returns the KL and the scale used."""
+        actor = self.actor
         theta = parameters_to_vector(actor.parameters()).detach()
         kl = 0.0
         accepted = 0.0
@@ -241,9 +247,4 @@ class PCPO(OnPolicyAgent):
         else:
             vector_to_parameters(theta, actor.parameters())
             kl, accepted = 0.0, 0.0
-        return {
-            "kl": kl,
-            "step_scale": accepted,
-            "constraint_c": c,
-            "projected": float(float(b @ x) + c > 0),
-        }
+        return {"kl": kl, "step_scale": accepted}
