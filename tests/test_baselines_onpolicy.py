@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from hypothesis import given
@@ -142,6 +143,22 @@ def test_next_step_autoreset_steps_are_excluded(truncate):
     # (1 reset + 3) twice and a reset step; env 1 runs (4 + 1 reset) twice: 7 + 8 valid.
     agent.collect_rollout()
     assert agent.num_timesteps == 31
+
+
+@pytest.mark.parametrize("truncate", [False, True])
+def test_last_step_target_bootstraps_only_on_truncation(truncate):
+    venv = gym.vector.SyncVectorEnv([lambda: CountingEnv(3, truncate)] * 2)
+    agent = PCPO(venv, seed=2, n_steps=8, hidden_sizes=(4,), gamma=0.9, lam=0.5)
+    batch = agent.collect_rollout()
+    last = batch.obs[:, 0] == 2.0  # the step from t = 2 ends the episode (reward 3)
+    with torch.no_grad():
+        v_final = float(agent.critic(torch.tensor([[3.0]])))
+        vc_final = float(agent.cost_critic(torch.tensor([[3.0]])))
+    expected = 3.0 + (0.9 * v_final if truncate else 0.0)
+    expected_cost = 1.0 + (agent.cost_gamma * vc_final if truncate else 0.0)
+    assert int(last.sum()) == 4 and v_final != 0.0
+    np.testing.assert_allclose(batch.ret[last].numpy(), expected, rtol=1e-5)
+    np.testing.assert_allclose(batch.cost_ret[last].numpy(), expected_cost, rtol=1e-5)
 
 
 def test_make_vector_env_rejects_other_autoreset_modes_and_spaces():
