@@ -359,14 +359,11 @@ class SACLagrangian(SAC):
                     self.cost_critic.parameters(), self.cost_critic_target.parameters(), self.tau
                 )
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
-            for key, value in (
-                ("actor_loss", actor_loss),
-                ("critic_loss", critic_loss),
-                ("cost_critic_loss", cost_loss),
-                ("cost_q", cost_q),
-                ("ent_coef", ent_coef),
-            ):
-                log[key].append(float(value.detach()) if isinstance(value, torch.Tensor) else float(value))  # fmt: skip
+            log["actor_loss"].append(float(actor_loss.detach()))
+            log["critic_loss"].append(float(critic_loss.detach()))  # type: ignore[union-attr]
+            log["cost_critic_loss"].append(float(cost_loss.detach()))  # type: ignore[union-attr]
+            log["cost_q"].append(cost_q)
+            log["ent_coef"].append(float(ent_coef.detach()))
         self._n_updates += gradient_steps
         means = {k: float(np.mean(v)) for k, v in log.items() if v}
         for key, value in means.items():
