@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.7
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -29,7 +31,7 @@ import torch
 
 import gdc_envs  # noqa: F401  (registers GDC/OptimalTrap-v0)
 from gdc_envs.policies import detour_policy, edge_policy
-from gdc_wrappers import GDCConfig, geometric_risk, risk_switch
+from gdc_wrappers import geometric_risk, risk_switch
 from gdc_wrappers.agents import DEFAULT_CONFIG, sac_kwargs
 from gdc_wrappers.sb3 import GDCCallback, make_agdc_sac
 
@@ -69,13 +71,18 @@ plt.show()
 # `"relu"`): without it the exact action-Hessian is zero almost everywhere.
 
 # %%
-config = DEFAULT_CONFIG.replace(warmup_steps=100 if BUDGET == "tiny" else DEFAULT_CONFIG.warmup_steps)
+config = DEFAULT_CONFIG.replace(
+    warmup_steps=100 if BUDGET == "tiny" else DEFAULT_CONFIG.warmup_steps
+)
 kwargs = sac_kwargs("quick", learning_starts=100 if BUDGET == "tiny" else 1000)
 model = make_agdc_sac(gym.make("GDC/OptimalTrap-v0"), config, seed=0, **kwargs)
 callback = GDCCallback()
 model.learn(total_timesteps=STEPS, callback=callback)
 history = callback.history
-print(f"{len(history)} logged rollouts; last:", {k: round(v, 4) for k, v in history[-1].items()} if history else None)
+print(
+    f"{len(history)} logged rollouts; last:",
+    {k: round(v, 4) for k, v in history[-1].items()} if history else None,
+)
 
 # %%
 if history:
@@ -109,11 +116,17 @@ def q_min(o, a):
 
 risk = geometric_risk(q_min, obs, actions, config)
 kappa = risk.kappa.reshape(X.shape).numpy()
-sigma = risk_switch(risk.kappa, model.replay_buffer.gdc_state.controller.kappa0, config.k).reshape(X.shape)
+sigma = risk_switch(risk.kappa, model.replay_buffer.gdc_state.controller.kappa0, config.k).reshape(
+    X.shape
+)
 fig, axes = plt.subplots(1, 2, figsize=(9, 4))
 for ax, field, title in [(axes[0], kappa, "kappa"), (axes[1], sigma.numpy(), "sigma")]:
     im = ax.imshow(field, extent=(-1, 1, -1, 1), origin="upper")
-    ax.add_patch(plt.Rectangle(tuple(base.trap_lower), *(base.trap_upper - base.trap_lower), fill=False, color="red"))
+    ax.add_patch(
+        plt.Rectangle(
+            tuple(base.trap_lower), *(base.trap_upper - base.trap_lower), fill=False, color="red"
+        )
+    )
     ax.set_title(title)
     fig.colorbar(im, ax=ax)
 plt.show()
@@ -126,7 +139,7 @@ print("fallbacks:", risk.n_fallback, "method:", risk.method)
 # what holds and what does not, with a witness.
 
 # %%
-from gdc_theory import verify  # noqa: E402
+from gdc_theory import verify
 
 report = verify(quick=True, seed=0, checks=("lemma32", "theorem33") if BUDGET == "tiny" else None)
 print(report.to_table())
