@@ -237,8 +237,19 @@ def test_seeded_runs_are_reproducible():
     assert not all(torch.equal(p, q) for p, q in zip(runs[0], runs[2], strict=True))
 
 
-def test_factory_uses_the_optimal_trap_preset():
+def test_factory_uses_the_optimal_trap_preset(tmp_path):
     agent = BASELINES["pcpo"]("GDC/OptimalTrap-v0", seed=0, hidden_sizes=(8,), num_envs=1)
     assert agent.cost_limit == 0.05 and agent.target_kl == 0.01
+    assert agent.hidden_sizes == (8,)
+    risky = BASELINES["pcpo"](
+        "GDC/OptimalTrap-v0", 0, net=[6, 5], num_envs=2, env_kwargs={"risk": 0.5}
+    )
+    assert risky.hidden_sizes == (6, 5)
+    assert [e.unwrapped.risk for e in risky.env.envs] == [0.5, 0.5]
+    risky.save(tmp_path / "risky.pt")
+    again = PCPO.load(tmp_path / "risky.pt")  # env rebuilt from the saved id and env_kwargs
+    assert [e.unwrapped.risk for e in again.env.envs] == [0.5, 0.5]
+    with pytest.raises(ValueError, match="net"):
+        BASELINES["pcpo"]("GDC/OptimalTrap-v0", 0, net=[])
     with pytest.raises(ValueError, match="projection"):
         PCPO("GDC/OptimalTrap-v0", projection="l1")  # type: ignore[arg-type]

@@ -163,8 +163,9 @@ def test_seeded_runs_are_reproducible():
 
 
 def test_factory_and_validation():
-    model = BASELINES["sac-lag"]("GDC/OptimalTrap-v0", seed=0, policy_kwargs={"net_arch": [8]})
+    model = BASELINES["sac-lag"]("GDC/OptimalTrap-v0", 0, net=[8], env_kwargs={"risk": 0.5})
     assert model.cost_limit == 0.05 and model.episode_length == 200
+    assert model.policy.net_arch == [8] and model.env.envs[0].unwrapped.risk == 0.5
     assert model.cost_budget == pytest.approx(episode_limit_to_q_budget(0.05, 200, 0.99))
     with pytest.raises(ValueError, match="episode_length"):
         SACLagrangian("MlpPolicy", TinyCMDP())

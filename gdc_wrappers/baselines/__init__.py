@@ -17,8 +17,9 @@ Contents:
 * :data:`BASELINE_PRESETS` - Table 9 and Optimal Trap presets.
 
 A factory's ``preset`` keyword (``"table9"`` or ``"optimal_trap"``) defaults
-to :func:`~gdc_wrappers.baselines.presets.default_preset` of the env id; other
-keywords override the preset.
+to :func:`~gdc_wrappers.baselines.presets.default_preset` of the env id;
+``net`` (hidden widths) and the other keywords override the preset, and
+``env_kwargs`` go to the environment constructor.
 
 Example:
     >>> from gdc_wrappers.baselines import BASELINES
@@ -28,8 +29,10 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
+
+import gymnasium as gym
 
 from .focops import FOCOPS
 from .pcpo import PCPO
@@ -49,34 +52,69 @@ __all__ = [
 
 
 def _kwargs(
-    algorithm: str, env_id: str, preset: str | None, overrides: dict[str, Any]
+    algorithm: str,
+    env_id: str,
+    preset: str | None,
+    net: Sequence[int] | None,
+    overrides: dict[str, Any],
 ) -> dict[str, Any]:
+    if not isinstance(env_id, str):
+        raise TypeError(f"env_id must be a registered env id (str), received {env_id!r}")
     kwargs = preset_kwargs(algorithm, preset or default_preset(env_id))
+    if net is not None:
+        widths = [] if isinstance(net, str) else [int(w) for w in net]
+        if not widths or any(w < 1 for w in widths):
+            raise ValueError(f"net must be a non-empty list of positive widths, received {net!r}")
+        if algorithm == "sac-lag":
+            kwargs["policy_kwargs"] = {**kwargs.get("policy_kwargs", {}), "net_arch": widths}
+        else:
+            kwargs["hidden_sizes"] = tuple(widths)
     kwargs.update(overrides)
     return kwargs
 
 
 def make_pcpo(
-    env_id: str, seed: int, device: str = "cpu", preset: str | None = None, **kwargs: Any
+    env_id: str,
+    seed: int,
+    device: str = "cpu",
+    preset: str | None = None,
+    net: Sequence[int] | None = None,
+    **kwargs: Any,
 ) -> PCPO:
-    """A :class:`PCPO` agent on ``env_id`` with a preset's hyperparameters."""
-    return PCPO(env_id, seed=seed, device=device, **_kwargs("pcpo", env_id, preset, kwargs))
+    """A :class:`PCPO` agent on ``env_id`` with a preset's hyperparameters.
+
+    ``net`` overrides the hidden widths; ``env_kwargs`` (a keyword) go to each env.
+    """
+    kw = _kwargs("pcpo", env_id, preset, net, kwargs)
+    return PCPO(env_id, seed=seed, device=device, **kw)
 
 
 def make_focops(
-    env_id: str, seed: int, device: str = "cpu", preset: str | None = None, **kwargs: Any
+    env_id: str,
+    seed: int,
+    device: str = "cpu",
+    preset: str | None = None,
+    net: Sequence[int] | None = None,
+    **kwargs: Any,
 ) -> FOCOPS:
-    """A :class:`FOCOPS` agent on ``env_id`` with a preset's hyperparameters."""
-    return FOCOPS(env_id, seed=seed, device=device, **_kwargs("focops", env_id, preset, kwargs))
+    """A :class:`FOCOPS` agent on ``env_id`` with a preset's hyperparameters (as :func:`make_pcpo`)."""
+    kw = _kwargs("focops", env_id, preset, net, kwargs)
+    return FOCOPS(env_id, seed=seed, device=device, **kw)
 
 
 def make_sac_lagrangian(
-    env_id: str, seed: int, device: str = "cpu", preset: str | None = None, **kwargs: Any
+    env_id: str,
+    seed: int,
+    device: str = "cpu",
+    preset: str | None = None,
+    net: Sequence[int] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    **kwargs: Any,
 ) -> SACLagrangian:
-    """A :class:`SACLagrangian` (``"MlpPolicy"``) on ``env_id`` with a preset's hyperparameters."""
-    return SACLagrangian(
-        "MlpPolicy", env_id, seed=seed, device=device, **_kwargs("sac-lag", env_id, preset, kwargs)
-    )
+    """A :class:`SACLagrangian` (``"MlpPolicy"``) on ``gym.make(env_id, **env_kwargs)``."""
+    kw = _kwargs("sac-lag", env_id, preset, net, kwargs)
+    env = gym.make(env_id, **(env_kwargs or {}))
+    return SACLagrangian("MlpPolicy", env, seed=seed, device=device, **kw)
 
 
 #: Algorithm key -> ``factory(env_id, seed, device="cpu", **kwargs) -> agent``.

@@ -220,10 +220,17 @@ class Rollout:
         return int(self.obs.shape[0])
 
 
-def make_vector_env(env: str | gym.vector.VectorEnv, num_envs: int) -> gym.vector.VectorEnv:
-    """A synchronous vector env for an id, or ``env`` itself after checking its autoreset mode."""
+def make_vector_env(
+    env: str | gym.vector.VectorEnv, num_envs: int, env_kwargs: dict[str, Any] | None = None
+) -> gym.vector.VectorEnv:
+    """A synchronous vector env for an id (``env_kwargs`` go to each env), or ``env`` itself.
+
+    Either way the autoreset mode and the spaces are checked.
+    """
     if isinstance(env, str):
-        env = gym.make_vec(env, num_envs=num_envs, vectorization_mode="sync")
+        env = gym.make_vec(env, num_envs=num_envs, vectorization_mode="sync", **(env_kwargs or {}))
+    elif env_kwargs:
+        raise ValueError("env_kwargs apply only when env is an id, not an existing VectorEnv")
     if not isinstance(env, gym.vector.VectorEnv):
         raise TypeError(f"env must be an env id or a gymnasium VectorEnv, received {type(env)!r}")
     mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
@@ -255,7 +262,8 @@ class OnPolicyAgent:
     ``lr`` (critics' Adam; FOCOPS also uses it for the actor), ``batch_size``
     (minibatch), ``value_epochs``, ``hidden_sizes``, ``activation``,
     ``init_log_std``, ``normalize_obs``, ``cost_limit``, ``episode_window``
-    (finished episodes averaged for the cost estimate).
+    (finished episodes averaged for the cost estimate), ``env_kwargs`` (passed
+    to each env when ``env`` is an id).
     """
 
     algorithm: ClassVar[str] = "onpolicy"
@@ -281,6 +289,7 @@ class OnPolicyAgent:
         normalize_obs: bool = False,
         cost_limit: float = 25.0,
         episode_window: int = 20,
+        env_kwargs: dict[str, Any] | None = None,
     ) -> None:
         for name, value in (
             ("num_envs", num_envs),
@@ -304,7 +313,7 @@ class OnPolicyAgent:
         self.env_id = (
             env if isinstance(env, str) else getattr(getattr(env, "spec", None), "id", None)
         )
-        self.env = make_vector_env(env, num_envs)
+        self.env = make_vector_env(env, num_envs, env_kwargs)
         self.num_envs = int(self.env.num_envs)
         self.seed = int(seed)
         self.device = torch.device(device)
@@ -321,6 +330,7 @@ class OnPolicyAgent:
             "hidden_sizes": list(self.hidden_sizes), "activation": activation,
             "init_log_std": init_log_std, "normalize_obs": normalize_obs,
             "cost_limit": cost_limit, "episode_window": episode_window,
+            "env_kwargs": dict(env_kwargs or {}),
         }  # fmt: skip
 
         obs_dim = int(np.prod(self.env.single_observation_space.shape))
@@ -591,7 +601,10 @@ class OnPolicyAgent:
         env = env if env is not None else data["env_id"]
         if env is None:
             raise ValueError(f"{path} was saved from an env without an id: pass env=")
-        agent = cls(env, device=device, **data["kwargs"])
+        kwargs = dict(data["kwargs"])
+        if not isinstance(env, str):
+            kwargs.pop("env_kwargs", None)  # an explicit env is used as given
+        agent = cls(env, device=device, **kwargs)
         agent.actor.load_state_dict(data["actor"])
         agent.critic.load_state_dict(data["critic"])
         agent.cost_critic.load_state_dict(data["cost_critic"])
