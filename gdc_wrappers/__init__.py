@@ -51,6 +51,12 @@ _LAZY: dict[str, str] = {
     "pareto_upper_hull": ".metrics",
     "bootstrap_ci": ".metrics",
     "summarize_episodes": ".metrics",
+    # constrained-RL baselines
+    "BASELINES": ".baselines",
+    "BASELINE_PRESETS": ".baselines",
+    "PCPO": ".baselines",
+    "FOCOPS": ".baselines",
+    "SACLagrangian": ".baselines",
     # SAC integration
     "gdc_shaped_rewards": ".hook",
     "ShapedBatch": ".hook",
