@@ -5,7 +5,9 @@ with ``w`` in 32, 64, 128 and the paper's 256, it prints, for the
 action-Lipschitz constant (``action_slice`` = the action columns):
 
 - ``full``: LipSDP-Neuron on the whole network (cvxpy + SCS), re-verified in
-  numpy (:func:`gdc_theory.lipschitz.lipsdp_certificate`), and its time;
+  numpy (:func:`gdc_theory.lipschitz.lipsdp_certificate`), and its wall-clock
+  and CPU time; ``--formulation reduced`` (default, exact: the last hidden
+  layer eliminated by a Schur complement) or ``full`` (the textbook LMI);
 - ``comp``: the compositional bound (one-hidden-layer LipSDP block, then the
   exact bound of the last block; :func:`gdc_theory.lipschitz.lipsdp_compositional`);
 - ``prod``: Lemma 3.2's product of spectral norms;
@@ -61,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--act-dim", type=int, default=2)
     parser.add_argument("--scs-eps", type=float, default=1e-5, help="SCS eps_abs = eps_rel")
     parser.add_argument("--samples", type=int, default=2048)
+    parser.add_argument("--formulation", choices=["reduced", "full"], default="reduced")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -69,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     opts = {"eps_abs": args.scs_eps, "eps_rel": args.scs_eps}
     sl = slice(args.obs_dim, args.obs_dim + args.act_dim)
     header = (
-        f"{'width':>5} {'full':>8} {'t_full':>7} {'comp':>8} {'t_comp':>7} {'prod':>8} "
+        f"{'width':>5} {'full':>8} {'t_full':>7} {'cpu':>7} {'comp':>8} {'t_comp':>7} {'prod':>8} "
         f"{'sampled':>8} {'full/smp':>8} {'prod/full':>9} {'comp/full':>9} {'comp/smp':>8}"
     )
     print(
@@ -88,17 +91,21 @@ def main(argv: list[str] | None = None) -> int:
         comp, _, comp_res = lipsdp_compositional(layers, action_slice=sl, solver_options=opts)
         t_comp = time.perf_counter() - start
         full_skipped = width == 256 and (args.quick or args.skip_full_paper)
+        cpu0 = time.process_time()
         if full_skipped:
             full, t_full = math.nan, math.nan
         else:
-            res = lipsdp_certificate(layers, action_slice=sl, solver_options=opts)
+            res = lipsdp_certificate(
+                layers, action_slice=sl, solver_options=opts, formulation=args.formulation
+            )
             full, t_full = (res.bound if res.certified else math.inf), res.total_seconds
             if not res.certified:
                 print(f"  width {width}: full LipSDP not certified: {res.note}")
+        cpu_full = time.process_time() - cpu0 if not full_skipped else math.nan
         if not comp_res[0].certified:
             print(f"  width {width}: compositional block not certified: {comp_res[0].note}")
         print(
-            f"{width:>5} {full:8.4f} {t_full:7.1f} {comp:8.4f} {t_comp:7.1f} {prod:8.4f} "
+            f"{width:>5} {full:8.4f} {t_full:7.1f} {cpu_full:7.1f} {comp:8.4f} {t_comp:7.1f} {prod:8.4f} "
             f"{sampled:8.4f} {full / sampled:8.3f} {prod / full:9.3f} {comp / full:9.3f} {comp / sampled:8.3f}",
             flush=True,
         )

@@ -330,17 +330,18 @@ def sampled_gradient_lipschitz(
     ascent_steps: int = 20,
     step_size: float = 0.1,
     seed: int = 0,
+    probes: int = 4,
 ) -> float:
     """A sampled LOWER bound of ``sup_{s,a} ||grad_a Q(s, a)||`` (the action-Lipschitz constant).
 
     ``critic`` is an ``nn.Sequential`` on ``concat(obs, action)``, a list of
     :class:`Layer` (same input), or a callable ``critic(obs, action)``.
     Starting from the given samples, each step moves ``(s, a)`` along the
-    normalised gradient of ``||grad_a Q||^2`` plus a small random kick (a ReLU
-    critic's gradient norm is piecewise constant, so the gradient alone does
-    not move it) and keeps a move only where the norm grew. Every evaluated
-    point is a real gradient, so the maximum is a lower bound. NaN gradients
-    are ignored (counted in no bound).
+    normalised gradient of ``||grad_a Q||^2`` plus an antithetic zero-order
+    estimate of it from ``probes`` random directions (a ReLU critic's gradient
+    norm is piecewise constant, so its analytic gradient does not move it) and
+    keeps a move only where the norm grew. Every evaluated point is a real
+    gradient, so the maximum is a lower bound. NaN gradients are ignored.
 
     Example:
         >>> net = nn.Sequential(nn.Linear(3, 1, bias=False)).double()
@@ -349,6 +350,8 @@ def sampled_gradient_lipschitz(
         >>> sampled_gradient_lipschitz(net, torch.zeros(4, 1), torch.randn(4, 2))
         5.0
     """
+    if isinstance(probes, bool) or not isinstance(probes, int) or probes < 0:
+        raise ValueError(f"probes must be a non-negative int. Received {probes!r}")
     if isinstance(ascent_steps, bool) or not isinstance(ascent_steps, int) or ascent_steps < 0:
         raise ValueError(f"ascent_steps must be a non-negative int. Received {ascent_steps!r}")
     q = _as_critic(critic)
@@ -368,6 +371,7 @@ def sampled_gradient_lipschitz(
         return g.norm(dim=-1)
 
     best = torch.nan_to_num(grad_norm(s, a.clone(), False).detach(), nan=0.0)
+    ds = s.shape[1]
     scale = float(step_size) * (1.0 + float(torch.cat([s, a], dim=1).abs().mean()))
     for _ in range(ascent_steps):
         s_var = s.clone().requires_grad_(True)
@@ -377,10 +381,29 @@ def sampled_gradient_lipschitz(
         gs = torch.zeros_like(s) if gs is None else torch.nan_to_num(gs)
         ga = torch.zeros_like(a) if ga is None else torch.nan_to_num(ga)
         direction = torch.cat([gs, ga], dim=1)
-        direction = direction / direction.norm(dim=1, keepdim=True).clamp_min(1e-30)
-        kick = torch.randn(direction.shape, generator=gen, dtype=dtype) * 0.5
-        step = scale * (direction + kick)
-        s_new, a_new = s + step[:, : s.shape[1]], a + step[:, s.shape[1] :]
+        # Zero-order (antithetic) ascent direction of the norm itself: moves across
+        # ReLU regions, where the analytic gradient of the norm is zero.
+        x = torch.cat([s, a], dim=1)
+        zo = torch.zeros_like(x)
+        for _k in range(probes):
+            u = torch.randn(x.shape, generator=gen, dtype=dtype)
+            xp, xm = x + scale * u, x - scale * u
+            np_ = torch.nan_to_num(
+                grad_norm(xp[:, :ds], xp[:, ds:].clone(), False).detach(), nan=-1.0
+            )
+            nm_ = torch.nan_to_num(
+                grad_norm(xm[:, :ds], xm[:, ds:].clone(), False).detach(), nan=-1.0
+            )
+            zo += (np_ - nm_)[:, None] * u
+            # Every probe is a real gradient: it counts towards the lower bound.
+            for cand, pt in ((np_, xp), (nm_, xm)):
+                better = cand > best
+                x = torch.where(better[:, None], pt, x)
+                best = torch.maximum(best, cand)
+        s, a = x[:, :ds], x[:, ds:]
+        unit = lambda v: v / v.norm(dim=1, keepdim=True).clamp_min(1e-30)  # noqa: E731
+        step = scale * unit(unit(direction) + unit(zo))
+        s_new, a_new = s + step[:, :ds], a + step[:, ds:]
         cand = torch.nan_to_num(grad_norm(s_new, a_new.clone(), False).detach(), nan=-1.0)
         better = cand > best
         s = torch.where(better[:, None], s_new, s).detach()
@@ -565,59 +588,90 @@ def verify_lipsdp(
     return bool(eig <= -tol), eig, tol
 
 
-def _solve_lipsdp(
-    layers: list[Layer], solver: str, margin: float, solver_options: dict[str, Any]
-) -> tuple[float, list[np.ndarray], str, float]:
-    """Solve the normalised LipSDP with cvxpy; returns (rho, multipliers, status, seconds)."""
-    import cvxpy as cp
+class _LipSDPProblem:
+    """The normalised LipSDP as a cvxpy problem with the margin as a parameter (warm restarts).
 
-    hidden, last = layers[:-1], layers[-1]
-    sizes = [layers[0].W.shape[1]] + [L.W.shape[0] for L in hidden]
-    n = sum(sizes)
-    rho = cp.Variable(nonneg=True)
-    ts = [cp.Variable(L.W.shape[0], nonneg=True) for L in hidden]
-    blocks: list[list[Any]] = [[None] * len(sizes) for _ in sizes]
-    zero = lambda r, c: np.zeros((r, c))  # noqa: E731
-    diag_terms: list[Any] = [0] * len(sizes)
-    diag_terms[0] = -rho * np.eye(sizes[0])
-    for k, (layer, t) in enumerate(zip(hidden, ts, strict=True)):
-        lo, hi = _slopes(layer)
-        W = layer.W
-        ab = -2.0 * lo * hi
-        if np.any(ab != 0):
-            diag_terms[k] = diag_terms[k] + W.T @ cp.diag(cp.multiply(ab, t)) @ W
-        blocks[k][k + 1] = W.T @ cp.diag(cp.multiply(lo + hi, t))
-        diag_terms[k + 1] = diag_terms[k + 1] - 2 * cp.diag(t)
-    diag_terms[-1] = diag_terms[-1] + last.W.T @ last.W
-    for i, s in enumerate(sizes):
-        term = diag_terms[i]
-        blocks[i][i] = term if not isinstance(term, int) else zero(s, s)
-    for i in range(len(sizes)):
-        for j in range(len(sizes)):
-            if blocks[i][j] is None:
-                blocks[i][j] = (
-                    blocks[j][i].T
-                    if j < i and blocks[j][i] is not None
-                    else zero(sizes[i], sizes[j])
+    ``reduced=True`` (scalar output only) eliminates the last hidden layer's
+    block exactly by a Schur complement: with ``w`` the output row and
+    ``D = -2T + w w^T`` that block, ``D < 0`` iff ``sum_i w_i^2 / (2 t_i) < 1``,
+    and by Sherman-Morrison ``T (2T - w w^T)^{-1} T = T/2 + sigma w w^T`` with
+    ``sigma = 1 / (4 (1 - sum_i w_i^2 / (2 t_i)))``. So ``M <= 0`` becomes an
+    LMI one hidden layer smaller, ``+ W^T diag(t (beta-alpha)^2/2) W + sigma g g^T``
+    on the previous block (``g = W^T ((alpha+beta) w)``), with the convex
+    constraint ``sum_i w_i^2/(2 t_i) + 1/(4 sigma) <= 1``. Same optimum, and
+    the PSD cone of the paper's ``[., 256, 256, 1]`` critic shrinks from 514 to 258.
+    """
+
+    def __init__(self, layers: list[Layer], reduced: bool = False) -> None:
+        import cvxpy as cp
+
+        self._cp = cp
+        hidden, last = layers[:-1], layers[-1]
+        if reduced and last.W.shape[0] != 1:
+            raise ValueError("the reduced LipSDP needs a scalar output")
+        sizes = [layers[0].W.shape[1]] + [L.W.shape[0] for L in hidden]
+        self.rho = cp.Variable(nonneg=True)
+        self.ts = [cp.Variable(L.W.shape[0], nonneg=True) for L in hidden]
+        self.margin = cp.Parameter(nonneg=True)
+        constraints: list[Any] = []
+        keep = len(sizes) - 1 if reduced else len(sizes)
+        blocks: list[list[Any]] = [[None] * keep for _ in range(keep)]
+        diag_terms: list[Any] = [None] * keep
+        diag_terms[0] = -self.rho * np.eye(sizes[0])
+        for k, (layer, t) in enumerate(zip(hidden, self.ts, strict=True)):
+            lo, hi = _slopes(layer)
+            W = layer.W
+            if reduced and k == len(hidden) - 1:
+                w = last.W[0]
+                coef = 0.5 * (hi - lo) ** 2
+                g = W.T @ ((lo + hi) * w)
+                sigma = cp.Variable(nonneg=True)
+                term = sigma * np.outer(g, g)
+                if np.any(coef != 0):
+                    term = term + W.T @ cp.diag(cp.multiply(coef, t)) @ W
+                diag_terms[k] = diag_terms[k] + term
+                constraints.append(
+                    cp.sum(cp.multiply(0.5 * w**2, cp.inv_pos(t))) + 0.25 * cp.inv_pos(sigma)
+                    <= 1 - self.margin
                 )
-    M = cp.bmat(blocks)
-    M = 0.5 * (M + M.T)
-    prob = cp.Problem(cp.Minimize(rho), [M << -margin * np.eye(n)])
-    start = time.perf_counter()
-    try:
-        prob.solve(solver=solver, **solver_options)
-    except cp.error.SolverError as exc:
-        return (
-            math.nan,
-            [np.zeros(L.W.shape[0]) for L in hidden],
-            f"solver_error: {exc}",
-            time.perf_counter() - start,
-        )
-    seconds = time.perf_counter() - start
-    if rho.value is None:
-        return math.nan, [np.zeros(L.W.shape[0]) for L in hidden], str(prob.status), seconds
-    mult = [np.maximum(np.asarray(t.value, dtype=float).reshape(-1), 0.0) for t in ts]
-    return float(rho.value), mult, str(prob.status), seconds
+                constraints.append(t >= self.margin)
+                continue
+            ab = -2.0 * lo * hi
+            if np.any(ab != 0):
+                diag_terms[k] = diag_terms[k] + W.T @ cp.diag(cp.multiply(ab, t)) @ W
+            blocks[k][k + 1] = W.T @ cp.diag(cp.multiply(lo + hi, t))
+            diag_terms[k + 1] = -2 * cp.diag(t)
+        if not reduced:
+            diag_terms[-1] = diag_terms[-1] + last.W.T @ last.W
+        n = sum(sizes[:keep])
+        for i in range(keep):
+            blocks[i][i] = diag_terms[i]
+            for j in range(keep):
+                if blocks[i][j] is None:
+                    adjacent = j == i - 1
+                    blocks[i][j] = blocks[j][i].T if adjacent else np.zeros((sizes[i], sizes[j]))
+        M = cp.bmat(blocks)
+        M = 0.5 * (M + M.T)
+        constraints.append(M + self.margin * np.eye(n) << 0)
+        self.problem = cp.Problem(cp.Minimize(self.rho), constraints)
+        self._hidden = hidden
+
+    def solve(
+        self, margin: float, solver: str, options: dict[str, Any], warm: bool
+    ) -> tuple[float, list[np.ndarray], str, float]:
+        """Solve with ``M <= -margin I``; returns (rho, multipliers, status, seconds)."""
+        self.margin.value = margin
+        start = time.perf_counter()
+        empty = [np.zeros(L.W.shape[0]) for L in self._hidden]
+        try:
+            self.problem.solve(solver=solver, warm_start=warm, **options)
+        except self._cp.error.SolverError as exc:
+            return math.nan, empty, f"solver_error: {exc}", time.perf_counter() - start
+        seconds = time.perf_counter() - start
+        if self.rho.value is None:
+            return math.nan, empty, str(self.problem.status), seconds
+        mult = [np.maximum(np.asarray(t.value, dtype=float).reshape(-1), 0.0) for t in self.ts]
+        return float(self.rho.value), mult, str(self.problem.status), seconds
 
 
 def lipsdp_certificate(
@@ -628,6 +682,7 @@ def lipsdp_certificate(
     max_bisection: int = 80,
     solver_options: dict[str, Any] | None = None,
     retries: int = 2,
+    formulation: str = "auto",
 ) -> LipSDPResult:
     """LipSDP-Neuron certificate of the (action-)Lipschitz constant, re-verified in numpy.
 
@@ -641,7 +696,15 @@ def lipsdp_certificate(
     ``rho`` with ``T`` fixed (doubling the step, then bisecting) until the
     check passes. ``M(rho)`` is non-increasing in ``rho``, so this terminates
     unless the hidden block itself is not negative definite, in which case the
-    result is ``certified=False`` with ``bound=inf``. Slope intervals come from
+    result is ``certified=False`` with ``bound=inf``. ``formulation="auto"``
+    solves the exactly equivalent LMI with the last hidden layer eliminated
+    (Schur complement, see ``_LipSDPProblem``) when the output is scalar, and
+    ``"full"`` the textbook LMI; the numpy check is always on the full LMI. If
+    the check fails at the solver's multipliers (hidden block not negative
+    definite) or passes only after raising ``rho`` by more than 0.1%, the solve
+    is repeated warm-started with the SCS tolerance divided by 100 (and, if
+    nothing verified, the margin times 10), up to ``retries`` times; the
+    smallest verified ``rho`` is kept. Slope intervals come from
     :func:`gdc_theory.symbolic.activation_slope_bounds` (ReLU, tanh, softplus
     ``[0, 1]``, sigmoid ``[0, 1/4]``, SiLU ``[-0.0998, 1.0998]``).
 
@@ -703,24 +766,45 @@ def lipsdp_certificate(
         raise ValueError(f"retries must be a non-negative int. Received {retries!r}")
     solve_total = 0.0
     attempt = 0
-    while True:
-        m = margin * scale * 10.0**attempt
-        rho_n, mult_n, status, solve_s = _solve_lipsdp(
-            normed, solver, m, dict(solver_options or {})
+    if formulation not in ("auto", "full", "reduced"):
+        raise ValueError(
+            f"formulation must be 'auto', 'full' or 'reduced'. Received {formulation!r}"
         )
+    scalar = layers[-1].W.shape[0] == 1
+    if formulation == "reduced" and not scalar:
+        raise ValueError("formulation='reduced' needs a scalar output (a critic)")
+    problem = _LipSDPProblem(normed, reduced=scalar and formulation != "full")
+    options = dict(solver_options or {})
+    best: LipSDPResult | None = None
+    m = margin * scale
+    while True:
+        rho_n, mult_n, status, solve_s = problem.solve(m, solver, options, warm=attempt > 0)
         solve_total += solve_s
         rho0 = float(c[-1] ** 2 * rho_n)
         mult = [c[-1] ** 2 * t / c[i] ** 2 for i, t in enumerate(mult_n)]
         result = _verify_and_raise(
             layers, rho0, mult, status, solver, solve_total, t_start, max_bisection
         )
-        if result.certified or attempt >= retries:
+        if result.certified and (best is None or result.rho < best.rho):
+            best = result
+        # Good enough: verified at (almost) the solver's own rho.
+        if (best is not None and best.rho <= best.solver_rho * (1 + 1e-3)) or attempt >= retries:
+            out = best if best is not None else result
             if attempt:
-                result = replace(
-                    result, note=result.note + f"; margin {m:.1e} after {attempt} failed attempt(s)"
+                out = replace(
+                    out,
+                    solve_seconds=solve_total,
+                    total_seconds=time.perf_counter() - t_start,
+                    note=out.note + f"; best of {attempt + 1} solves (margin up to {m:.1e})",
                 )
-            return result
+            return out
+        # Retry warm-started: a larger margin if nothing verified, and (SCS) a tighter tolerance.
         attempt += 1
+        if not result.certified:
+            m *= 10.0
+        if solver.upper() == "SCS":
+            tight = 0.01 * min(options.get("eps_abs", 1e-5), options.get("eps_rel", 1e-5))
+            options = {**options, "eps_abs": tight, "eps_rel": tight}
 
 
 def _verify_and_raise(

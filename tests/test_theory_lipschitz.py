@@ -148,6 +148,18 @@ def test_theory_sampled_le_certified_le_product(seed, width, depth, act):
     assert res.bound <= comp * (1 + 1e-6) and comp <= prod * (1 + 1e-6)
 
 
+@pytest.mark.parametrize(("act", "depth"), [("relu", 2), ("silu", 2), ("sigmoid", 1)])
+def test_theory_reduced_lipsdp_matches_the_full_lmi(act, depth):
+    # The Schur-reduced LMI is an exact reformulation: both optima agree, both verify on the full LMI.
+    layers = _random_layers(21 + depth, [10] * depth, act)
+    full = lipsdp_certificate(layers, action_slice=SLICE, formulation="full")
+    reduced = lipsdp_certificate(layers, action_slice=SLICE, formulation="reduced")
+    assert full.certified and reduced.certified
+    for res in (full, reduced):
+        assert verify_lipsdp(layers, res.rho, res.multipliers, SLICE)[0]
+    assert reduced.bound == pytest.approx(full.bound, rel=2e-3)
+
+
 def test_theory_numpy_check_rejects_a_too_small_rho():
     layers = _random_layers(7, [8, 8], "relu")
     res = lipsdp_certificate(layers, action_slice=SLICE)
