@@ -53,8 +53,8 @@ def risk_field(
             obs,
             actions,
             config,
-            action_low=-torch.ones(actions.shape[1]),
-            action_high=torch.ones(actions.shape[1]),
+            action_low=-torch.ones(actions.shape[1], device=actions.device),
+            action_high=torch.ones(actions.shape[1], device=actions.device),
         )
     kappa = est.kappa.detach().cpu().double().numpy()
     kappa[~np.isfinite(kappa)] = np.nan
@@ -104,7 +104,9 @@ def plot_trajectories(
         values = np.asarray(field[2], dtype=np.float64)
         finite = values[np.isfinite(values)]
         if finite.size:
-            vmin, vmax = float(np.percentile(finite, 1)), float(np.percentile(finite, 99))
+            # The 95th percentile as the top: the zone interior (never visited) would
+            # otherwise take the whole colour range.
+            vmin, vmax = float(np.percentile(finite, 1)), float(np.percentile(finite, 95))
     for ax, (name, trajectories) in zip(axes[0], panels.items(), strict=True):
         if field is not None:
             X, Y, values = field

@@ -24,7 +24,8 @@ from typing import Any
 
 __all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "run_one", "summarize"]
 
-#: The built-in default run (measured to finish in about 11 minutes on 2 shared CPU cores).
+#: The built-in default run: measured 786 s (13.1 min) wall on 2 CPU cores that other jobs
+#: shared (load average 5-7); about 9.5 CPU-minutes in total, so roughly 6-7 minutes on 2 idle cores.
 DEFAULTS: dict[str, Any] = {
     "variants": "sac,agdc",
     "seeds": "3",
@@ -60,7 +61,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "on the risk field kappa of the A-GDC critic). The default run - plain SAC and "
             f"A-GDC-SAC on {d['env']}, {d['seeds']} seeds, {d['steps']} steps each, "
             f"[64, 64] ReLU networks, {d['eval_episodes']} evaluation episodes, {d['jobs']} "
-            "parallel jobs - takes about 11 minutes on 2 CPU cores."
+            "parallel jobs - took 13 minutes on 2 CPU cores shared with other work (about 9.5 "
+            "CPU-minutes in all, so less on idle cores)."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -227,7 +229,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
         ),
     }
     if callback is not None and callback.history:
-        result["gdc_final"] = callback.history[-1]
+        result["gdc_final"] = {k: _json_float(v) for k, v in callback.history[-1].items()}
         result["gdc_config"] = agent.replay_buffer.gdc_state.config.to_dict()
     if job.get("field_size") and variant.uses_gdc:
         from ..plotting import risk_field

@@ -51,13 +51,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
-
     from ..agents import VARIANTS, build_agent
 
     if args.steps < 1:
         raise SystemExit(f"gdc train: --steps must be >= 1, received {args.steps}")
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     if args.variant not in VARIANTS:
         raise SystemExit(f"gdc train: unknown variant {args.variant!r}; known: {sorted(VARIANTS)}")
     variant = VARIANTS[args.variant]
