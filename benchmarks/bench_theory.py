@@ -6,8 +6,9 @@ action-Lipschitz constant (``action_slice`` = the action columns):
 
 - ``full``: LipSDP-Neuron on the whole network (cvxpy + SCS), re-verified in
   numpy (:func:`gdc_theory.lipschitz.lipsdp_certificate`), and its wall-clock
-  and CPU time; ``--formulation reduced`` (default, exact: the last hidden
-  layer eliminated by a Schur complement) or ``full`` (the textbook LMI);
+  and CPU time; ``--formulation`` ``auto`` (default), ``reduced`` (exact: the
+  last hidden layer eliminated by a Schur complement) or ``full`` (the
+  textbook LMI);
 - ``comp``: the compositional bound (one-hidden-layer LipSDP block, then the
   exact bound of the last block; :func:`gdc_theory.lipschitz.lipsdp_compositional`);
 - ``prod``: Lemma 3.2's product of spectral norms;
@@ -63,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--act-dim", type=int, default=2)
     parser.add_argument("--scs-eps", type=float, default=1e-5, help="SCS eps_abs = eps_rel")
     parser.add_argument("--samples", type=int, default=2048)
-    parser.add_argument("--formulation", choices=["reduced", "full"], default="reduced")
+    parser.add_argument("--formulation", choices=["auto", "reduced", "full"], default="auto")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -76,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{'sampled':>8} {'full/smp':>8} {'prod/full':>9} {'comp/full':>9} {'comp/smp':>8}"
     )
     print(
-        f"critic [obs {args.obs_dim} + act {args.act_dim}, w, w, 1], ReLU, action-Lipschitz; SCS eps {args.scs_eps:g}"
+        f"critic [obs {args.obs_dim} + act {args.act_dim}, w, w, 1], ReLU, action-Lipschitz; "
+        f"SCS eps {args.scs_eps:g}; LipSDP formulation {args.formulation}; times in seconds"
     )
     print(header)
     for width in widths:

@@ -12,8 +12,11 @@ Contents:
   few ascent steps).
 - :func:`lipsdp_certificate` -> :class:`LipSDPResult`: LipSDP-Neuron
   (Fazlyab et al., 2019) solved with cvxpy, then re-assembled and checked in
-  numpy; :func:`lipsdp_matrix` builds that LMI; :func:`lipsdp_compositional`
-  is a cheaper chained bound for large critics.
+  numpy (for a scalar-output critic the LMI is solved in an exactly
+  equivalent form with the last hidden layer eliminated by a Schur
+  complement); :func:`lipsdp_matrix` builds the full LMI and
+  :func:`verify_lipsdp` checks a certificate; :func:`lipsdp_compositional`
+  is a cheaper chained bound for large or deep critics.
 - :func:`smooth_mlp_bounds`, :func:`gradient_lipschitz_bound`,
   :func:`hessian_lipschitz_bound`: layerwise bounds on ``||H||`` and
   ``Lip(H)`` for smooth activations from ``sup|act'|``, ``sup|act''|``,
@@ -80,6 +83,8 @@ __all__ = [
 ]
 
 _EPS64 = float(np.finfo(np.float64).eps)
+# Above this many coefficients in the reduced LMI's dense term, "auto" uses the full LMI.
+_REDUCED_DENSE_LIMIT = 300_000
 
 _MODULE_NAMES: dict[type[nn.Module], str] = {
     nn.ReLU: "relu",
@@ -696,15 +701,20 @@ def lipsdp_certificate(
     ``rho`` with ``T`` fixed (doubling the step, then bisecting) until the
     check passes. ``M(rho)`` is non-increasing in ``rho``, so this terminates
     unless the hidden block itself is not negative definite, in which case the
-    result is ``certified=False`` with ``bound=inf``. ``formulation="auto"``
-    solves the exactly equivalent LMI with the last hidden layer eliminated
-    (Schur complement, see ``_LipSDPProblem``) when the output is scalar, and
-    ``"full"`` the textbook LMI; the numpy check is always on the full LMI. If
-    the check fails at the solver's multipliers (hidden block not negative
-    definite) or passes only after raising ``rho`` by more than 0.1%, the solve
-    is repeated warm-started with the SCS tolerance divided by 100 (and, if
-    nothing verified, the margin times 10), up to ``retries`` times; the
-    smallest verified ``rho`` is kept. Slope intervals come from
+    result is ``certified=False`` with ``bound=inf``.
+
+    ``formulation="reduced"`` solves the exactly equivalent LMI with the last
+    hidden layer eliminated (Schur complement, see ``_LipSDPProblem``; scalar
+    output only), ``"full"`` the textbook LMI, and ``"auto"`` the reduced one
+    while its dense ``W^T diag(t) W`` term has at most 3e5 coefficients
+    (``n_{L-2}^2 n_{L-1}``: widths up to ~64 for two hidden layers; measured:
+    at 128 it is no faster than the full LMI, at 256 much slower). The numpy
+    check is always on the full LMI. If the check fails at the solver's
+    multipliers (hidden block not negative definite) or passes only after
+    raising ``rho`` by more than 0.1%, the solve is repeated warm-started with
+    the SCS tolerance divided by 100 (and, if nothing verified, the margin
+    times 10), up to ``retries`` times; the smallest verified ``rho`` is kept.
+    Slope intervals come from
     :func:`gdc_theory.symbolic.activation_slope_bounds` (ReLU, tanh, softplus
     ``[0, 1]``, sigmoid ``[0, 1/4]``, SiLU ``[-0.0998, 1.0998]``).
 
@@ -771,9 +781,17 @@ def lipsdp_certificate(
             f"formulation must be 'auto', 'full' or 'reduced'. Received {formulation!r}"
         )
     scalar = layers[-1].W.shape[0] == 1
+    sizes_in = [layers[0].W.shape[1]] + [L.W.shape[0] for L in hidden]
     if formulation == "reduced" and not scalar:
         raise ValueError("formulation='reduced' needs a scalar output (a critic)")
-    problem = _LipSDPProblem(normed, reduced=scalar and formulation != "full")
+    if formulation == "auto":
+        # The reduced LMI adds a dense W^T diag(t) W term (n_{L-2}^2 n_{L-1} coefficients)
+        # when the slope interval has width: cheaper only while that stays small.
+        dense = sizes_in[-2] ** 2 * sizes_in[-1]
+        use_reduced = scalar and dense <= _REDUCED_DENSE_LIMIT
+    else:
+        use_reduced = formulation == "reduced"
+    problem = _LipSDPProblem(normed, reduced=use_reduced)
     options = dict(solver_options or {})
     best: LipSDPResult | None = None
     m = margin * scale
