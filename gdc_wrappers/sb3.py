@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -167,7 +167,8 @@ class GDCReplayBuffer(ReplayBuffer):
     Args:
         config: :class:`GDCConfig` (or its dict) of the risk metric, switch and controller.
         adaptive: A-GDC threshold controller (``True``) or a fixed ``config.kappa0``.
-        cost_key: the ``info`` key that holds the per-step cost.
+        cost_key: the ``info`` key that holds the per-step cost (values in ``[0, 1]`` for the
+            A-GDC controller, e.g. ``1`` for a hard-boundary crossing).
         next_action: ``"sample"`` (``a' ~ pi(s')`` from a seeded generator) or ``"mean"``
             (the deterministic action ``tanh(mean)``).
 
@@ -314,8 +315,7 @@ class GDCReplayBuffer(ReplayBuffer):
             )
         data, costs = self._raw_batch(batch_inds, env)
         obs, actions, next_obs, dones, rewards = (self.to_torch(x) for x in data)
-        state = self.gdc_state
-        assert state is not None  # for the type checker; checked by `attached`
+        state = cast(GDCState, self.gdc_state)  # not None: checked by `attached`
         with torch.no_grad():
             next_actions = self._next_actions(next_obs)
             shaped = gdc_shaped_rewards(

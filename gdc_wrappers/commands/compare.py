@@ -24,8 +24,9 @@ from typing import Any
 
 __all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "run_one", "summarize"]
 
-#: The built-in default run: measured 786 s (13.1 min) wall on 2 CPU cores that other jobs
-#: shared (load average 5-7); about 9.5 CPU-minutes in total, so roughly 6-7 minutes on 2 idle cores.
+#: The built-in default run: measured 468 s (7.8 min) wall on 2 CPU cores with light other
+#: load (load average 2-3), and 786 s (13.1 min) while other jobs kept both cores busy (load
+#: average 5-7); both runs printed identical tables (seeded).
 DEFAULTS: dict[str, Any] = {
     "variants": "sac,agdc",
     "seeds": "3",
@@ -61,8 +62,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "on the risk field kappa of the A-GDC critic). The default run - plain SAC and "
             f"A-GDC-SAC on {d['env']}, {d['seeds']} seeds, {d['steps']} steps each, "
             f"[64, 64] ReLU networks, {d['eval_episodes']} evaluation episodes, {d['jobs']} "
-            "parallel jobs - took 13 minutes on 2 CPU cores shared with other work (about 9.5 "
-            "CPU-minutes in all, so less on idle cores)."
+            "parallel jobs - took 7.8 minutes on 2 CPU cores (13 minutes while other work kept "
+            "both cores busy)."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
