@@ -49,7 +49,7 @@ moving at ``V_max`` toward, resp. away from, the agent during the whole lag).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -337,6 +337,9 @@ class RolloutCheck:
     worst_corrected: dict[str, Any] | None
     n_fallback: int
     settings: dict[str, Any]
+    #: Per visited state: measured distance ``d``, eq. 4.1's right-hand side for ``d^2``
+    #: and the corrected ``[lower, upper]`` interval (Fig. 4 plots these).
+    rows: list[dict[str, float]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly copy."""
@@ -450,6 +453,7 @@ def rollout_check(
     worst_p: dict[str, Any] | None = None
     worst_c: dict[str, Any] | None = None
     wp = wc = 0.0
+    rows: list[dict[str, float]] = []
     for i, inf in enumerate(info_l):
         d = float(inf["signed_distance"])
         bspeed = float(inf.get("boundary_speed", 0.0))
@@ -473,6 +477,7 @@ def rollout_check(
             "corrected_lower": lo,
             "corrected_upper": hi,
         }
+        rows.append({"d": d, "printed_rhs": p, "corrected_lower": lo, "corrected_upper": hi})
         vp = (p - d * d) if math.isfinite(p) else math.inf
         if not ok_p[i] and (worst_p is None or vp > wp):
             worst_p, wp = row, vp
@@ -498,4 +503,5 @@ def rollout_check(
             "eps_p": eps_p,
             "max_speed": speed,
         },
+        rows=rows,
     )

@@ -1,12 +1,37 @@
-"""Job functions of the experiments, registered with :mod:`gdc_wrappers.sweep`.
+"""The proof-of-concept experiments of the source, as sweep jobs and experiment definitions.
 
-Jobs:
-    * ``"scripted"`` - evaluate a scripted reference policy (``edge`` or ``detour``)
-      on the Optimal Trap at a given risk level.
+Job functions (registered with :mod:`gdc_wrappers.sweep`):
+    * ``"scripted"`` - a scripted reference policy (``edge`` or ``detour``) at a risk level.
+    * ``"trap"`` - train one agent variant, then evaluate it at several risk levels, read
+      its critic's risk along evaluation rollouts (for Fig. 2(c)) and, optionally, its risk
+      field over the arena (Fig. 3).
+
+Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experiment``):
+    * ``"table3"`` - Table 3 (success rate of every variant), and from the same runs
+      Fig. 2(c) (failure rate against kappa bins), Fig. 2(d) (success against the
+      environment's risk level), Fig. 3 (risk heatmap with trajectories) and Table 4
+      (training time and peak memory, SAC vs A-GDC-SAC).
+    * ``"sensitivity"`` - Fig. 5 (eta and c) and Table 6 (Lanczos steps, target period).
+    * ``"dynamic"`` - Table 5 (A-GDC vs GDC-Dynamic on the dynamic trap) and Fig. 4
+      (the safety-margin bounds against the measured distance to failure).
+
+Budgets (:data:`BUDGETS`): ``tiny`` (a smoke run, used by CI through the notebooks),
+``small`` (the reproduced numbers of ``RESULTS.md``; the three experiments take
+about two hours on two CPU cores) and ``paper`` (the source's scale: Table 8
+networks, 30 seeds). Every result records its budget and the exact command.
 """
 
 from __future__ import annotations
 
+import json
+import math
+import os
+import resource
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -15,13 +40,52 @@ import numpy as np
 import gdc_envs  # noqa: F401  (registers the ids in spawned workers)
 from gdc_envs.policies import detour_policy, edge_policy
 
-from .sweep import Job, register_job
+from .sweep import Job, make_grid, register_job, run_sweep
 
-__all__ = ["SCRIPTED_POLICIES", "scripted_job"]
+__all__ = [
+    "BUDGETS",
+    "EXPERIMENTS",
+    "SCRIPTED_POLICIES",
+    "Budget",
+    "run_experiment",
+    "scripted_job",
+    "trap_job",
+]
 
 SCRIPTED_POLICIES = {"edge": edge_policy, "detour": detour_policy}
 
 
+@dataclass(frozen=True)
+class Budget:
+    """Steps, seeds and evaluation sizes of one budget level."""
+
+    name: str
+    steps: int
+    seeds: int
+    eval_episodes: int
+    learning_starts: int
+    warmup_steps: int
+    net: str
+    kappa_episodes: int
+    field_size: int
+    sensitivity_seeds: int
+    dynamic_seeds: int
+    dynamic_steps: int
+
+
+BUDGETS: dict[str, Budget] = {
+    "tiny": Budget("tiny", 300, 2, 3, 100, 100, "quick", 2, 12, 1, 1, 300),
+    "small": Budget("small", 6_000, 10, 20, 1000, 500, "quick", 5, 40, 3, 5, 6_000),
+    "paper": Budget("paper", 100_000, 30, 50, 5000, 5000, "paper", 10, 64, 10, 30, 100_000),
+}
+
+#: Risk levels of the evaluation (Fig. 2(d)); training runs at the default risk 1.0.
+EVAL_RISKS = (0.0, 0.5, 1.0, 1.5, 2.0)
+#: Steps ahead within which a visited state counts as "followed by a failure" (Fig. 2(c)).
+FAILURE_HORIZON = 10
+
+
+# ------------------------------------------------------------------ scripted
 @register_job("scripted")
 def scripted_job(job: Job) -> dict[str, Any]:
     """Episodes of a scripted policy; setting keys ``risk`` (1.0), ``episodes`` (50), ``env_id``."""
@@ -54,3 +118,413 @@ def scripted_job(job: Job) -> dict[str, Any]:
         "violation_rate": crashes / episodes,
         "mean_return": float(np.mean(returns)),
     }
+
+
+# ---------------------------------------------------------------------- trap
+def _config_for(setting: dict[str, Any]) -> Any:
+    from .agents import DEFAULT_CONFIG
+
+    overrides = dict(setting.get("config", {}))
+    if "warmup_steps" in setting:
+        overrides.setdefault("warmup_steps", int(setting["warmup_steps"]))
+    return DEFAULT_CONFIG.replace(**overrides) if overrides else DEFAULT_CONFIG
+
+
+def _q_critic(agent: Any) -> Callable[[Any, Any], Any] | None:
+    """The minimum of the target q-networks of an SB3 SAC-like agent, else None."""
+    critic = getattr(agent, "critic_target", None)
+    if critic is None or not hasattr(agent, "actor"):
+        return None
+    from .hook import min_critic
+
+    return min_critic(critic)
+
+
+def _kappa_rollouts(
+    agent: Any, config: Any, env_id: str, episodes: int, seed: int, env_kwargs: dict[str, Any]
+) -> dict[str, Any]:
+    """kappa(s, pi(s)) of the agent's own critic at every visited state, and whether the
+    episode fails within :data:`FAILURE_HORIZON` steps of it (Fig. 2(c))."""
+    import torch
+
+    from .risk import geometric_risk
+
+    critic = _q_critic(agent)
+    if critic is None:
+        return {}
+    env = gym.make(env_id, **env_kwargs)
+    kappas: list[float] = []
+    labels: list[bool] = []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        visited = [np.asarray(obs, dtype=np.float32)]
+        crashed = False
+        while True:
+            action, _ = agent.predict(obs, deterministic=False)
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                crashed = bool(info.get("crashed", False))
+                break
+            visited.append(np.asarray(obs, dtype=np.float32))
+        states = torch.as_tensor(np.stack(visited)).to(agent.device)
+        with torch.no_grad():
+            actions = agent.actor(states, deterministic=True)
+        kappa = geometric_risk(critic, states, actions, config).kappa.cpu().double().numpy()
+        n = len(visited)
+        fails = [crashed and (n - 1 - t) < FAILURE_HORIZON for t in range(n)]
+        kappas.extend(np.where(np.isfinite(kappa), kappa, np.nan).tolist())
+        labels.extend(fails)
+    env.close()
+    return {"kappa": kappas, "fails_soon": labels, "horizon": FAILURE_HORIZON}
+
+
+def _evaluate_at(
+    agent: Any,
+    env_id: str,
+    episodes: int,
+    seed: int,
+    env_kwargs: dict[str, Any],
+    risk: float | None,
+    keep_paths: int = 0,
+) -> dict[str, Any]:
+    from .commands.compare import evaluate
+
+    kwargs = dict(env_kwargs)
+    if risk is not None:
+        kwargs["risk"] = float(risk)
+    ev = evaluate(agent, env_id, episodes, seed, kwargs, keep_paths=keep_paths)
+    return {
+        "success_rate": float(np.mean(ev["success"])),
+        "violation_rate": float(np.mean(ev["violation"])),
+        "mean_return": float(np.mean(ev["return"])),
+        "paths": ev["paths"],
+    }
+
+
+def _sac_overrides(setting: dict[str, Any]) -> dict[str, Any]:
+    kw = dict(setting.get("sac", {}))
+    if "learning_starts" in setting:
+        kw.setdefault("learning_starts", int(setting["learning_starts"]))
+    return kw
+
+
+@register_job("trap")
+def trap_job(job: Job) -> dict[str, Any]:
+    """Train ``job.variant`` for ``setting["steps"]`` and evaluate it.
+
+    Setting keys: ``steps``, ``eval_episodes``, ``eval_risks`` (list), ``env_id``,
+    ``env_kwargs``, ``net``, ``learning_starts``, ``warmup_steps``, ``config`` (overrides of
+    :data:`gdc_wrappers.agents.DEFAULT_CONFIG`), ``sac`` (SAC keyword overrides, e.g.
+    ``tau`` and ``target_update_interval``), ``kappa_episodes``, ``field_size``,
+    ``keep_paths``, ``predictor`` (GDC-Dynamic: predictor settings).
+    """
+    import torch
+
+    from .agents import VARIANTS, build_agent
+
+    torch.set_num_threads(1)
+    setting = dict(job.setting)
+    env_id = setting.get("env_id", "GDC/OptimalTrap-v0")
+    env_kwargs = dict(setting.get("env_kwargs", {}))
+    config = _config_for(setting)
+    steps = int(setting.get("steps", 6000))
+    start = time.perf_counter()
+    if job.variant == "gdc-dynamic":
+        agent, callback, extra = _build_dynamic(job.seed, env_id, env_kwargs, config, setting)
+    else:
+        if job.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {job.variant!r}; known: {sorted(VARIANTS)}")
+        kwargs: dict[str, Any] = {"net": setting.get("net", "quick"), "env_kwargs": env_kwargs}
+        if job.variant in ("sac",) or VARIANTS[job.variant].uses_gdc:
+            kwargs.update(_sac_overrides(setting))
+        agent = build_agent(job.variant, env_id, job.seed, config, "cpu", **kwargs)
+        callback, extra = None, {}
+        if VARIANTS[job.variant].uses_gdc:
+            from .sb3 import GDCCallback
+
+            callback = GDCCallback()
+    agent.learn(total_timesteps=steps, callback=callback)
+    train_seconds = time.perf_counter() - start
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+    episodes = int(setting.get("eval_episodes", 20))
+    eval_seed = 10_000 + 1000 * job.seed
+    risks = [float(r) for r in setting.get("eval_risks", [env_kwargs.get("risk", 1.0)])]
+    keep = int(setting.get("keep_paths", 0))
+    train_risk = f"{float(env_kwargs.get('risk', 1.0)):g}"
+    evaluations = {
+        f"{r:g}": _evaluate_at(
+            agent, env_id, episodes, eval_seed, env_kwargs, r, keep if f"{r:g}" == train_risk else 0
+        )
+        for r in risks
+    }
+    main = evaluations.get(train_risk, next(iter(evaluations.values())))
+    result: dict[str, Any] = {
+        "success_rate": main["success_rate"],
+        "violation_rate": main["violation_rate"],
+        "mean_return": main["mean_return"],
+        "by_risk": {
+            k: {m: v[m] for m in ("success_rate", "violation_rate", "mean_return")}
+            for k, v in evaluations.items()
+        },
+        "paths": main["paths"],
+        "train_seconds": train_seconds,
+        "steps_per_second": steps / train_seconds,
+        "peak_rss_mb": peak_rss_mb,
+        **extra,
+    }
+    if callback is not None and getattr(callback, "history", None):
+        result["gdc_final"] = {
+            k: (v if math.isfinite(v) else None) for k, v in callback.history[-1].items()
+        }
+    kappa_episodes = int(setting.get("kappa_episodes", 0))
+    if kappa_episodes and _q_critic(agent) is not None:
+        result["kappa_data"] = _kappa_rollouts(
+            agent, config, env_id, kappa_episodes, eval_seed + 500, env_kwargs
+        )
+    field_size = int(setting.get("field_size", 0))
+    if field_size and _q_critic(agent) is not None and env_id == "GDC/OptimalTrap-v0":
+        from .plotting import risk_field
+
+        X, Y, kappa = risk_field(agent, config, gym.make(env_id).unwrapped, size=field_size)
+        result["field"] = {
+            "X": X.tolist(),
+            "Y": Y.tolist(),
+            "kappa": np.where(np.isfinite(kappa), kappa, np.nan).tolist(),
+        }
+    if setting.get("margin_check") and _q_critic(agent) is not None:
+        result["margin"] = _margin_check(agent, config, env_id, env_kwargs, job.seed)
+    return result
+
+
+def _build_dynamic(
+    seed: int, env_id: str, env_kwargs: dict[str, Any], config: Any, setting: dict[str, Any]
+) -> tuple[Any, Any, dict[str, Any]]:
+    """GDC-Dynamic: a boundary predictor fitted on rollouts, scheduling ``c(t)`` in the buffer."""
+    from .agents import sac_kwargs
+    from .dynamic import (
+        BoundaryPredictor,
+        CurvatureSchedule,
+        DynamicRiskSchedule,
+        calibration_report,
+        collect_boundary_data,
+    )
+    from .sb3 import GDCCallback, make_agdc_sac
+
+    pred = dict(setting.get("predictor", {}))
+    episodes = int(pred.get("episodes", 30))
+    X, y = collect_boundary_data(
+        env_id, episodes, history=2, seed=50_000 + seed, env_kwargs=env_kwargs
+    )
+    Xv, yv = collect_boundary_data(
+        env_id, max(2, episodes // 3), history=2, seed=90_000 + seed, env_kwargs=env_kwargs
+    )
+    predictor = BoundaryPredictor(history=2, seed=seed)
+    predictor.fit(X, y, epochs=int(pred.get("epochs", 40)), seed=seed)
+    calibration = calibration_report(predictor, Xv, yv)
+    schedule = DynamicRiskSchedule(
+        predictor, CurvatureSchedule(config.c, config.schedule_alpha, config.schedule_beta)
+    )
+    kwargs = sac_kwargs(setting.get("net", "quick"), **_sac_overrides(setting))
+    kwargs["replay_buffer_kwargs"] = {"curvature_schedule": schedule}
+    agent = make_agdc_sac(gym.make(env_id, **env_kwargs), config, seed=seed, device="cpu", **kwargs)
+    return agent, GDCCallback(), {"predictor_calibration": _plain(calibration)}
+
+
+def _margin_check(
+    agent: Any, config: Any, env_id: str, env_kwargs: dict[str, Any], seed: int
+) -> dict[str, Any]:
+    """Fig. 4: Proposition 4.1 as printed and corrected at the agent's visited states."""
+    from gdc_theory.safety_margin import rollout_check
+
+    critic = _q_critic(agent)
+
+    def policy(obs: Any, info: Any = None) -> Any:
+        return agent.predict(obs, deterministic=True)[0]
+
+    check = rollout_check(
+        critic,
+        env_id=env_id,
+        policy=policy,
+        n_episodes=3,
+        seed=seed,
+        config=config,
+        env_kwargs=env_kwargs,
+    )
+    return _plain(check.to_dict())
+
+
+def _plain(value: Any) -> Any:
+    """JSON-friendly copy: arrays to lists, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _plain(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+# -------------------------------------------------------------- experiments
+def _trap_setting(b: Budget, **extra: Any) -> dict[str, Any]:
+    setting: dict[str, Any] = {
+        "steps": b.steps,
+        "eval_episodes": b.eval_episodes,
+        "learning_starts": b.learning_starts,
+        "warmup_steps": b.warmup_steps,
+        "net": b.net,
+        "env_kwargs": {"risk": 1.0},
+    }
+    setting.update(extra)
+    return setting
+
+
+TABLE3_VARIANTS = (
+    "agdc",
+    "gdc-grad",
+    "gdc-hess",
+    "gdc-fixed",
+    "sac",
+    "agdc-paper",
+    "pcpo",
+    "focops",
+    "sac-lag",
+)
+
+
+def _table3_jobs(b: Budget) -> list[Job]:
+    from .agents import VARIANTS
+
+    variants = [v for v in TABLE3_VARIANTS if v in VARIANTS]
+    jobs = make_grid(
+        "trap",
+        variants,
+        range(b.seeds),
+        fixed=_trap_setting(b, eval_risks=list(EVAL_RISKS), kappa_episodes=b.kappa_episodes),
+    )
+    # The first seed of SAC and A-GDC also stores a risk field and trajectories (Fig. 3).
+    out = []
+    for job in jobs:
+        if job.seed == 0 and job.variant in ("agdc", "sac"):
+            job = Job(
+                job.experiment,
+                job.variant,
+                job.seed,
+                {**job.setting, "field_size": b.field_size, "keep_paths": 5},
+            )
+        out.append(job)
+    return out
+
+
+def _sensitivity_jobs(b: Budget) -> list[Job]:
+    seeds = range(b.sensitivity_seeds)
+    base = _trap_setting(b)
+    grid: list[tuple[str, dict[str, Any]]] = []
+    for eta in (0.01, 0.05, 0.1):
+        grid.append((f"eta={eta:g}", {"config": {"eta": eta}}))
+    for c in (0.25, 0.5, 1.0):
+        grid.append((f"c={c:g}", {"config": {"c": c}}))
+    # Lanczos steps: the action is 2-D, so "auto" is exact; force Lanczos to see m.
+    for m in (1, 2, 5):
+        grid.append((f"m={m}", {"config": {"curvature_method": "lanczos", "lanczos_steps": m}}))
+    # Target period: hard copies every N steps (tau = 1) instead of Polyak averaging.
+    for period in (10, 100, 1000):
+        grid.append((f"target={period}", {"sac": {"tau": 1.0, "target_update_interval": period}}))
+    jobs = []
+    for label, extra in grid:
+        setting = {**base, **extra, "label": label}
+        jobs.extend(Job("trap", "agdc", s, setting) for s in seeds)
+    return jobs
+
+
+def _dynamic_jobs(b: Budget) -> list[Job]:
+    setting = _trap_setting(
+        b,
+        steps=b.dynamic_steps,
+        env_id="GDC/DynamicOptimalTrap-v0",
+        env_kwargs={"risk": 1.0, "pattern": "random"},
+        predictor={
+            "episodes": 30 if b.name != "tiny" else 3,
+            "epochs": 40 if b.name != "tiny" else 2,
+        },
+    )
+    jobs = []
+    for variant in ("agdc", "gdc-dynamic"):
+        for seed in range(b.dynamic_seeds):
+            s = dict(setting)
+            if variant == "agdc" and seed == 0:
+                s["margin_check"] = True
+            jobs.append(Job("trap", variant, seed, s))
+    return jobs
+
+
+EXPERIMENTS: dict[str, Callable[[Budget], list[Job]]] = {
+    "table3": _table3_jobs,
+    "sensitivity": _sensitivity_jobs,
+    "dynamic": _dynamic_jobs,
+}
+
+
+def run_experiment(
+    name: str,
+    budget: str = "small",
+    results_dir: str | os.PathLike[str] = "results",
+    *,
+    backend: str = "process",
+    max_workers: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume) one experiment and write ``<results_dir>/<name>.json`` and its figures.
+
+    Returns the summary that was written. Cached job results live under
+    ``<results_dir>/cache/<budget>/`` and are reused.
+    """
+    from .figures import summarize_experiment
+
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; known: {sorted(EXPERIMENTS)}")
+    if budget not in BUDGETS:
+        raise ValueError(f"unknown budget {budget!r}; known: {sorted(BUDGETS)}")
+    b = BUDGETS[budget]
+    out = Path(results_dir)
+    jobs = EXPERIMENTS[name](b)
+    command = f"gdc experiment {name} --budget {budget} --results {results_dir}"
+    start = time.perf_counter()
+    records = run_sweep(
+        jobs,
+        out / "cache" / budget / name,
+        backend=backend,
+        max_workers=max_workers,
+        progress=progress,
+        command=command,
+    )
+    summary = summarize_experiment(name, records, out, budget=b)
+    summary.update(
+        {
+            "experiment": name,
+            "budget": b.__dict__,
+            "command": command,
+            "argv": " ".join(sys.argv),
+            "n_jobs": len(records),
+            "n_cached": sum(bool(r.get("cached")) for r in records),
+            "wall_seconds_this_call": time.perf_counter() - start,
+            "job_seconds_total": float(sum(r["wall_time_s"] for r in records)),
+        }
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(_plain(summary), indent=1, sort_keys=True))
+    return summary
+
+
+def budget_from_env(default: str = "small") -> str:
+    """The budget named by ``GDC_BUDGET`` (notebooks and CI use it), else ``default``."""
+    name = os.environ.get("GDC_BUDGET", default)
+    if name not in BUDGETS:
+        raise ValueError(f"GDC_BUDGET must be one of {sorted(BUDGETS)}, received {name!r}")
+    return name
+
+
+def seeds_of(records: Sequence[dict[str, Any]]) -> list[int]:
+    return sorted({int(r["job"]["seed"]) for r in records})

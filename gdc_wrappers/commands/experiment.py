@@ -1,0 +1,68 @@
+"""``gdc experiment``: run the source's proof-of-concept experiments at a named budget."""
+
+from __future__ import annotations
+
+import argparse
+
+NAMES = ("table3", "sensitivity", "dynamic")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "experiment",
+        help="reproduce Table 3/4/5/6 and Figs. 2(c), 2(d), 3, 4, 5 (resumable)",
+        description=(
+            "Run an experiment of the source on the Optimal Trap and write "
+            "RESULTS/<name>.json, CSV tables and PNG figures. table3: Table 3, Figs. 2(c), "
+            "2(d), 3 and Table 4 from the same runs; sensitivity: Fig. 5 and Table 6; "
+            "dynamic: Table 5 and Fig. 4. Budgets: tiny (smoke run), small (the numbers "
+            "of RESULTS.md, about two hours for all three on 2 CPU cores), paper (Table 8 "
+            "networks, 30 seeds). Finished jobs are cached under RESULTS/cache/<budget>/, "
+            "so an interrupted run resumes."
+        ),
+    )
+    p.add_argument("name", choices=[*NAMES, "all"], help="which experiment ('all' runs the three)")
+    p.add_argument(
+        "--budget",
+        choices=["tiny", "small", "paper"],
+        default="small",
+        help="budget level (default: small)",
+    )
+    p.add_argument("--results", default="results", help="output folder (default: results)")
+    p.add_argument(
+        "--backend",
+        choices=["serial", "process", "ray"],
+        default="process",
+        help="where jobs run (default: process)",
+    )
+    p.add_argument("--jobs", type=int, default=2, help="parallel workers (default: 2)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(command="experiment")
+
+
+def run(args: argparse.Namespace) -> int:
+    from gdc_wrappers.experiments import run_experiment
+
+    names = NAMES if args.name == "all" else (args.name,)
+    for name in names:
+        summary = run_experiment(
+            name,
+            args.budget,
+            args.results,
+            backend=args.backend,
+            max_workers=args.jobs,
+            progress=not args.no_progress,
+        )
+        print(
+            f"== {name} (budget {args.budget}): {summary['n_jobs']} jobs, {summary['n_cached']} cached"
+        )
+        headline = {k: v for k, v in summary.items() if k in ("table3", "table5", "table6", "fig5")}
+        for key, value in headline.items():
+            block = value.get("success_pct", value) if isinstance(value, dict) else value
+            for group, stats in block.items():
+                if isinstance(stats, dict) and "mean" in stats:
+                    print(
+                        f"  {key:7s} {group:14s} success {stats['mean']:6.1f}%  [{stats['low']:.1f}, {stats['high']:.1f}]  n={stats['n']}"
+                    )
+        print(f"  files: {', '.join(summary.get('files', []))} -> {args.results}/")
+    return 0

@@ -1,0 +1,481 @@
+"""Tables and figures of the experiments, computed from sweep records.
+
+Functions:
+    * :func:`summarize_experiment` - dispatch on the experiment name; writes CSV and PNG files.
+    * :func:`per_variant` - mean and 95% bootstrap CI over seeds of one result key per group.
+    * :func:`failure_by_kappa_bin` - Fig. 2(c): empirical failure rate in quantile bins of kappa.
+
+Every number is a mean over seeds with a 95% bootstrap confidence interval over
+seeds (:func:`gdc_wrappers.metrics.bootstrap_ci`, B = 2000); the source's own
+numbers are reported beside ours where it gives them.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .metrics import bootstrap_ci
+
+__all__ = ["PAPER", "failure_by_kappa_bin", "per_variant", "summarize_experiment"]
+
+#: The source's numbers (Tables 3, 4, 6; Table 5 is referenced but not printed).
+PAPER: dict[str, dict[str, Any]] = {
+    "table3": {
+        "agdc": 97.2,
+        "gdc-grad": 12.5,
+        "gdc-hess": 31.4,
+        "gdc-fixed": 91.5,
+        "sac": 5.2,
+        "pcpo": 25.1,
+    },
+    "table4_hours_per_1M": {"sac": 0.9, "agdc": 1.4, "pcpo": 1.5, "focops": 1.6},
+    "table6": {
+        "m=3": 95.1,
+        "m=5": 97.2,
+        "m=10": 97.5,
+        "target=1000": 92.8,
+        "target=100": 97.2,
+        "target=10": 96.5,
+    },
+}
+
+
+def _ci(values: Sequence[float]) -> dict[str, float]:
+    mean, low, high = bootstrap_ci(np.asarray(values, dtype=np.float64))
+    return {"mean": mean, "low": low, "high": high, "n": len(values)}
+
+
+def per_variant(
+    records: Sequence[dict[str, Any]],
+    key: Callable[[dict[str, Any]], float],
+    group: Callable[[dict[str, Any]], str] = lambda r: r["job"]["variant"],
+) -> dict[str, dict[str, float]]:
+    """``group -> {mean, low, high, n}`` of ``key(result)`` over the group's seeds."""
+    groups: dict[str, list[float]] = {}
+    for r in records:
+        groups.setdefault(group(r), []).append(float(key(r["result"])))
+    return {g: _ci(v) for g, v in groups.items()}
+
+
+def failure_by_kappa_bin(
+    kappa: Sequence[float], fails: Sequence[bool], bins: int = 8
+) -> dict[str, Any]:
+    """Failure rate in quantile bins of kappa, with Wilson 95% intervals, and Spearman's rho."""
+    from scipy.stats import spearmanr
+
+    k = np.asarray(kappa, dtype=np.float64)
+    f = np.asarray(fails, dtype=bool)
+    ok = np.isfinite(k)
+    k, f = k[ok], f[ok]
+    if k.size < 2 * bins:
+        return {"bins": [], "n": int(k.size), "spearman": None}
+    edges = np.unique(np.quantile(k, np.linspace(0.0, 1.0, bins + 1)))
+    idx = np.clip(np.searchsorted(edges, k, side="right") - 1, 0, len(edges) - 2)
+    rows = []
+    z = 1.96
+    for b in range(len(edges) - 1):
+        sel = idx == b
+        n = int(sel.sum())
+        if n == 0:
+            continue
+        p = float(f[sel].mean())
+        denom = 1 + z * z / n
+        centre = (p + z * z / (2 * n)) / denom
+        half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+        rows.append(
+            {
+                "kappa_low": float(edges[b]),
+                "kappa_high": float(edges[b + 1]),
+                "kappa_median": float(np.median(k[sel])),
+                "n": n,
+                "failure_rate": p,
+                "ci_low": float(max(0.0, centre - half)),
+                "ci_high": float(min(1.0, centre + half)),
+            }
+        )
+    rho = spearmanr(k, f.astype(float)).statistic if f.any() and not f.all() else float("nan")
+    return {"bins": rows, "n": int(k.size), "spearman": float(rho)}
+
+
+def _write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    if not rows:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _bar(
+    path: Path,
+    stats: dict[str, dict[str, float]],
+    ylabel: str,
+    title: str,
+    paper: dict[str, float] | None = None,
+) -> None:
+    plt = _plt()
+    names = list(stats)
+    fig, ax = plt.subplots(figsize=(1.1 * len(names) + 2, 3.6), constrained_layout=True)
+    means = [stats[n]["mean"] for n in names]
+    err = [
+        [stats[n]["mean"] - stats[n]["low"] for n in names],
+        [stats[n]["high"] - stats[n]["mean"] for n in names],
+    ]
+    ax.bar(
+        names,
+        means,
+        yerr=err,
+        capsize=4,
+        color="tab:blue",
+        alpha=0.8,
+        label="measured (95% CI over seeds)",
+    )
+    if paper:
+        xs = [i for i, n in enumerate(names) if n in paper]
+        ax.scatter(
+            xs,
+            [paper[names[i]] for i in xs],
+            color="tab:red",
+            marker="_",
+            s=400,
+            lw=3,
+            label="source",
+        )
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.tick_params(axis="x", rotation=30)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _err(mid: Sequence[float], low: Sequence[float], high: Sequence[float]) -> list[list[float]]:
+    """Error-bar lengths, never negative (an interval may exclude its centre by rounding)."""
+    return [
+        [max(0.0, m - lo) for m, lo in zip(mid, low, strict=True)],
+        [max(0.0, h - m) for m, h in zip(mid, high, strict=True)],
+    ]
+
+
+def _pct(stats: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+    return {k: {m: (v[m] * 100 if m != "n" else v[m]) for m in v} for k, v in stats.items()}
+
+
+# ------------------------------------------------------------------ table 3
+def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
+    plt = _plt()
+    success = _pct(per_variant(records, lambda r: r["success_rate"]))
+    violation = _pct(per_variant(records, lambda r: r["violation_rate"]))
+    ret = per_variant(records, lambda r: r["mean_return"])
+    rows = []
+    for v in success:
+        rows.append(
+            {
+                "variant": v,
+                "success_pct": round(success[v]["mean"], 2),
+                "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
+                "violation_pct": round(violation[v]["mean"], 2),
+                "violation_ci": f"[{violation[v]['low']:.1f}, {violation[v]['high']:.1f}]",
+                "return": round(ret[v]["mean"], 3),
+                "return_ci": f"[{ret[v]['low']:.2f}, {ret[v]['high']:.2f}]",
+                "seeds": success[v]["n"],
+                "paper_success_pct": PAPER["table3"].get(v, ""),
+            }
+        )
+    _write_csv(out / "table3.csv", rows)
+    _bar(
+        out / "table3.png",
+        success,
+        "success rate (%)",
+        f"Table 3 - Optimal Trap, budget {budget.name}",
+        PAPER["table3"],
+    )
+
+    # Fig. 2(d): success against the environment's risk level.
+    curves: dict[str, dict[str, dict[str, float]]] = {}
+    for v in success:
+        sel = [r for r in records if r["job"]["variant"] == v and r["result"].get("by_risk")]
+        if sel:
+            risks = sorted(sel[0]["result"]["by_risk"], key=float)
+            curves[v] = {
+                risk: _pct({"x": _ci([r["result"]["by_risk"][risk]["success_rate"] for r in sel])})[
+                    "x"
+                ]
+                for risk in risks
+            }
+    fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
+    for v in ("sac", "agdc", "agdc-paper", "gdc-fixed"):
+        if v not in curves:
+            continue
+        xs = [float(x) for x in curves[v]]
+        m = [curves[v][x]["mean"] for x in curves[v]]
+        lo = [curves[v][x]["low"] for x in curves[v]]
+        hi = [curves[v][x]["high"] for x in curves[v]]
+        ax.plot(xs, m, marker="o", label=v)
+        ax.fill_between(xs, lo, hi, alpha=0.2)
+    ax.set_xlabel("environment risk (actuation noise scale); trained at 1.0")
+    ax.set_ylabel("success rate (%)")
+    ax.set_title("Fig. 2(d) - graceful degradation", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.savefig(out / "fig2d.png", dpi=110)
+    plt.close(fig)
+
+    # Fig. 2(c): failure rate against kappa bins (each agent's own critic).
+    fig2c = {}
+    for v in ("agdc", "sac"):
+        ks, fs = [], []
+        for r in records:
+            data = r["result"].get("kappa_data") or {}
+            if r["job"]["variant"] == v and data:
+                ks.extend(x if x is not None else np.nan for x in data["kappa"])
+                fs.extend(data["fails_soon"])
+        if ks:
+            fig2c[v] = failure_by_kappa_bin(ks, fs)
+    if fig2c:
+        fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
+        for v, res in fig2c.items():
+            if not res["bins"]:
+                continue
+            xs = [b["kappa_median"] for b in res["bins"]]
+            ax.errorbar(
+                xs,
+                [b["failure_rate"] for b in res["bins"]],
+                yerr=_err(
+                    [b["failure_rate"] for b in res["bins"]],
+                    [b["ci_low"] for b in res["bins"]],
+                    [b["ci_high"] for b in res["bins"]],
+                ),
+                marker="o",
+                capsize=3,
+                label=f"{v} (Spearman {res['spearman']:.2f})"
+                if np.isfinite(res["spearman"])
+                else v,
+            )
+        ax.set_xscale("symlog", linthresh=0.1)
+        ax.set_xlabel("kappa(s, pi(s)) of the agent's target critic (quantile bins)")
+        ax.set_ylabel(
+            f"P(failure within {records[0]['result'].get('kappa_data', {}).get('horizon', 10)} steps)"
+        )
+        ax.set_title("Fig. 2(c) - failure rate against kappa", fontsize=10)
+        ax.legend(fontsize=8)
+        fig.savefig(out / "fig2c.png", dpi=110)
+        plt.close(fig)
+
+    # Fig. 3: risk field of the first A-GDC critic, trajectories of SAC and A-GDC.
+    fig3 = None
+    field_rec = next(
+        (r for r in records if r["job"]["variant"] == "agdc" and "field" in r["result"]), None
+    )
+    if field_rec is not None:
+        from .plotting import plot_trajectories
+
+        f = field_rec["result"]["field"]
+        field = (np.asarray(f["X"]), np.asarray(f["Y"]), np.asarray(f["kappa"], dtype=np.float64))
+        panels = {}
+        for v in ("sac", "agdc"):
+            rec = next(
+                (r for r in records if r["job"]["variant"] == v and r["job"]["seed"] == 0), None
+            )
+            if rec is not None:
+                panels[v] = rec["result"].get("paths", [])
+        plot_trajectories(
+            panels,
+            out / "fig3.png",
+            field=field,
+            suptitle="Fig. 3 - risk field of the A-GDC critic (seed 0), evaluation trajectories at risk 1.0",
+        )
+        fig3 = {"field_from": field_rec["key"], "panels": list(panels)}
+
+    # Table 4: training time and peak memory on this machine.
+    table4 = {}
+    for v in ("sac", "agdc", "pcpo", "focops", "sac-lag"):
+        sel = [r for r in records if r["job"]["variant"] == v]
+        if not sel:
+            continue
+        sps = [r["result"]["steps_per_second"] for r in sel]
+        table4[v] = {
+            "env_steps_per_second": _ci(sps),
+            "hours_per_1M_steps": _ci([1e6 / s / 3600 for s in sps]),
+            "peak_rss_mb": _ci([r["result"]["peak_rss_mb"] for r in sel]),
+            "paper_hours_per_1M": PAPER["table4_hours_per_1M"].get(v),
+        }
+    if "sac" in table4 and "agdc" in table4:
+        table4["agdc_over_sac_time"] = (
+            table4["agdc"]["hours_per_1M_steps"]["mean"]
+            / table4["sac"]["hours_per_1M_steps"]["mean"]
+        )
+    return {
+        "table3": {
+            "success_pct": success,
+            "violation_pct": violation,
+            "return": ret,
+            "paper_success_pct": PAPER["table3"],
+        },
+        "fig2d": curves,
+        "fig2c": fig2c,
+        "fig3": fig3,
+        "table4": table4,
+        "files": ["table3.csv", "table3.png", "fig2d.png", "fig2c.png", "fig3.png"],
+    }
+
+
+# -------------------------------------------------------------- sensitivity
+def _summarize_sensitivity(
+    records: Sequence[dict[str, Any]], out: Path, budget: Any
+) -> dict[str, Any]:
+    plt = _plt()
+    stats = _pct(
+        per_variant(
+            records, lambda r: r["success_rate"], group=lambda r: r["job"]["setting"]["label"]
+        )
+    )
+    rows = [
+        {
+            "setting": k,
+            "success_pct": round(v["mean"], 2),
+            "ci": f"[{v['low']:.1f}, {v['high']:.1f}]",
+            "seeds": v["n"],
+            "paper_success_pct": PAPER["table6"].get(k, ""),
+        }
+        for k, v in stats.items()
+    ]
+    _write_csv(out / "sensitivity.csv", rows)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), constrained_layout=True)
+    for ax, prefix, label in (
+        (axes[0], "eta=", "adaptive rate eta"),
+        (axes[1], "c=", "curvature weight c"),
+    ):
+        keys = sorted(
+            (k for k in stats if k.startswith(prefix)), key=lambda k: float(k.split("=")[1])
+        )
+        xs = [float(k.split("=")[1]) for k in keys]
+        ax.errorbar(
+            xs,
+            [stats[k]["mean"] for k in keys],
+            yerr=_err(
+                [stats[k]["mean"] for k in keys],
+                [stats[k]["low"] for k in keys],
+                [stats[k]["high"] for k in keys],
+            ),
+            marker="o",
+            capsize=3,
+        )
+        ax.set_xlabel(label)
+        ax.set_ylabel("success rate (%)")
+        ax.set_ylim(-5, 105)
+    fig.suptitle(f"Fig. 5 - sensitivity of A-GDC (budget {budget.name})", fontsize=10)
+    fig.savefig(out / "fig5.png", dpi=110)
+    plt.close(fig)
+    table6 = {k: v for k, v in stats.items() if k.startswith(("m=", "target="))}
+    return {
+        "fig5": {k: v for k, v in stats.items() if k.startswith(("eta=", "c="))},
+        "table6": table6,
+        "paper_table6": PAPER["table6"],
+        "files": ["sensitivity.csv", "fig5.png"],
+    }
+
+
+# ------------------------------------------------------------------ dynamic
+def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
+    plt = _plt()
+    success = _pct(per_variant(records, lambda r: r["success_rate"]))
+    violation = _pct(per_variant(records, lambda r: r["violation_rate"]))
+    rows = [
+        {
+            "variant": v,
+            "success_pct": round(success[v]["mean"], 2),
+            "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
+            "violation_pct": round(violation[v]["mean"], 2),
+            "seeds": success[v]["n"],
+        }
+        for v in success
+    ]
+    _write_csv(out / "table5.csv", rows)
+    calibration = [
+        r["result"].get("predictor_calibration")
+        for r in records
+        if r["job"]["variant"] == "gdc-dynamic"
+    ]
+    margin_rec = next((r for r in records if "margin" in r["result"]), None)
+    fig4 = None
+    if margin_rec is not None:
+        m = margin_rec["result"]["margin"]
+        pts = m.get("rows", [])
+        d = np.array([p["d"] for p in pts], dtype=float)
+        printed = np.sqrt(
+            np.maximum(
+                np.array(
+                    [p["printed_rhs"] if p["printed_rhs"] is not None else np.nan for p in pts],
+                    dtype=float,
+                ),
+                0,
+            )
+        )
+        lower = np.array(
+            [p["corrected_lower"] if p["corrected_lower"] is not None else np.nan for p in pts],
+            dtype=float,
+        )
+        fig, ax = plt.subplots(figsize=(5.2, 4), constrained_layout=True)
+        ax.scatter(printed, d, s=8, label="eq. 4.1 as printed: sqrt(rhs)")
+        ax.scatter(lower, d, s=8, marker="x", label="corrected lower bound")
+        finite = np.concatenate(
+            [printed[np.isfinite(printed)], lower[np.isfinite(lower)], d[np.isfinite(d)]]
+        )
+        if finite.size:
+            lim = (float(np.min(finite)), float(np.max(finite)))
+            ax.plot(lim, lim, "k--", lw=1, label="measured = bound")
+        ax.set_xlabel("bound on the distance to failure")
+        ax.set_ylabel("measured distance to failure")
+        ax.set_title("Fig. 4 - safety margin on dynamic-trap rollouts (A-GDC critic)", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.savefig(out / "fig4.png", dpi=110)
+        plt.close(fig)
+        fig4 = {
+            k: m[k]
+            for k in (
+                "n_states",
+                "printed_holds_fraction",
+                "corrected_lower_holds_fraction",
+                "corrected_upper_holds_fraction",
+            )
+            if k in m
+        }
+    return {
+        "table5": {"success_pct": success, "violation_pct": violation},
+        "predictor_calibration": calibration,
+        "fig4": fig4,
+        "files": ["table5.csv", "fig4.png"],
+    }
+
+
+_SUMMARIES = {
+    "table3": _summarize_table3,
+    "sensitivity": _summarize_sensitivity,
+    "dynamic": _summarize_dynamic,
+}
+
+
+def summarize_experiment(
+    name: str, records: Sequence[dict[str, Any]], out: Path, budget: Any
+) -> dict[str, Any]:
+    """Tables (CSV) and figures (PNG) of experiment ``name`` under ``out``; returns the summary."""
+    if name not in _SUMMARIES:
+        raise ValueError(f"no summary for experiment {name!r}; known: {sorted(_SUMMARIES)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return _SUMMARIES[name](records, out, budget)
