@@ -55,6 +55,14 @@ def test_compare_writes_table_json_and_figure(
     assert kappa.shape == (64, 64) and np.isfinite(kappa).mean() > 0.9
     png = (out / "compare.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    meta = json.loads((out / "models" / "agdc_seed1.json").read_text())
+    assert meta == {
+        "variant": "agdc",
+        "env": "GDC/OptimalTrap-v0",
+        "seed": 1,
+        "steps": 1100,
+        "net": "quick",
+    }
     # Same evaluation seeds for every variant: identical episode starts.
     assert all(len(r["eval"]["return"]) == 2 for r in result["runs"])
 

@@ -250,6 +250,8 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
         path = Path(job["model_dir"]) / f"{job['variant']}_seed{job['seed']}.zip"
         path.parent.mkdir(parents=True, exist_ok=True)
         agent.save(str(path))
+        meta = {k: job[k] for k in ("variant", "env", "seed", "steps", "net")}
+        path.with_suffix(".json").write_text(json.dumps(meta, indent=1))  # read by gdc eval
         result["model"] = str(path)
     result["seconds"] = time.perf_counter() - start
     return result
