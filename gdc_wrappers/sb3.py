@@ -171,6 +171,10 @@ class GDCReplayBuffer(ReplayBuffer):
             A-GDC controller, e.g. ``1`` for a hard-boundary crossing).
         next_action: ``"sample"`` (``a' ~ pi(s')`` from a seeded generator) or ``"mean"``
             (the deterministic action ``tanh(mean)``).
+        curvature_schedule: GDC-Dynamic: a callable that maps the batch's observation
+            histories ``(B, 2, obs_dim)`` (``[s, s']``) to the curvature weight ``c(t)``
+            ``(B,)``, e.g. a :class:`~gdc_wrappers.dynamic.DynamicRiskSchedule`; ``None``
+            keeps ``config.c``.
 
     The buffer must be attached (:func:`attach_gdc`, done by :func:`make_agdc_sac` and by
     :class:`GDCCallback`) before it is sampled; an unattached buffer refuses to sample
@@ -191,6 +195,7 @@ class GDCReplayBuffer(ReplayBuffer):
         adaptive: bool = True,
         cost_key: str = "cost",
         next_action: NextAction = "sample",
+        curvature_schedule: Callable[[torch.Tensor], torch.Tensor] | None = None,
         **unsupported: Any,
     ) -> None:
         if unsupported:
@@ -207,6 +212,10 @@ class GDCReplayBuffer(ReplayBuffer):
             raise TypeError(f"GDC needs a continuous Box action space, received {action_space}")
         if next_action not in ("sample", "mean"):
             raise ValueError(f"next_action must be 'sample' or 'mean', received {next_action!r}")
+        if curvature_schedule is not None and not callable(curvature_schedule):
+            raise TypeError(
+                f"curvature_schedule must be callable or None, received {curvature_schedule!r}"
+            )
         super().__init__(
             buffer_size,
             observation_space,
@@ -220,6 +229,7 @@ class GDCReplayBuffer(ReplayBuffer):
         self.adaptive = bool(adaptive)
         self.cost_key = cost_key
         self.next_action = next_action
+        self.curvature_schedule = curvature_schedule
         self.costs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
         self.gdc_state: GDCState | None = None
         self._critic: Callable[..., Any] | None = None
@@ -318,6 +328,10 @@ class GDCReplayBuffer(ReplayBuffer):
         state = cast(GDCState, self.gdc_state)  # not None: checked by `attached`
         with torch.no_grad():
             next_actions = self._next_actions(next_obs)
+            c = None
+            if self.curvature_schedule is not None:
+                history = torch.stack([obs, next_obs], dim=1)
+                c = self.curvature_schedule(history).to(device=obs.device, dtype=obs.dtype)
             shaped = gdc_shaped_rewards(
                 rewards,
                 next_obs,
@@ -328,6 +342,7 @@ class GDCReplayBuffer(ReplayBuffer):
                 costs=torch.as_tensor(costs),
                 obs=obs,
                 actions=actions,
+                c=c,
                 action_low=-torch.ones(actions.shape[1], device=actions.device),
                 action_high=torch.ones(actions.shape[1], device=actions.device),
             )
