@@ -683,7 +683,7 @@ def lipsdp_certificate(
     layers: Sequence[Layer],
     action_slice: Any = None,
     solver: str = "SCS",
-    margin: float = 1e-5,
+    margin: float = 1e-4,
     max_bisection: int = 80,
     solver_options: dict[str, Any] | None = None,
     retries: int = 2,
@@ -710,10 +710,13 @@ def lipsdp_certificate(
     (``n_{L-2}^2 n_{L-1}``: widths up to ~64 for two hidden layers; measured:
     at 128 it is no faster than the full LMI, at 256 much slower). The numpy
     check is always on the full LMI. If the check fails at the solver's
-    multipliers (hidden block not negative definite) or passes only after
-    raising ``rho`` by more than 0.1%, the solve is repeated warm-started with
-    the SCS tolerance divided by 100 (and, if nothing verified, the margin
-    times 10), up to ``retries`` times; the smallest verified ``rho`` is kept.
+    multipliers (hidden block not negative definite), the solve is repeated
+    warm-started with the margin times 10; if it passes only after raising
+    ``rho`` by more than 1%, with the SCS tolerance divided by 10; at most
+    ``retries`` times, and the smallest verified ``rho`` is kept. The default
+    margin ``1e-4`` (relative to the normalised problem) costs about 0.1% of
+    the bound and avoids most retries: with ``1e-5`` SCS's default accuracy
+    left the hidden block slightly indefinite at width 128.
     Slope intervals come from
     :func:`gdc_theory.symbolic.activation_slope_bounds` (ReLU, tanh, softplus
     ``[0, 1]``, sigmoid ``[0, 1/4]``, SiLU ``[-0.0998, 1.0998]``).
@@ -806,7 +809,7 @@ def lipsdp_certificate(
         if result.certified and (best is None or result.rho < best.rho):
             best = result
         # Good enough: verified at (almost) the solver's own rho.
-        if (best is not None and best.rho <= best.solver_rho * (1 + 1e-3)) or attempt >= retries:
+        if (best is not None and best.rho <= best.solver_rho * (1 + 1e-2)) or attempt >= retries:
             out = best if best is not None else result
             if attempt:
                 out = replace(
@@ -816,12 +819,13 @@ def lipsdp_certificate(
                     note=out.note + f"; best of {attempt + 1} solves (margin up to {m:.1e})",
                 )
             return out
-        # Retry warm-started: a larger margin if nothing verified, and (SCS) a tighter tolerance.
+        # Retry warm-started: a larger margin if nothing verified (the hidden block was
+        # not negative definite), a tighter SCS tolerance if rho had to be raised a lot.
         attempt += 1
         if not result.certified:
             m *= 10.0
-        if solver.upper() == "SCS":
-            tight = 0.01 * min(options.get("eps_abs", 1e-5), options.get("eps_rel", 1e-5))
+        elif solver.upper() == "SCS":
+            tight = 0.1 * min(options.get("eps_abs", 1e-5), options.get("eps_rel", 1e-5))
             options = {**options, "eps_abs": tight, "eps_rel": tight}
 
 
