@@ -86,6 +86,7 @@ _LAZY: dict[str, str] = {
     "mollified_hessian_lipschitz_constant": ".symbolic",
     "mollified_hessian_norm_constant": ".symbolic",
     "safety_margin_units": ".symbolic",
+    "UNIT_SYMBOLS": ".symbolic",
     "sigmoid_max_slope": ".symbolic",
     # lipschitz
     "HomogeneityWitness": ".lipschitz",
@@ -109,6 +110,7 @@ _LAZY: dict[str, str] = {
     "smooth_mlp_bounds": ".lipschitz",
     "spectral_norm_product": ".lipschitz",
     "spectral_norms": ".lipschitz",
+    "verify_lipsdp": ".lipschitz",
 }
 
 __all__ = sorted(_LAZY)
