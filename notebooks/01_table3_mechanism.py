@@ -1,0 +1,109 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.7
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Table 3, Figs. 2(c), 2(d), 3 and Table 4 — the Optimal Trap
+#
+# One sweep trains every variant (A-GDC, its ablations, plain SAC, the printed
+# controller sign, and the constrained baselines) for each seed, then evaluates
+# each agent at five risk levels and reads its own critic's risk `kappa` along
+# rollouts. This notebook runs the sweep (or reuses its cache) and draws the
+# results. `GDC_BUDGET` picks the budget (`tiny` in CI, `small` for RESULTS.md).
+
+# %%
+import os
+from pathlib import Path
+
+import pandas as pd
+from IPython.display import Image, display
+
+from gdc_wrappers.experiments import BUDGETS, budget_from_env, run_experiment
+
+BUDGET = budget_from_env("small")
+RESULTS = Path(
+    os.environ.get("GDC_RESULTS", "../results" if Path.cwd().name == "notebooks" else "results")
+)
+print("budget:", BUDGETS[BUDGET])
+summary = run_experiment("table3", BUDGET, RESULTS, progress=False)
+print(summary["command"], "-", summary["n_jobs"], "jobs,", summary["n_cached"], "from cache")
+
+# %% [markdown]
+# ## Table 3: success rate (mean over seeds, 95% bootstrap CI), next to the source
+
+# %%
+t3 = summary["table3"]
+table = pd.DataFrame(
+    {
+        v: {
+            "success %": s["mean"],
+            "CI low": s["low"],
+            "CI high": s["high"],
+            "violation %": t3["violation_pct"][v]["mean"],
+            "return": t3["return"][v]["mean"],
+            "seeds": s["n"],
+            "source %": t3["paper_success_pct"].get(v),
+        }
+        for v, s in t3["success_pct"].items()
+    }
+).T
+display(table.round(2))
+display(Image(filename=str(RESULTS / "table3.png")))
+
+# %% [markdown]
+# ## Fig. 2(d): success against the environment's risk level
+#
+# Agents are trained at risk 1.0 and evaluated at every level.
+
+# %%
+display(Image(filename=str(RESULTS / "fig2d.png")))
+
+# %% [markdown]
+# ## Fig. 2(c): is kappa a predictor of failure?
+#
+# Visited states binned by the agent's own `kappa(s, pi(s))`; the y axis is the
+# share of states followed by a crash within the horizon.
+
+# %%
+for variant, res in summary["fig2c"].items():
+    print(variant, "states:", res["n"], "Spearman rho:", res["spearman"])
+if (RESULTS / "fig2c.png").is_file():
+    display(Image(filename=str(RESULTS / "fig2c.png")))
+
+# %% [markdown]
+# ## Fig. 3: the risk field of the A-GDC critic with evaluation trajectories
+
+# %%
+if (RESULTS / "fig3.png").is_file():
+    display(Image(filename=str(RESULTS / "fig3.png")))
+
+# %% [markdown]
+# ## Table 4: training cost on this machine
+#
+# Hours per million environment steps are extrapolated linearly from each run's
+# measured training throughput; peak memory is the resident set of the worker.
+
+# %%
+rows = {
+    v: {
+        "steps/s": d["env_steps_per_second"]["mean"],
+        "h / 1M steps": d["hours_per_1M_steps"]["mean"],
+        "peak RSS MB": d["peak_rss_mb"]["mean"],
+        "source h / 1M": d["paper_hours_per_1M"],
+    }
+    for v, d in summary["table4"].items()
+    if isinstance(d, dict)
+}
+display(pd.DataFrame(rows).T.round(2))
+print("A-GDC / SAC training time:", summary["table4"].get("agdc_over_sac_time"))
