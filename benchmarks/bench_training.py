@@ -11,7 +11,7 @@ The A-GDC step adds, per batch: one actor forward for ``a' ~ pi(s')``, the risk 
 the minimum of the twin target critics (gradient and curvature in the action), the
 controller update and the shaping. Which risk configuration is used decides the
 cost; the rows show the choices (ReLU critics need the Gaussian mollifier for a
-nonzero curvature term, design notes trap 3).
+nonzero curvature term, ERRATA.md, item 3).
 
 Run: ``python benchmarks/bench_training.py`` (``--quick`` for a short run,
 ``--profile`` to print where the A-GDC step spends its time).

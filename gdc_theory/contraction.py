@@ -12,7 +12,7 @@ Contents:
     * :func:`certified_modulus` - ``gamma + k/4 L_kappa ||R+||_inf``, and
       :func:`tightness_pair` - a pair built from the kernels that attains it.
     * :func:`sine_probe` - ``||kappa(Q + delta sin(omega a)) - kappa(Q)|| / delta`` with and
-      without the mollifier (Lemma 3.1 / trap 6).
+      without the mollifier (Lemma 3.1 / ERRATA.md, item 6).
     * :func:`lagged_map_without_fixed_point`, :func:`inexact_iteration`,
       :func:`inexact_iteration_bound` - the additive-lag part of Theorem 3.3.
     * :func:`theorem33_counterexample` - all findings at the source's settings
@@ -20,7 +20,7 @@ Contents:
     * :func:`contraction_margin` - App. K's logged margin, optimistic (perturbation) and
       certified (:class:`ContractionMargin`).
 
-What the source gets wrong (design notes, trap 6):
+What the source gets wrong (ERRATA.md, item 6):
 
 * ``kappa`` is built from derivatives of ``Q``. Without mollification there is no sup-norm
   Lipschitz constant of ``Q -> kappa``: ``Q + delta sin(omega a)`` moves ``Q`` by ``delta``
@@ -548,7 +548,7 @@ def search_modulus(
 
     Each restart draws a base ``Q1`` (zero, constant, uniform noise or a smooth random
     table of scale ``q_scale``) and a difference ``Q2 - Q1 = delta d`` with ``d`` a constant
-    shift or ``sin(omega a + phase)`` per state with random signs (trap 6: high ``omega``
+    shift or ``sin(omega a + phase)`` per state with random signs (ERRATA.md item 6: high ``omega``
     moves ``kappa`` by ``O(delta omega^2)`` while ``||Q1 - Q2|| = delta``); ``omega`` is
     log-uniform up to the grid's Nyquist frequency and ``delta`` log-uniform in
     ``delta_range``. The best restart is then refined by a local random search on
@@ -859,7 +859,7 @@ class ContractionMargin:
             (an optimistic margin), and it is not a bound of any kind.
         certified_L: a certified sup-norm Lipschitz constant of ``Q -> kappa_eps`` for the
             exactly mollified risk (:func:`L_kappa_continuum` at the smallest absolute
-            bandwidth); ``inf`` without a mollifier (no constant exists, trap 6) and for
+            bandwidth); ``inf`` without a mollifier (no constant exists, ERRATA.md item 6) and for
             ``grad_norm="squared"`` (quadratic in ``Q``, no global constant).
         perturbation_margin, certified_margin: the two margins; ``certified <= perturbation``
             whenever ``certified_L >= perturbation_L``.

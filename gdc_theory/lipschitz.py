@@ -35,7 +35,7 @@ while the printed bound scales by ``t^2``: whatever constant hides in the
 one in the last layer (and of degree ``l + 2`` overall for the ``l``-th
 derivative's Lipschitz constant, counting every layer).
 
-A cvxpy answer is not a certificate (DESIGN.md trap 9): the LMI is rebuilt in
+A cvxpy answer is not a certificate (ERRATA.md, item 9): the LMI is rebuilt in
 numpy with the returned multipliers, its largest eigenvalue must be
 ``<= -tol`` with ``tol = 16 n eps_64 ||M||_2`` (a bound on the rounding error of
 a backward-stable symmetric eigensolver on an ``n x n`` matrix), and when it is
@@ -1226,7 +1226,7 @@ def mollified_bounds(L_a: float, eps: float, sharp: bool = True) -> tuple[float,
     ``||H_eps|| <= sqrt(2/pi) L_a / eps`` (sharp) and
     ``Lip(H_eps) <= C L_a / eps^2`` with ``C = 4/sqrt(2 pi e) ~ 0.968``
     (``sharp=True``, attained) or ``C = sqrt(2)`` (``sharp=False``, the
-    Cauchy-Schwarz constant of DESIGN.md); see :mod:`gdc_theory.symbolic`.
+    Cauchy-Schwarz constant); see :mod:`gdc_theory.symbolic`.
 
     Example:
         >>> h, lip = mollified_bounds(1.0, 0.1)

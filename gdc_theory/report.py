@@ -177,7 +177,7 @@ class MinCritic(torch.nn.Module):
 
 
 class SineBump(torch.nn.Module):
-    """``Q(s, a) + delta sin(omega a_0)``: a change of exactly ``delta`` in the sup norm (trap 6)."""
+    """``Q(s, a) + delta sin(omega a_0)``: a change of exactly ``delta`` in the sup norm (ERRATA.md item 6)."""
 
     def __init__(self, base: torch.nn.Module, delta: float, omega: float) -> None:
         super().__init__()
@@ -406,7 +406,7 @@ def _check_lemma32(ctx: dict[str, Any]) -> list[ClaimResult]:
                 "printed_form_ratio": w.printed_ratio,
                 "layerwise_bound_ratio": w.layerwise_ratio,
                 "activations": "relu replaced by tanh" if smooth != layers else "as given",
-                "corrected": "Lip(H_eps) <= sqrt(2) L_a / eps^2 (mollified); layerwise sup|act''| bounds (smooth)",
+                "corrected": "Lip(H_eps) <= 4/sqrt(2 pi e) L_a / eps^2 ~ 0.968 L_a / eps^2 (mollified, sharp; sqrt(2) is valid but loose); layerwise sup|act''| bounds (smooth)",
             },
             {
                 "C_calibrated_at_t1": w.printed_constant,

@@ -12,7 +12,7 @@ Contents:
     * :func:`rollout_check` - all bounds on rollouts of ``GDC/DynamicOptimalTrap-v0`` with a
       given critic and policy (:class:`RolloutCheck`).
 
-What is wrong with eq. 4.1 (design notes, trap 8). The source's own derivation is
+What is wrong with eq. 4.1 (ERRATA.md, item 8). The source's own derivation is
 ``1/2 d^2 |lambda| >= dQ_min - eta`` (a drop of the value over the distance ``d``), which
 bounds ``d^2`` by a *curvature*. The printed denominator replaces the curvature by
 ``gamma ||B'|| + L_gradQ eps_p + C V_max tau_a``: speeds, whose units are not those of

@@ -28,7 +28,7 @@ sharp (``Q(a) = L_a |a_1|`` attains it at ``a = 0``). Differentiating once more,
 ``Lip(H_eps) <= L_a sup_{|v|=|w|=1} E|(u.v)(u.w) - v.w| / eps^2``. With
 ``c = v.w`` this is ``E|XY - c|`` for standard normals ``X, Y`` of correlation
 ``c``; Cauchy-Schwarz bounds it by ``sqrt(1 + c^2) <= sqrt(2)`` (the constant of
-DESIGN.md trap 7), but the supremum over ``c`` is attained at ``c = +-1`` and
+ERRATA.md, item 7), but the supremum over ``c`` is attained at ``c = +-1`` and
 equals ``E|z^2 - 1| = 4 / sqrt(2 pi e) ~ 0.9679``. That sharper constant is
 attained by ``Q(a) = L_a (a_1 - 2 clip(a_1, -eps, eps))`` at ``a = 0``, so
 ``sqrt(2)`` is valid but loose by a factor ~1.46.
@@ -419,7 +419,7 @@ def mollified_hessian_lipschitz_constant(sharp: bool = True) -> sp.Expr:
     the supremum of ``E|(u.v)(u.w) - v.w|`` over unit ``v, w`` (reached at
     ``v = +-w``) and attained by ``Q(a) = L_a (a_1 - 2 clip(a_1, -eps, eps))``.
     ``sharp=False`` returns the Cauchy-Schwarz constant
-    ``sup_c sqrt(1 + c^2) = sqrt(2)`` quoted in DESIGN.md: valid, ~1.46x loose.
+    ``sup_c sqrt(1 + c^2) = sqrt(2)`` (the Cauchy-Schwarz constant): valid, ~1.46x loose.
 
     Example:
         >>> mollified_hessian_lipschitz_constant()
@@ -516,7 +516,7 @@ def safety_margin_units(eps_p_units: str = "both") -> dict[str, UnitsCheck]:
     ``tau_a`` is a time, ``L_gradQ`` (Lipschitz constant of ``grad Q``) and
     ``lambda_min`` are curvatures (``V/L^2``), ``eta`` is a value. Assumption
     4.1 makes ``eps_p`` a velocity error (``L/T``); the corrected form in
-    DESIGN.md reads it as a position error (``L``). ``C_tau`` is left
+    ERRATA.md, item 8, reads it as a position error (``L``). ``C_tau`` is left
     dimensionless in the printed form; its units cannot help, since the first
     two summands of the denominator already disagree.
 

@@ -23,7 +23,7 @@ Table 9's learning rate is ``3e-4``; the quick default uses ``1e-3`` to fit
 the same short budgets (pass ``learning_rate=3e-4`` for the paper's value).
 
 Critics are ReLU networks, so their exact action-Hessian is zero almost
-everywhere (design notes, trap 3): :data:`DEFAULT_CONFIG` uses the Gaussian
+everywhere (ERRATA.md, item 3): :data:`DEFAULT_CONFIG` uses the Gaussian
 mollifier (first-order Stein estimator), without which the curvature term of
 every GDC variant would be identically zero.
 """
@@ -175,7 +175,7 @@ VARIANTS: dict[str, Variant] = {
     ),
     "agdc-paper": Variant(
         "agdc-paper",
-        "A-GDC-SAC with eq. 2.7's printed controller sign (ablation, trap 1)",
+        "A-GDC-SAC with eq. 2.7's printed controller sign (ablation, ERRATA.md item 1)",
         _gdc_builder(lambda c: c.replace(controller_direction="paper")),
         uses_gdc=True,
     ),

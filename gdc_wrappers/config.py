@@ -69,7 +69,7 @@ class GDCConfig:
         warmup_steps: controller updates with ``kappa0 = 0`` that collect kappa statistics.
         kappa_max_quantile: quantile of warm-up kappa that caps ``kappa0``.
         controller_direction: ``"cautious"`` lowers ``kappa0`` when cost exceeds the target
-            (more caution); ``"paper"`` is eq. 2.7 as printed (raises it). See the design notes, trap 1.
+            (more caution); ``"paper"`` is eq. 2.7 as printed (raises it). See ERRATA.md, item 1.
         schedule_alpha: weight of the predicted boundary speed in ``c(t)`` (eq. L.1).
         schedule_beta: weight of the predictor's uncertainty in ``c(t)``.
         source: where the values come from (set by :meth:`preset`).

@@ -101,7 +101,7 @@ class AdaptiveThreshold:
     3. after warm-up (*control*), moves ``kappa0`` by ``eta (C - C_target)``
        and clips it to ``[0, kappa_max]``.
 
-    **The sign of eq. 2.7 (design notes, trap 1).** Eq. 2.7 prints
+    **The sign of eq. 2.7 (ERRATA.md, item 1).** Eq. 2.7 prints
     ``kappa0 <- max(0, kappa0 + eta (C - C_target))``: it *raises* ``kappa0`` when
     violations exceed the target. Since ``sigma = sigmoid(k (kappa - kappa0))``
     falls when ``kappa0`` rises, that makes the agent *less* cautious exactly

@@ -9,7 +9,7 @@ Functions:
 Classes:
     * :class:`HorizontalBasis` - zero-padded bases ``(B, d, d)`` and their dimensions ``(B,)``.
 
-Definition used here (trap 5 of the design notes). The source's Definition D.1
+Definition used here (ERRATA.md, item 5). The source's Definition D.1
 calls a direction *activation-stable* if the ReLU mask stays fixed along
 ``a + t d`` for all small ``|t|``. At any action that is not exactly on a seam,
 *every* direction is activation-stable, so the definition restricts nothing

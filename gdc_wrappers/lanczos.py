@@ -25,7 +25,7 @@ Properties (exact arithmetic, checked by the tests): the smallest Ritz value is
 ``>= lambda_min``, non-increasing in the number of steps, and equal to
 ``lambda_min`` once the Krylov space is invariant (at the latest after ``d`` steps).
 With ``m < d`` steps it can miss negative curvature, i.e. it under-reports the
-unsafe direction (trap 4 of the design notes).
+unsafe direction (ERRATA.md, item 4).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ Classes:
     * :class:`SampledHessian` - the fixed symmetric matrix ``sym(mean_i x_i y_i^T) + diag(r)``
       a Stein estimator produces, as a dense ``(B, d, d)`` tensor or as a matvec.
 
-Why a Stein estimator (trap 3 of the design notes). With
+Why a Stein estimator (ERRATA.md, item 3). With
 ``Q_eps(a) = E_u[Q(a + sigma * u)]``, ``u ~ N(0, I)``, a ReLU critic is piecewise
 linear, so its autodiff Hessian is exactly zero almost everywhere, and so is
 the autodiff Hessian of any *average of perturbed* ReLU critics. The curvature

@@ -24,7 +24,7 @@ How the derivatives are obtained (one pure function, batched, no loop over sampl
   backward pass for every product and measured about 3x slower per product here.
   This is correct for smooth critics (tanh, SiLU, ...). **For a ReLU critic the
   Hessian is exactly zero almost everywhere**, so the curvature term is always 0
-  (``lambda_min = 0``): use a Gaussian mollifier for ReLU critics (trap 3).
+  (``lambda_min = 0``): use a Gaussian mollifier for ReLU critics (ERRATA.md item 3).
 * ``mollifier="gaussian"`` / ``"gaussian_zero_order"``: Stein estimators of the
   derivatives of ``Q_eps`` from ``n_samples`` antithetic pairs
   (:mod:`gdc_wrappers.mollifier`); the same samples define one fixed symmetric

@@ -108,7 +108,7 @@ def test_restricted_smooth_critic_matches_projected_hessian_oracle():
 
 
 def test_horizontal_restriction_removes_the_seam_curvature():
-    """Trap 5, measured: a concave kink at the action carries all the mollified curvature,
+    """ERRATA.md item 5, measured: a concave kink at the action carries all the mollified curvature,
     and it lies along the near-seam gradient that the horizontal subspace removes."""
     w = torch.tensor([[1.0, 0.0], [0.3, 1.0]], dtype=F64)
     net = nn.Sequential(nn.Linear(2, 2), nn.ReLU(), nn.Linear(2, 1)).double()
