@@ -32,5 +32,7 @@ def test_notebook_runs_at_tiny_budget(script, tmp_path, monkeypatch):
     monkeypatch.setenv("GDC_RESULTS", str(tmp_path / "results"))
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = jupytext.read(script)
-    client = NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}})
+    client = NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
     client.execute(env=dict(os.environ))
