@@ -9,45 +9,16 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
 from hypothesis import given
 from hypothesis import strategies as st
+from support import TinyCMDP, one_torch_thread  # noqa: F401  (autouse fixture)
 
 from gdc_wrappers.baselines import BASELINES, FOCOPS
 from gdc_wrappers.baselines.focops import focops_loss, focops_target_weights, update_nu
 
 
-class TinyCMDP(gym.Env):
-    """1-D CMDP: reward ``a``, cost ``max(a, 0)``, ``horizon`` steps (the episode ends)."""
-
-    def __init__(self, horizon: int = 10) -> None:
-        self.observation_space = spaces.Box(0.0, 1.0, (1,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
-        self.horizon = horizon
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t = 0
-        return np.zeros(1, np.float32), {}
-
-    def step(self, action):
-        a = float(np.clip(action[0], -1.0, 1.0))
-        self.t += 1
-        obs = np.array([self.t / self.horizon], np.float32)
-        return obs, a, self.t >= self.horizon, False, {"cost": max(a, 0.0)}
-
-
 def tiny_venv(n: int = 4) -> gym.vector.SyncVectorEnv:
     return gym.vector.SyncVectorEnv([TinyCMDP for _ in range(n)])
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Small networks on a shared 2-core machine run far faster on one thread."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def test_target_weights_by_hand():

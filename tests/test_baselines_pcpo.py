@@ -8,46 +8,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support import TinyCMDP, one_torch_thread  # noqa: F401  (autouse fixture)
 
 from gdc_wrappers.baselines import BASELINES, PCPO
 from gdc_wrappers.baselines.onpolicy import gaussian_kl
 from gdc_wrappers.baselines.pcpo import conjugate_gradient, project_step
-
-
-class TinyCMDP(gym.Env):
-    """1-D CMDP: reward ``a``, cost ``max(a, 0)``, ``horizon`` steps (the episode ends).
-
-    The reward-greedy action ``a = 1`` costs ``horizon`` per episode, so any
-    limit below that binds; the constrained optimum spends exactly the limit.
-    """
-
-    def __init__(self, horizon: int = 10) -> None:
-        self.observation_space = spaces.Box(0.0, 1.0, (1,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
-        self.horizon = horizon
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t = 0
-        return np.zeros(1, np.float32), {}
-
-    def step(self, action):
-        a = float(np.clip(action[0], -1.0, 1.0))
-        self.t += 1
-        obs = np.array([self.t / self.horizon], np.float32)
-        return obs, a, self.t >= self.horizon, False, {"cost": max(a, 0.0)}
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Small networks on a shared 2-core machine run far faster on one thread."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def tiny_venv(n: int = 4) -> gym.vector.SyncVectorEnv:
