@@ -81,6 +81,7 @@ __all__ = [
     "attach_gdc",
     "load_agdc_sac",
     "make_agdc_sac",
+    "sample_arrays",
 ]
 
 NextAction = str  # "sample" | "mean"
@@ -94,6 +95,28 @@ def _as_config(config: GDCConfig | dict[str, Any] | None) -> GDCConfig:
     if isinstance(config, dict):
         return GDCConfig.from_dict(config)
     raise TypeError(f"config must be a GDCConfig, a dict or None, received {type(config).__name__}")
+
+
+def sample_arrays(
+    buffer: ReplayBuffer, costs: np.ndarray, batch_inds: np.ndarray, env: VecNormalize | None
+) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+    """``(obs, actions, next_obs, dones, rewards)`` as ``ReplayBuffer._get_samples`` lays them
+    out (same use of numpy's global RNG for the env indices, which SB3's seeding covers),
+    and the matching rows of ``costs`` (``(buffer_size, n_envs)``)."""
+    env_indices = np.random.randint(0, high=buffer.n_envs, size=(len(batch_inds),))  # noqa: NPY002
+    if buffer.optimize_memory_usage:
+        next_obs = buffer.observations[(batch_inds + 1) % buffer.buffer_size, env_indices, :]
+    else:
+        next_obs = buffer.next_observations[batch_inds, env_indices, :]
+    dones = buffer.dones[batch_inds, env_indices] * (1 - buffer.timeouts[batch_inds, env_indices])
+    data = (
+        buffer._normalize_obs(buffer.observations[batch_inds, env_indices, :], env),
+        buffer.actions[batch_inds, env_indices, :],
+        buffer._normalize_obs(next_obs, env),
+        dones.reshape(-1, 1),
+        buffer._normalize_reward(buffer.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+    )
+    return data, costs[batch_inds, env_indices]
 
 
 class GDCState:
@@ -290,21 +313,7 @@ class GDCReplayBuffer(ReplayBuffer):
         self, batch_inds: np.ndarray, env: VecNormalize | None
     ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
         """SB3's sample layout (same RNG use as ``ReplayBuffer._get_samples``) plus the costs."""
-        # The global NumPy RNG, exactly as SB3 draws env indices (its seeding covers it).
-        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
-        if self.optimize_memory_usage:
-            next_obs = self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :]
-        else:
-            next_obs = self.next_observations[batch_inds, env_indices, :]
-        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
-        data = (
-            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
-            self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(next_obs, env),
-            dones.reshape(-1, 1),
-            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
-        )
-        return data, self.costs[batch_inds, env_indices]
+        return sample_arrays(self, self.costs, batch_inds, env)
 
     def _next_actions(self, next_obs: torch.Tensor) -> torch.Tensor:
         actor = self._actor

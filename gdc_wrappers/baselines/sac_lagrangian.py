@@ -120,21 +120,10 @@ class CostReplayBuffer(ReplayBuffer):
         super().add(obs, next_obs, action, reward, done, infos)
 
     def _get_samples(self, batch_inds: np.ndarray, env: Any = None) -> CostReplayBufferSamples:  # type: ignore[override]
-        # SB3 samples from numpy's global RNG, which its ``seed`` argument sets.
-        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
-        if self.optimize_memory_usage:
-            next_obs = self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :]
-        else:
-            next_obs = self.next_observations[batch_inds, env_indices, :]
-        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
-        data = (
-            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
-            self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(next_obs, env),
-            dones.reshape(-1, 1),
-            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
-            self.costs[batch_inds, env_indices].reshape(-1, 1),
-        )
+        from ..sb3 import sample_arrays
+
+        data, costs = sample_arrays(self, self.costs, batch_inds, env)
+        data = (*data, costs.reshape(-1, 1))
         return CostReplayBufferSamples(*tuple(map(self.to_torch, data)))
 
 
