@@ -222,9 +222,9 @@ def run_sweep(
     Args:
         jobs: the jobs, e.g. from :func:`make_grid`.
         cache_dir: where results are written (``None``: nothing is cached).
-        backend: ``"serial"``, ``"process"`` (a local spawn-based process pool) or
-            ``"ray"`` (needs the optional ``ray`` extra; connects to a running
-            cluster when ``RAY_ADDRESS`` is set, else starts a local one).
+        backend: ``"serial"``, ``"process"`` (a local spawn-based process pool, one fresh
+            process per job) or ``"ray"`` (needs the optional ``ray`` extra; connects to a
+            running cluster when ``RAY_ADDRESS`` is set, else starts a local one).
         max_workers: pool size (default: the number of CPUs).
         progress: show a tqdm progress bar.
         command: the command line recorded in each result (default: ``sys.argv``).
@@ -257,8 +257,13 @@ def run_sweep(
                 bar.update()
         elif backend == "process":
             ctx = mp.get_context("spawn")
+            # A fresh process per job: no state leaks between jobs, and each job's
+            # peak resident memory (ru_maxrss) is its own.
             with cf.ProcessPoolExecutor(
-                max_workers=max_workers, mp_context=ctx, initializer=_worker_init
+                max_workers=max_workers,
+                mp_context=ctx,
+                initializer=_worker_init,
+                max_tasks_per_child=1,
             ) as pool:
                 futures = {pool.submit(_execute, jobs[i], cache, cmd): i for i in todo}
                 for future in cf.as_completed(futures):
