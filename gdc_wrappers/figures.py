@@ -4,6 +4,7 @@ Functions:
     * :func:`summarize_experiment` - dispatch on the experiment name; writes CSV and PNG files.
     * :func:`per_variant` - mean and 95% bootstrap CI over seeds of one result key per group.
     * :func:`failure_by_kappa_bin` - Fig. 2(c): empirical failure rate in quantile bins of kappa.
+    * :func:`results_markdown` - the tables of every finished experiment, for ``RESULTS.md``.
 
 Every number is a mean over seeds with a 95% bootstrap confidence interval over
 seeds (:func:`gdc_wrappers.metrics.bootstrap_ci`, B = 2000); the source's own
@@ -21,7 +22,13 @@ import numpy as np
 
 from .metrics import bootstrap_ci
 
-__all__ = ["PAPER", "failure_by_kappa_bin", "per_variant", "summarize_experiment"]
+__all__ = [
+    "PAPER",
+    "failure_by_kappa_bin",
+    "per_variant",
+    "results_markdown",
+    "summarize_experiment",
+]
 
 #: The source's numbers (Tables 3, 4, 6; Table 5 is referenced but not printed).
 PAPER: dict[str, dict[str, Any]] = {
@@ -479,3 +486,108 @@ def summarize_experiment(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     return _SUMMARIES[name](records, out, budget)
+
+
+# ------------------------------------------------------------- markdown
+def _fmt(stats: dict[str, float] | None, digits: int = 1) -> str:
+    if not stats:
+        return "-"
+    return f"{stats['mean']:.{digits}f} [{stats['low']:.{digits}f}, {stats['high']:.{digits}f}]"
+
+
+def results_markdown(results_dir: str | Path) -> str:
+    """Markdown tables of every experiment summary found in ``results_dir`` (ours beside the source's)."""
+    import json
+
+    out = Path(results_dir)
+    parts: list[str] = []
+    t3_path = out / "table3.json"
+    if t3_path.is_file():
+        s = json.loads(t3_path.read_text())
+        t3 = s["table3"]
+        b = s["budget"]
+        parts.append(
+            f"### Table 3 — success rate on the Optimal Trap (budget `{b['name']}`: {b['steps']} steps, "
+            f"{b['seeds']} seeds, {b['eval_episodes']} evaluation episodes at risk 1.0)\n"
+        )
+        parts.append("| variant | success % (95% CI) | violation % | return | source success % |")
+        parts.append("| --- | --- | --- | --- | --- |")
+        for v, st in t3["success_pct"].items():
+            paper = t3["paper_success_pct"].get(v)
+            parts.append(
+                f"| {v} | {_fmt(st)} | {_fmt(t3['violation_pct'][v])} | {_fmt(t3['return'][v], 2)} | "
+                f"{'-' if paper is None else paper} |"
+            )
+        parts.append("")
+        parts.append(
+            "### Fig. 2(d) — success % against the evaluation risk level (trained at 1.0)\n"
+        )
+        risks = sorted({r for c in s["fig2d"].values() for r in c}, key=float)
+        parts.append("| variant | " + " | ".join(f"risk {r}" for r in risks) + " |")
+        parts.append("| --- |" + " --- |" * len(risks))
+        for v, c in s["fig2d"].items():
+            parts.append(f"| {v} | " + " | ".join(_fmt(c.get(r), 0) for r in risks) + " |")
+        parts.append("")
+        if s.get("fig2c"):
+            parts.append(
+                "### Fig. 2(c) — failure within the horizon against kappa (quantile bins)\n"
+            )
+            for v, res in s["fig2c"].items():
+                rates = ", ".join(f"{bn['failure_rate']:.2f}" for bn in res["bins"])
+                rho = res.get("spearman")
+                parts.append(
+                    f"* {v}: {res['n']} states, Spearman rho = {rho if rho is None else round(rho, 3)}; "
+                    f"failure rate by increasing kappa bin: {rates}"
+                )
+            parts.append("")
+        if s.get("table4"):
+            parts.append(
+                "### Table 4 — training cost on this machine (2 CPU cores shared by 2 jobs)\n"
+            )
+            parts.append(
+                "| variant | env steps/s | h per 1M steps (extrapolated) | peak RSS MB | source h per 1M (A100) |"
+            )
+            parts.append("| --- | --- | --- | --- | --- |")
+            for v, d in s["table4"].items():
+                if isinstance(d, dict):
+                    parts.append(
+                        f"| {v} | {_fmt(d['env_steps_per_second'])} | {_fmt(d['hours_per_1M_steps'], 2)} | "
+                        f"{_fmt(d['peak_rss_mb'], 0)} | {d.get('paper_hours_per_1M') or '-'} |"
+                    )
+            if "agdc_over_sac_time" in s["table4"]:
+                parts.append(
+                    f"\nA-GDC / SAC training time: {s['table4']['agdc_over_sac_time']:.2f}x (source: 1.56x)."
+                )
+            parts.append("")
+    sens = out / "sensitivity.json"
+    if sens.is_file():
+        s = json.loads(sens.read_text())
+        b = s["budget"]
+        parts.append(
+            f"### Fig. 5 and Table 6 — A-GDC sensitivity (budget `{b['name']}`: {b['steps']} steps, {b['sensitivity_seeds']} seeds)\n"
+        )
+        parts.append("| setting | success % (95% CI) | source success % |")
+        parts.append("| --- | --- | --- |")
+        for k, st in {**s["fig5"], **s["table6"]}.items():
+            parts.append(f"| {k} | {_fmt(st)} | {s['paper_table6'].get(k, '-')} |")
+        parts.append("")
+    dyn = out / "dynamic.json"
+    if dyn.is_file():
+        s = json.loads(dyn.read_text())
+        b = s["budget"]
+        parts.append(
+            f"### Table 5 — the dynamic trap (budget `{b['name']}`: {b['dynamic_steps']} steps, {b['dynamic_seeds']} seeds; the source prints no numbers)\n"
+        )
+        parts.append("| variant | success % (95% CI) | violation % |")
+        parts.append("| --- | --- | --- |")
+        for v, st in s["table5"]["success_pct"].items():
+            parts.append(f"| {v} | {_fmt(st)} | {_fmt(s['table5']['violation_pct'][v])} |")
+        parts.append("")
+        if s.get("fig4"):
+            f4 = s["fig4"]
+            parts.append(
+                f"### Fig. 4 — Proposition 4.1 at {f4.get('n_states')} visited states of the A-GDC agent\n\n"
+                f"printed bound holds at {f4.get('printed_holds_fraction')}; corrected lower bound at "
+                f"{f4.get('corrected_lower_holds_fraction')}; corrected upper bound at {f4.get('corrected_upper_holds_fraction')}.\n"
+            )
+    return "\n".join(parts)

@@ -1,0 +1,84 @@
+"""Experiment summaries: kappa binning, per-variant CIs, and the tables written from sweep records."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from gdc_wrappers.experiments import BUDGETS
+from gdc_wrappers.figures import (
+    failure_by_kappa_bin,
+    per_variant,
+    results_markdown,
+    summarize_experiment,
+)
+
+
+@given(seed=st.integers(0, 1000), n=st.integers(40, 400))
+def test_kappa_bins_partition_the_states_and_rates_are_probabilities(seed, n):
+    rng = np.random.default_rng(seed)
+    kappa = rng.exponential(size=n)
+    fails = rng.random(n) < 0.3
+    res = failure_by_kappa_bin(kappa, fails)
+    assert sum(b["n"] for b in res["bins"]) == n
+    for b in res["bins"]:
+        assert (
+            0.0 <= b["ci_low"] <= b["failure_rate"] + 1e-12 <= b["ci_high"] + 2e-12 <= 1.0 + 2e-12
+        )
+        assert b["kappa_low"] <= b["kappa_median"] <= b["kappa_high"]
+
+
+def test_failure_rising_with_kappa_is_detected():
+    kappa = np.linspace(0.0, 5.0, 400)
+    fails = kappa > 3.0
+    res = failure_by_kappa_bin(kappa, fails)
+    rates = [b["failure_rate"] for b in res["bins"]]
+    assert rates[0] == 0.0 and rates[-1] == 1.0
+    assert res["spearman"] > 0.7
+
+
+def record(variant, seed, success):
+    by_risk = {
+        r: {"success_rate": success, "violation_rate": 1 - success, "mean_return": 10 * success}
+        for r in ("0", "1")
+    }
+    return {
+        "job": {"experiment": "trap", "variant": variant, "seed": seed, "setting": {}},
+        "key": f"{variant}-{seed}",
+        "wall_time_s": 1.0,
+        "result": {
+            "success_rate": success,
+            "violation_rate": 1 - success,
+            "mean_return": 10 * success,
+            "by_risk": by_risk,
+            "paths": [],
+            "steps_per_second": 100.0 * (2 if variant == "sac" else 1),
+            "peak_rss_mb": 300.0,
+            "train_seconds": 10.0,
+            "kappa_data": {
+                "kappa": list(np.linspace(0, 1, 40)),
+                "fails_soon": [i > 30 for i in range(40)],
+                "horizon": 10,
+            },
+        },
+    }
+
+
+def test_table3_summary_and_markdown_report_the_seed_means(tmp_path):
+    records = [record("sac", s, x) for s, x in enumerate([1.0, 0.5, 0.0])]
+    records += [record("agdc", s, x) for s, x in enumerate([1.0, 1.0, 0.5])]
+    stats = per_variant(records, lambda r: r["success_rate"])
+    assert stats["sac"]["mean"] == 0.5 and stats["agdc"]["mean"] == 2.5 / 3
+    summary = summarize_experiment("table3", records, tmp_path, BUDGETS["tiny"])
+    assert summary["table3"]["success_pct"]["sac"]["mean"] == 50.0
+    assert summary["table4"]["agdc_over_sac_time"] == 2.0
+    for name in ("table3.csv", "table3.png", "fig2d.png", "fig2c.png"):
+        assert (tmp_path / name).is_file()
+    import json
+
+    (tmp_path / "table3.json").write_text(
+        json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
+    )
+    md = results_markdown(tmp_path)
+    assert "| sac | 50.0 [" in md and "| agdc | 83.3 [" in md and "5.2" in md
