@@ -46,7 +46,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, auto)")
     p.add_argument("--out", default="model.zip", help="where to save the trained model")
     p.add_argument("--tensorboard", default=None, help="TensorBoard log folder (optional)")
-    p.add_argument("--progress", action="store_true", help="show SB3's progress bar (needs rich)")
+    p.add_argument("--progress", action="store_true", help="show SB3's progress bar")
     p.set_defaults(command="train")
 
 
