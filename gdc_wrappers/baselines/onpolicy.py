@@ -31,6 +31,7 @@ Cost is read from ``info["cost"]`` (0 when an environment does not report it).
 
 from __future__ import annotations
 
+import abc
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -248,7 +249,7 @@ def make_vector_env(
     return env
 
 
-class OnPolicyAgent:
+class OnPolicyAgent(abc.ABC):
     """Constrained on-policy actor-critic: rollouts, reward/cost GAE, critics, statistics.
 
     Subclasses implement :meth:`_update_policy` (the constrained policy step).
@@ -488,14 +489,15 @@ class OnPolicyAgent:
         ]
         return float(np.mean(losses)) if losses else float("nan")
 
+    @abc.abstractmethod
     def _update_policy(self, batch: Rollout, cost_estimate: float) -> dict[str, float]:
-        raise NotImplementedError
+        """One policy update from a rollout (PCPO and FOCOPS define it)."""
 
     def _multipliers(self) -> dict[str, float]:
         """Multiplier values saved beside the networks (subclasses override)."""
         return {}
 
-    def _set_multipliers(self, values: dict[str, float]) -> None:
+    def _set_multipliers(self, values: dict[str, float]) -> None:  # noqa: B027 (optional hook)
         """Restore what :meth:`_multipliers` returned."""
 
     # ---------------------------------------------------------------- interface
@@ -587,7 +589,7 @@ class OnPolicyAgent:
     def _extra_state(self) -> dict[str, Any]:
         return {}
 
-    def _load_extra_state(self, state: dict[str, Any]) -> None:
+    def _load_extra_state(self, state: dict[str, Any]) -> None:  # noqa: B027 (optional hook)
         """Restore what :meth:`_extra_state` returned."""
 
     @classmethod
