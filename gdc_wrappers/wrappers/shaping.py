@@ -34,7 +34,7 @@ from ..config import GDCConfig
 from ..risk import geometric_risk
 from ..switch import risk_switch, shape_reward
 
-__all__ = ["GDCShapeReward", "ShapingCore"]
+__all__ = ["GDCShapeReward", "ShapingCore", "ShapingCoreAccess"]
 
 Critic = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 Policy = Callable[[NDArray[Any]], Any]
@@ -181,7 +181,30 @@ class ShapingCore:
         return np.asarray(shape_reward(np.asarray(rewards, dtype=np.float64), sigma))
 
 
+class ShapingCoreAccess:
+    """``kappa0`` and ``n_fallback`` of a wrapper's :class:`ShapingCore` (shared by the single
+    and vector versions of :class:`GDCShapeReward`)."""
+
+    core: ShapingCore
+
+    @property
+    def kappa0(self) -> float:
+        """The risk threshold used by the switch (validated on assignment)."""
+        return self.core.kappa0
+
+    @kappa0.setter
+    def kappa0(self, value: float) -> None:
+        self.core.kappa0 = value
+
+    @property
+    def n_fallback(self) -> int:
+        """Steps (of any sub-environment) whose risk estimate failed and were treated as
+        maximally risky."""
+        return self.core.n_fallback
+
+
 class GDCShapeReward(
+    ShapingCoreAccess,
     gym.Wrapper[Any, Any, Any, Any],
     gym.utils.RecordConstructorArgs,
 ):
@@ -274,20 +297,6 @@ class GDCShapeReward(
             dtype=dtype,
         )
         self._last_obs: Any = None
-
-    @property
-    def kappa0(self) -> float:
-        """The risk threshold used by the switch (validated on assignment)."""
-        return self.core.kappa0
-
-    @kappa0.setter
-    def kappa0(self, value: float) -> None:
-        self.core.kappa0 = value
-
-    @property
-    def n_fallback(self) -> int:
-        """Steps whose risk estimate failed and were treated as maximally risky."""
-        return self.core.n_fallback
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from ..config import GDCConfig
 from .cost import check_steps_per_second
-from .shaping import Critic, Policy, ShapingCore
+from .shaping import Critic, Policy, ShapingCore, ShapingCoreAccess
 
 __all__ = ["GDCShapeReward", "RecordEpisodeCost"]
 
@@ -56,7 +56,7 @@ def _with_mask(info: dict[str, Any], key: str, value: NDArray[Any]) -> None:
     info[f"_{key}"] = np.ones(len(value), dtype=bool)
 
 
-class GDCShapeReward(VectorWrapper):
+class GDCShapeReward(ShapingCoreAccess, VectorWrapper):
     """Shape the rewards of every sub-environment with the GDC risk switch.
 
     The vector counterpart of :class:`gdc_wrappers.wrappers.GDCShapeReward`, with the
@@ -125,20 +125,6 @@ class GDCShapeReward(VectorWrapper):
         )
         self._mode = _autoreset_mode(env)
         self._last_obs: Any = None
-
-    @property
-    def kappa0(self) -> float:
-        """The risk threshold used by the switch (validated on assignment)."""
-        return self.core.kappa0
-
-    @kappa0.setter
-    def kappa0(self, value: float) -> None:
-        self.core.kappa0 = value
-
-    @property
-    def n_fallback(self) -> int:
-        """Sub-environment steps whose risk estimate failed (treated as maximally risky)."""
-        return self.core.n_fallback
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
