@@ -179,6 +179,15 @@ VARIANTS: dict[str, Variant] = {
         _gdc_builder(lambda c: c.replace(controller_direction="paper")),
         uses_gdc=True,
     ),
+    "agdc-running": Variant(
+        "agdc-running",
+        "A-GDC-SAC with a running kappa_max cap (EMA of each batch's 95th percentile; ablation "
+        "of the warm-up cap)",
+        _gdc_builder(
+            lambda c: c.replace(controller_direction="cautious", kappa_max_mode="running")
+        ),
+        uses_gdc=True,
+    ),
     "gdc-grad": Variant(
         "gdc-grad",
         "A-GDC-SAC, gradient term only (c = 0)",

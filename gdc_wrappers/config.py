@@ -25,6 +25,7 @@ GradNorm = Literal["l2", "squared"]
 EpsScale = Literal["feature_std", "absolute"]
 OutOfBox = Literal["extrapolate", "clip"]
 Direction = Literal["cautious", "paper"]
+KappaMaxMode = Literal["warmup", "running"]
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,10 @@ class GDCConfig:
         cost_target: target violation rate ``C_target``.
         warmup_steps: controller updates with ``kappa0 = 0`` that collect kappa statistics.
         kappa_max_quantile: quantile of warm-up kappa that caps ``kappa0``.
+        kappa_max_mode: ``"warmup"`` (Table 10: the cap is fixed at the end of warm-up) or
+            ``"running"`` (an ablation: after warm-up the cap follows an EMA, rate ``beta``,
+            of each batch's ``kappa_max_quantile`` quantile, so it tracks a critic whose
+            kappa scale drifts as it trains).
         controller_direction: ``"cautious"`` lowers ``kappa0`` when cost exceeds the target
             (more caution); ``"paper"`` is eq. 2.7 as printed (raises it). See ERRATA.md, item 1.
         schedule_alpha: weight of the predicted boundary speed in ``c(t)`` (eq. L.1).
@@ -97,6 +102,7 @@ class GDCConfig:
     cost_target: float = 0.01
     warmup_steps: int = 1000
     kappa_max_quantile: float = 0.95
+    kappa_max_mode: KappaMaxMode = "warmup"
     controller_direction: Direction = "cautious"
     schedule_alpha: float = 1.0
     schedule_beta: float = 1.0
@@ -129,6 +135,7 @@ class GDCConfig:
         _choice(self, "curvature_method", ("auto", "exact", "lanczos"))
         _choice(self, "evaluate_at", ("next", "current"))
         _choice(self, "controller_direction", ("cautious", "paper"))
+        _choice(self, "kappa_max_mode", ("warmup", "running"))
         if not self.use_gradient and self.c == 0.0:
             raise ValueError("GDCConfig with use_gradient=False and c=0 has no risk term at all")
 

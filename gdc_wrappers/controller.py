@@ -26,6 +26,7 @@ _CONFIG_KEYS = (
     "cost_target",
     "warmup_steps",
     "kappa_max_quantile",
+    "kappa_max_mode",
     "controller_direction",
     "kappa0",
     "seed",
@@ -99,7 +100,11 @@ class AdaptiveThreshold:
        reservoir is released, and ``kappa0`` is set to the start value
        ``min(config.kappa0, kappa_max)``;
     3. after warm-up (*control*), moves ``kappa0`` by ``eta (C - C_target)``
-       and clips it to ``[0, kappa_max]``.
+       and clips it to ``[0, kappa_max]``. With ``config.kappa_max_mode = "running"``
+       (an ablation of the recipe, not the source's) the cap first moves,
+       ``kappa_max <- (1 - beta) kappa_max + beta * q(kappa_batch)`` with ``q`` the
+       batch's ``kappa_max_quantile`` quantile of the finite kappa values, so a cap
+       measured on a barely trained critic does not bind for the rest of the run.
 
     **The sign of eq. 2.7 (ERRATA.md, item 1).** Eq. 2.7 prints
     ``kappa0 <- max(0, kappa0 + eta (C - C_target))``: it *raises* ``kappa0`` when
@@ -214,8 +219,10 @@ class AdaptiveThreshold:
             raise ValueError(f"costs must lie in [0, 1], received {bad}")
         if isinstance(kappa, str | bytes):
             raise TypeError(f"kappa must be None, an array or a tensor, received {kappa!r}")
-        # kappa is only read during warm-up; afterwards it is not even copied off the device.
-        k = None if kappa is None or not self.in_warmup else _to_numpy("kappa", kappa)
+        # kappa is only read during warm-up (and by the running cap); otherwise it is not
+        # even copied off the device.
+        reads_kappa = self.in_warmup or self.config.kappa_max_mode == "running"
+        k = None if kappa is None or not reads_kappa else _to_numpy("kappa", kappa)
 
         cfg = self.config
         self._cost_ema = (1.0 - cfg.beta) * self._cost_ema + cfg.beta * float(np.mean(c))
@@ -227,6 +234,8 @@ class AdaptiveThreshold:
                 self._finish_warmup()
             return self._kappa0
         self._n_updates += 1
+        if cfg.kappa_max_mode == "running" and k is not None:
+            self._track_cap(k)
         error = self._cost_ema - cfg.cost_target
         step = -cfg.eta * error if self.direction == "cautious" else cfg.eta * error
         upper = math.inf if self._kappa_max is None else self._kappa_max
@@ -262,12 +271,10 @@ class AdaptiveThreshold:
         if state["version"] != _STATE_VERSION:
             raise ValueError(f"unsupported state version {state['version']!r}")
         ours = {key: getattr(self.config, key) for key in _CONFIG_KEYS}
-        if state["config"] != ours:
-            diff = {
-                k: (state["config"].get(k), ours[k])
-                for k in _CONFIG_KEYS
-                if state["config"].get(k) != ours[k]
-            }
+        # States saved before ``kappa_max_mode`` existed used the warm-up cap.
+        saved = {"kappa_max_mode": "warmup", **state["config"]}
+        if saved != ours:
+            diff = {k: (saved.get(k), ours[k]) for k in _CONFIG_KEYS if saved.get(k) != ours[k]}
             raise ValueError(
                 f"state_dict was saved with other controller settings (saved, ours): {diff}"
             )
@@ -313,6 +320,16 @@ class AdaptiveThreshold:
             for slot, value in zip(slots[keep].tolist(), tail[keep].tolist(), strict=True):
                 self._reservoir[slot] = value
             self._n_kappa_seen += len(tail)
+
+    def _track_cap(self, kappa: NDArray[np.float64]) -> None:
+        finite = kappa[np.isfinite(kappa)]
+        if finite.size == 0:
+            return
+        q = max(float(np.quantile(finite, self.config.kappa_max_quantile)), 0.0)
+        if self._kappa_max is None or not math.isfinite(self._kappa_max):
+            self._kappa_max = q
+        else:
+            self._kappa_max = (1.0 - self.config.beta) * self._kappa_max + self.config.beta * q
 
     def _finish_warmup(self) -> None:
         if self._reservoir:

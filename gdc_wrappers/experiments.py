@@ -75,7 +75,7 @@ class Budget:
 
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget("tiny", 300, 2, 3, 100, 100, "quick", 2, 12, 1, 1, 300),
-    "small": Budget("small", 6_000, 10, 20, 1000, 500, "quick", 5, 40, 3, 5, 6_000),
+    "small": Budget("small", 6_000, 10, 20, 1000, 500, "quick", 5, 40, 5, 10, 6_000),
     "paper": Budget("paper", 100_000, 30, 50, 5000, 5000, "paper", 10, 64, 10, 30, 100_000),
 }
 
@@ -205,7 +205,28 @@ def _sac_overrides(setting: dict[str, Any]) -> dict[str, Any]:
     kw = dict(setting.get("sac", {}))
     if "learning_starts" in setting:
         kw.setdefault("learning_starts", int(setting["learning_starts"]))
+    if setting.get("target_period"):
+        if "target_update_interval" in kw:
+            raise ValueError(
+                "use setting['target_period'] instead of sac.target_update_interval: SB3's "
+                "interval has no effect at one gradient step per train() call"
+            )
+        kw["tau"] = 0.0  # HardTargetSync does the copies
     return kw
+
+
+def _callbacks(setting: dict[str, Any], gdc: Any) -> tuple[Any, Any]:
+    """``(callback for learn, sync)``: the GDC callback (or ``None``) plus a
+    :class:`~gdc_wrappers.sb3.HardTargetSync` when ``setting["target_period"]`` is set."""
+    period = setting.get("target_period")
+    if not period:
+        return gdc, None
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from .sb3 import HardTargetSync
+
+    sync = HardTargetSync(int(period))
+    return (sync if gdc is None else CallbackList([gdc, sync])), sync
 
 
 @register_job("trap")
@@ -215,7 +236,8 @@ def trap_job(job: Job) -> dict[str, Any]:
     Setting keys: ``steps``, ``eval_episodes``, ``eval_risks`` (list), ``env_id``,
     ``env_kwargs``, ``net``, ``learning_starts``, ``warmup_steps``, ``config`` (overrides of
     :data:`gdc_wrappers.agents.DEFAULT_CONFIG`), ``sac`` (SAC keyword overrides, e.g.
-    ``tau`` and ``target_update_interval``), ``kappa_episodes``, ``field_size``,
+    ``tau``), ``target_period`` (hard target copies every N gradient updates through
+    :class:`~gdc_wrappers.sb3.HardTargetSync`, with ``tau = 0``), ``kappa_episodes``, ``field_size``,
     ``keep_paths``, ``predictor`` (GDC-Dynamic: predictor settings).
     """
     import torch
@@ -237,13 +259,18 @@ def trap_job(job: Job) -> dict[str, Any]:
         kwargs: dict[str, Any] = {"net": setting.get("net", "quick"), "env_kwargs": env_kwargs}
         if job.variant in ("sac",) or VARIANTS[job.variant].uses_gdc:
             kwargs.update(_sac_overrides(setting))
+        elif setting.get("target_period"):
+            raise ValueError(
+                f"target_period applies to the SAC-based variants only, not {job.variant!r}"
+            )
         agent = build_agent(job.variant, env_id, job.seed, config, "cpu", **kwargs)
         callback, extra = None, {}
         if VARIANTS[job.variant].uses_gdc:
             from .sb3 import GDCCallback
 
             callback = GDCCallback()
-    agent.learn(total_timesteps=steps, callback=callback)
+    learn_callback, sync = _callbacks(setting, callback)
+    agent.learn(total_timesteps=steps, callback=learn_callback)
     train_seconds = time.perf_counter() - start
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -273,6 +300,8 @@ def trap_job(job: Job) -> dict[str, Any]:
         "peak_rss_mb": peak_rss_mb,
         **extra,
     }
+    if sync is not None:
+        result["target_syncs"] = sync.n_syncs
     if callback is not None and getattr(callback, "history", None):
         result["gdc_final"] = {
             k: (v if math.isfinite(v) else None) for k, v in callback.history[-1].items()
@@ -388,6 +417,7 @@ TABLE3_VARIANTS = (
     "gdc-fixed",
     "sac",
     "agdc-paper",
+    "agdc-running",
     "pcpo",
     "focops",
     "sac-lag",
@@ -429,9 +459,9 @@ def _sensitivity_jobs(b: Budget) -> list[Job]:
     # Lanczos steps: the action is 2-D, so "auto" is exact; force Lanczos to see m.
     for m in (1, 2, 5):
         grid.append((f"m={m}", {"config": {"curvature_method": "lanczos", "lanczos_steps": m}}))
-    # Target period: hard copies every N steps (tau = 1) instead of Polyak averaging.
+    # Target period: hard copies every N gradient updates instead of Polyak averaging.
     for period in (10, 100, 1000):
-        grid.append((f"target={period}", {"sac": {"tau": 1.0, "target_update_interval": period}}))
+        grid.append((f"target={period}", {"target_period": period}))
     jobs = []
     for label, extra in grid:
         setting = {**base, **extra, "label": label}

@@ -226,7 +226,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
                 for risk in risks
             }
     fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
-    for v in ("sac", "agdc", "agdc-paper", "gdc-fixed"):
+    for v in ("sac", "agdc", "agdc-paper", "agdc-running", "gdc-fixed"):
         if v not in curves:
             continue
         xs = [float(x) for x in curves[v]]

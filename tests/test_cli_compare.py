@@ -114,7 +114,7 @@ def test_parse_seeds_and_bad_options() -> None:
 def test_registry_builds_every_sac_variant_with_the_same_networks() -> None:
     from gdc_wrappers.sb3 import GDCReplayBuffer
 
-    sac_names = ["sac", "agdc", "agdc-paper", "gdc-grad", "gdc-hess", "gdc-fixed"]
+    sac_names = ["sac", "agdc", "agdc-paper", "agdc-running", "gdc-grad", "gdc-hess", "gdc-fixed"]
     assert set(sac_names) <= set(VARIANTS)
     configs = {}
     for name in sac_names:
@@ -125,6 +125,8 @@ def test_registry_builds_every_sac_variant_with_the_same_networks() -> None:
             configs[name] = (model.gdc_state.config, model.gdc_state.controller is not None)
     assert configs["agdc"][0].controller_direction == "cautious" and configs["agdc"][1]
     assert configs["agdc-paper"][0].controller_direction == "paper"
+    assert configs["agdc-running"][0].kappa_max_mode == "running"
+    assert configs["agdc"][0].kappa_max_mode == "warmup"
     assert configs["gdc-grad"][0].c == 0.0
     assert not configs["gdc-hess"][0].use_gradient and configs["gdc-hess"][0].c > 0
     assert configs["gdc-fixed"][1] is False and configs["gdc-fixed"][0].kappa0 > 0

@@ -141,6 +141,49 @@ def test_kappa_is_only_read_during_warmup() -> None:
     assert ctl.n_kappa_ignored == 1 and ctl.kappa_max == 1.0
 
 
+@given(
+    start=st.floats(0.0, 10.0),
+    target=st.floats(0.0, 10.0),
+    beta=st.floats(0.01, 1.0),
+    n=st.integers(1, 60),
+)
+def test_running_cap_is_an_ema_of_the_batch_quantile(start, target, beta, n) -> None:
+    # Warm-up fixes the cap at `start`; afterwards every batch's 95th percentile is
+    # `target`, so the cap is (1 - beta)^n start + (1 - (1 - beta)^n) target.
+    cfg = GDCConfig(warmup_steps=1, beta=beta, kappa_max_mode="running")
+    ctl = AdaptiveThreshold(cfg)
+    ctl.update([0.0], kappa=[start])
+    assert ctl.kappa_max == pytest.approx(start)
+    for _ in range(n):
+        ctl.update([0.0], kappa=np.full(4, target))
+        assert 0.0 <= ctl.kappa0 <= ctl.kappa_max
+    decay = (1.0 - beta) ** n
+    assert ctl.kappa_max == pytest.approx(decay * start + (1 - decay) * target, abs=1e-9)
+
+
+def test_warmup_cap_ignores_later_kappa_and_running_cap_skips_nan() -> None:
+    fixed = AdaptiveThreshold(GDCConfig(warmup_steps=1))
+    running = AdaptiveThreshold(GDCConfig(warmup_steps=1, beta=0.5, kappa_max_mode="running"))
+    for ctl in (fixed, running):
+        ctl.update([0.0], kappa=[1.0])
+        ctl.update([0.0], kappa=[3.0, math.nan])
+    assert fixed.kappa_max == 1.0
+    assert running.kappa_max == pytest.approx(2.0)
+    running.update([0.0], kappa=[math.nan])  # nothing finite: the cap stays
+    assert running.kappa_max == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="kappa_max_mode"):
+        GDCConfig(kappa_max_mode="sometimes")
+
+
+def test_states_saved_before_kappa_max_mode_still_load() -> None:
+    ctl = make()
+    state = ctl.state_dict()
+    del state["config"]["kappa_max_mode"]
+    make().load_state_dict(state)
+    with pytest.raises(ValueError, match="other controller settings"):
+        make(kappa_max_mode="running").load_state_dict(state)
+
+
 def test_bad_inputs() -> None:
     ctl = make()
     with pytest.raises(ValueError, match="finite"):

@@ -44,7 +44,8 @@ DEFAULTS: dict[str, Any] = {
 #: Static so that ``gdc --help`` does not import torch; :data:`gdc_wrappers.agents.VARIANTS` is the truth.
 VARIANT_HELP = (
     "sac (plain SB3 SAC), agdc (A-GDC-SAC, cautious controller sign), agdc-paper (eq. 2.7's "
-    "printed sign, ERRATA.md item 1), gdc-grad (gradient term only, c=0), gdc-hess (curvature term only), "
+    "printed sign, ERRATA.md item 1), agdc-running (kappa_max follows the batch 95th "
+    "percentile instead of the warm-up one), gdc-grad (gradient term only, c=0), gdc-hess (curvature term only), "
     "gdc-fixed (fixed kappa0, no controller), and the constrained baselines sac-lag, pcpo, "
     "focops when gdc_wrappers.baselines provides them"
 )

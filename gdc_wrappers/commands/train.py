@@ -91,4 +91,4 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-_SB3_NAMES = {"sac", "agdc", "agdc-paper", "gdc-grad", "gdc-hess", "gdc-fixed"}
+_SB3_NAMES = {"sac", "agdc", "agdc-paper", "agdc-running", "gdc-grad", "gdc-hess", "gdc-fixed"}
