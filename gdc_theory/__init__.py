@@ -21,8 +21,7 @@ Example:
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from gdc_wrappers._lazy import lazy_loader
 
 #: Public name -> defining module (relative to this package).
 _LAZY: dict[str, str] = {
@@ -116,14 +115,4 @@ _LAZY: dict[str, str] = {
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gdc_theory' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_loader(__name__, _LAZY, globals())

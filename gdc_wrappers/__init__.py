@@ -11,11 +11,9 @@ not import torch until a torch-backed name is touched.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
 import gdc_envs as _gdc_envs  # noqa: F401  (registers the environment ids)
 
+from ._lazy import lazy_loader
 from .config import PRESETS, GDCConfig
 
 __version__ = "0.1.0"
@@ -70,20 +68,11 @@ _LAZY: dict[str, str] = {
     "ShapedBatch": ".hook",
     "GDCReplayBuffer": ".sb3",
     "GDCCallback": ".sb3",
+    "HardTargetSync": ".sb3",
     "make_agdc_sac": ".sb3",
 }
 
 __all__ = ["PRESETS", "GDCConfig", "__version__", *sorted(_LAZY)]
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gdc_wrappers' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_loader(__name__, _LAZY, globals())

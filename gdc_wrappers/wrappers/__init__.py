@@ -16,8 +16,7 @@ not import torch.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from .._lazy import lazy_loader
 
 __all__ = ["GDCShapeReward", "GymnasiumToSafety", "RecordEpisodeCost", "SafetyToGymnasium"]
 
@@ -29,14 +28,4 @@ _LAZY: dict[str, str] = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gdc_wrappers.wrappers' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_loader(__name__, _LAZY, globals())
