@@ -742,19 +742,19 @@ def lipsdp_certificate(
     if min(norms) == 0.0:
         zero_mult = [np.zeros(L.W.shape[0]) for L in hidden]
         return LipSDPResult(
-            0.0,
-            0.0,
-            0.0,
-            zero_mult,
-            True,
-            0.0,
-            0.0,
-            "trivial",
-            "none",
-            0,
-            0.0,
-            time.perf_counter() - t_start,
-            "a zero weight matrix: the network is constant",
+            bound=0.0,
+            rho=0.0,
+            solver_rho=0.0,
+            multipliers=zero_mult,
+            certified=True,
+            max_eigenvalue=0.0,
+            tolerance=0.0,
+            status="trivial",
+            solver="none",
+            bisection_steps=0,
+            solve_seconds=0.0,
+            total_seconds=time.perf_counter() - t_start,
+            note="a zero weight matrix: the network is constant",
         )
     if not hidden:
         # A linear map: ||W||_2 exactly, checked like any other certificate.
@@ -840,58 +840,44 @@ def _verify_and_raise(
     max_bisection: int,
 ) -> LipSDPResult:
     """Check ``M(rho0, T)`` in numpy; raise ``rho`` with ``T`` fixed until it verifies."""
-    total = lambda: time.perf_counter() - t_start  # noqa: E731
-    if not math.isfinite(rho0):
+
+    def result(
+        rho: float, certified: bool, eig: float, tol: float, steps: int, note: str
+    ) -> LipSDPResult:
         return LipSDPResult(
-            math.inf,
-            math.inf,
-            rho0,
-            mult,
-            False,
-            math.nan,
-            math.nan,
-            status,
-            used,
-            0,
-            solve_s,
-            total(),
-            f"the solver returned no rho ({status})",
+            bound=math.sqrt(rho) if certified else math.inf,
+            rho=rho if certified else math.inf,
+            solver_rho=rho0,
+            multipliers=mult,
+            certified=certified,
+            max_eigenvalue=eig,
+            tolerance=tol,
+            status=status,
+            solver=used,
+            bisection_steps=steps,
+            solve_seconds=solve_s,
+            total_seconds=time.perf_counter() - t_start,
+            note=note,
+        )
+
+    if not math.isfinite(rho0):
+        return result(
+            math.inf, False, math.nan, math.nan, 0, f"the solver returned no rho ({status})"
         )
     n0 = layers[0].W.shape[1]
     M0 = lipsdp_matrix(layers, rho0, mult)
     eig, tol = _lmi_check(M0)
     steps = 1
     if eig <= -tol:
-        return LipSDPResult(
-            math.sqrt(rho0),
-            rho0,
-            rho0,
-            mult,
-            True,
-            eig,
-            tol,
-            status,
-            used,
-            steps,
-            solve_s,
-            total(),
-            "verified at the solver's rho",
-        )
+        return result(rho0, True, eig, tol, steps, "verified at the solver's rho")
     hid_eig, hid_tol = _lmi_check(M0[n0:, n0:]) if M0.shape[0] > n0 else (-math.inf, 0.0)
     if hid_eig > -hid_tol:
-        return LipSDPResult(
+        return result(
             math.inf,
-            math.inf,
-            rho0,
-            mult,
             False,
             eig,
             tol,
-            status,
-            used,
             steps,
-            solve_s,
-            total(),
             "the hidden block of the LMI is not negative definite with these "
             "multipliers: no rho verifies",
         )
@@ -908,19 +894,12 @@ def _verify_and_raise(
             break
         lo_rho, step = cand, step * 2.0
     if hi_rho is None:
-        return LipSDPResult(
+        return result(
             math.inf,
-            math.inf,
-            rho0,
-            mult,
             False,
             eig,
             tol,
-            status,
-            used,
             steps,
-            solve_s,
-            total(),
             "raising rho did not verify within max_bisection checks",
         )
     while steps < max_bisection and (hi_rho - lo_rho) > 1e-10 * hi_rho:
@@ -938,34 +917,13 @@ def _verify_and_raise(
         ok, eig, tol = verify_lipsdp(layers, hi_rho, mult)
         steps += 1
     if not ok:
-        return LipSDPResult(
-            math.inf,
-            math.inf,
-            rho0,
-            mult,
-            False,
-            eig,
-            tol,
-            status,
-            used,
-            steps,
-            solve_s,
-            total(),
-            "the re-assembled LMI did not verify",
-        )
-    return LipSDPResult(
-        math.sqrt(hi_rho),
+        return result(math.inf, False, eig, tol, steps, "the re-assembled LMI did not verify")
+    return result(
         hi_rho,
-        rho0,
-        mult,
         True,
         eig,
         tol,
-        status,
-        used,
         steps,
-        solve_s,
-        total(),
         f"solver's rho failed the numpy check ({status}); raised "
         f"by a factor {hi_rho / rho0:.3g} until it verified",
     )
