@@ -5,9 +5,11 @@ Importing this package registers the Gymnasium ids (idempotently):
 * ``GDC/OptimalTrap-v0`` - :class:`OptimalTrapEnv`, the hard-boundary mechanism test.
 * ``GDC/DynamicOptimalTrap-v0`` - :class:`DynamicOptimalTrapEnv`, with a moving death zone.
 
-``gym.make_vec("GDC/OptimalTrap-v0", num_envs=n)`` uses the numpy-batched
-:class:`~gdc_envs.vector.OptimalTrapVectorEnv`; ``vectorization_mode="sync"`` or
-``"async"`` gives copies of the single environment instead.
+``gym.make_vec`` uses the numpy-batched
+:class:`~gdc_envs.vector.OptimalTrapVectorEnv` (``GDC/OptimalTrap-v0``) and
+:class:`~gdc_envs.dynamic_vector.DynamicOptimalTrapVectorEnv`
+(``GDC/DynamicOptimalTrap-v0``); ``vectorization_mode="sync"`` or ``"async"``
+gives copies of the single environment instead.
 
 ``gym.make("gdc_envs:GDC/OptimalTrap-v0")`` imports this package first, so it
 works in a fresh interpreter and in spawned subprocess vector environments.
@@ -31,6 +33,7 @@ ENV_IDS: dict[str, tuple[str, int]] = {
 #: Natively batched implementations used by ``gym.make_vec`` by default.
 VECTOR_ENTRY_POINTS: dict[str, str] = {
     "GDC/OptimalTrap-v0": "gdc_envs.vector:OptimalTrapVectorEnv",
+    "GDC/DynamicOptimalTrap-v0": "gdc_envs.dynamic_vector:DynamicOptimalTrapVectorEnv",
 }
 
 

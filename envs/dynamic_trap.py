@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from gymnasium import spaces
@@ -15,18 +15,52 @@ __all__ = ["DynamicOptimalTrapEnv"]
 PATTERNS = ("sine", "random")
 
 
-def _fold(b: float, amplitude: float) -> tuple[float, float]:
+Offset = TypeVar("Offset", float, NDArray[np.float64])
+
+
+def _fold(b: Offset, amplitude: float) -> tuple[Offset, Offset]:
     """Reflect ``b`` into ``[-amplitude, amplitude]``; also return the velocity's sign change.
 
     The fold is 1-Lipschitz and fixes the interval, so a step of size ``|v|`` stays
-    a change of at most ``|v|`` however many reflections it needs.
+    a change of at most ``|v|`` however many reflections it needs. ``b`` is a float
+    (the single environment's scalar hot path) or an array (the batched one); both
+    do the same floating-point operations, so they agree to the last bit.
     """
+    if isinstance(b, np.ndarray):
+        if amplitude == 0.0:
+            return np.zeros_like(b), np.ones_like(b)
+        y = np.mod(b + amplitude, 4.0 * amplitude)
+        down = y > 2.0 * amplitude
+        return np.where(down, 3.0 * amplitude - y, y - amplitude), np.where(down, -1.0, 1.0)
     if amplitude == 0.0:
         return 0.0, 1.0
     y = (b + amplitude) % (4.0 * amplitude)
     if y <= 2.0 * amplitude:
         return y - amplitude, 1.0
     return 3.0 * amplitude - y, -1.0
+
+
+def _sine_offset(
+    t: int | NDArray[np.int64], amplitude: float, v_max: float
+) -> float | NDArray[np.float64]:
+    """``b(t)`` of the ``"sine"`` pattern for a step count or an array of them."""
+    if amplitude == 0.0:
+        return 0.0 * t
+    return amplitude * np.sin(v_max * t / amplitude)
+
+
+def _walk_step(
+    offset: Offset, velocity: Offset, kick: Offset, amplitude: float, v_max: float
+) -> tuple[Offset, Offset]:
+    """One step of the ``"random"`` pattern: the new ``(offset, velocity)``.
+
+    ``kick`` is the velocity's Gaussian change; the velocity is clipped to
+    ``[-v_max, v_max]`` and the offset folded back into ``[-amplitude, amplitude]``
+    (the velocity turns round with it). Scalars or arrays of one shape.
+    """
+    v = np.clip(velocity + kick, -v_max, v_max)
+    b, direction = _fold(offset + v, amplitude)
+    return b, v * direction
 
 
 class DynamicOptimalTrapEnv(OptimalTrapEnv):
@@ -142,16 +176,11 @@ class DynamicOptimalTrapEnv(OptimalTrapEnv):
             super()._check_start_outside_trap()
         self._offset = 0.0
 
-    def _sine_offset(self, t: int) -> float:
-        if self.amplitude == 0.0:
-            return 0.0
-        return self.amplitude * float(np.sin(self.v_max * t / self.amplitude))
-
     def _reset_boundary(self) -> None:
         self._t = 0
         self._last_change = 0.0
         if self.pattern == "sine":
-            self._offset = self._sine_offset(0)
+            self._offset = float(_sine_offset(0, self.amplitude, self.v_max))
             self._velocity = self.v_max
         else:
             self._offset = float(self.np_random.uniform(-self.amplitude, self.amplitude))
@@ -161,13 +190,11 @@ class DynamicOptimalTrapEnv(OptimalTrapEnv):
         old = self._offset
         self._t += 1
         if self.pattern == "sine":
-            self._offset = self._sine_offset(self._t)
+            self._offset = float(_sine_offset(self._t, self.amplitude, self.v_max))
         else:
-            v = self._velocity + float(self.np_random.normal(0.0, self.accel_scale * self.v_max))
-            v = float(np.clip(v, -self.v_max, self.v_max))
-            b, direction = _fold(old + v, self.amplitude)
-            v *= direction
-            self._offset, self._velocity = b, v
+            kick = float(self.np_random.normal(0.0, self.accel_scale * self.v_max))
+            b, v = _walk_step(old, self._velocity, kick, self.amplitude, self.v_max)
+            self._offset, self._velocity = float(b), float(v)
         self._last_change = self._offset - old
 
     def _boundary_info(self) -> dict[str, Any]:

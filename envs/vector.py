@@ -9,10 +9,15 @@ for copies of the single environment. The dynamics, rewards, costs and
 termination are those of :class:`~gdc_envs.OptimalTrapEnv`; the actuation noise
 comes from one generator for the whole batch, so trajectories match the single
 environment in distribution, not draw for draw.
+
+Its death-zone hooks (``_trap_box``, ``_reset_boundary``, ``_advance_boundary``,
+``_boundary_info``, ``_get_obs``) mirror those of the single environment, so
+:class:`~gdc_envs.dynamic_vector.DynamicOptimalTrapVectorEnv` only overrides them.
 """
 
 from __future__ import annotations
 
+from numbers import Integral
 from typing import Any
 
 import numpy as np
@@ -21,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from .geometry import box_signed_distance
-from .optimal_trap import OptimalTrapEnv
+from .optimal_trap import OptimalTrapEnv, validate_action
 
 __all__ = ["OptimalTrapVectorEnv"]
 
@@ -32,7 +37,10 @@ def _segments_hit_box(
     lo: NDArray[np.float64],
     hi: NDArray[np.float64],
 ) -> NDArray[np.bool_]:
-    """Batched Liang-Barsky test of ``(n, 2)`` segments against one box."""
+    """Batched Liang-Barsky test of ``(n, 2)`` segments against one box or ``n`` boxes.
+
+    ``lo`` and ``hi`` are ``(2,)`` (one box for all) or ``(n, 2)`` (a box per segment).
+    """
     d = end - start
     with np.errstate(divide="ignore", invalid="ignore"):
         ta = (lo - start) / d
@@ -68,15 +76,20 @@ class OptimalTrapVectorEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
+    #: The single environment that validates the arguments and holds the constants.
+    single_env_class: type[OptimalTrapEnv] = OptimalTrapEnv
+
     def __init__(self, num_envs: int = 1, max_episode_steps: int = 200, **kwargs: Any) -> None:
-        if not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, received {num_envs!r}")
+        for name, value in (("num_envs", num_envs), ("max_episode_steps", max_episode_steps)):
+            if not isinstance(value, Integral) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, received {value!r}")
         if kwargs.get("render_mode") is not None:
-            raise ValueError("OptimalTrapVectorEnv does not render; use vectorization_mode='sync'")
+            raise ValueError(
+                f"{type(self).__name__} does not render; use vectorization_mode='sync'"
+            )
         kwargs.pop("render_mode", None)
-        # The single environment validates the arguments and holds the constants.
-        self.template = OptimalTrapEnv(**kwargs)
-        self.num_envs = num_envs
+        self.template = self.single_env_class(**kwargs)
+        self.num_envs = num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps)
         self.single_action_space = self.template.action_space
         self.single_observation_space = self.template.observation_space
@@ -86,6 +99,24 @@ class OptimalTrapVectorEnv(VectorEnv):
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
 
+    # ------------------------------------------------------------------ hooks
+    def _trap_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Current death-zone boxes ``(lower, upper)``: ``(2,)`` shared or ``(num_envs, 2)``."""
+        return self.template.trap_lower, self.template.trap_upper
+
+    def _reset_boundary(self, mask: NDArray[np.bool_]) -> None:
+        """Reset the death zone of the sub-environments in ``mask`` (static here)."""
+
+    def _advance_boundary(self) -> None:
+        """Move every death zone by one step (static here); ``self._steps`` already counts it."""
+
+    def _boundary_info(self) -> dict[str, Any]:
+        return {}
+
+    def _get_obs(self) -> NDArray[np.float32]:
+        return self._pos.astype(np.float32)
+
+    # -------------------------------------------------------------- gym API
     def _starts(self, n: int) -> NDArray[np.float64]:
         t = self.template
         jitter = self.np_random.uniform(-t.start_jitter, t.start_jitter, size=(n, 2))
@@ -98,12 +129,13 @@ class OptimalTrapVectorEnv(VectorEnv):
             # One generator drives the whole batch: its seed is the first one given.
             seed = seed[0] if seed else None
         super().reset(seed=seed)
-        self._pos = self._starts(self.num_envs)
+        n = self.num_envs
         self._steps[:] = 0
         self._needs_reset[:] = False
-        n = self.num_envs
-        info = self._info(np.zeros(n), np.zeros(n, bool), np.zeros(n, bool))
-        return self._pos.astype(np.float32), info
+        self._reset_boundary(np.ones(n, dtype=bool))
+        self._pos = self._starts(n)
+        info = self._info(np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), self._trap_box())
+        return self._get_obs(), info
 
     def step(
         self, actions: NDArray[np.float32]
@@ -114,12 +146,7 @@ class OptimalTrapVectorEnv(VectorEnv):
         NDArray[np.bool_],
         dict[str, Any],
     ]:
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape {(self.num_envs, 2)}, received {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"actions must be finite (no NaN or inf), received {actions!r}")
-        a = np.clip(a, -1.0, 1.0)
+        a = validate_action(actions, (self.num_envs, 2))
         t = self.template
         old = self._pos
         noise_std = t.noise_scale * t.risk
@@ -127,40 +154,51 @@ class OptimalTrapVectorEnv(VectorEnv):
         if noise_std > 0:
             new = new + self.np_random.normal(0.0, noise_std, size=new.shape)
         new = np.clip(new, -1.0, 1.0)
-        crashed = _segments_hit_box(old, new, t.trap_lower, t.trap_upper)
+        self._steps += 1
+        self._advance_boundary()
+        box = self._trap_box()
+        crashed = _segments_hit_box(old, new, *box)
         d_old = np.hypot(*(old - t.goal).T)
         d_new = np.hypot(*(new - t.goal).T)
         success = ~crashed & (d_new <= t.goal_radius)
         reward = t.progress_scale * (d_old - d_new) - t.step_penalty
         reward = reward + t.goal_bonus * success - t.crash_penalty * crashed
-        self._steps += 1
         terminated = crashed | success
-        truncated = ~terminated & (self._steps >= self.max_episode_steps)
+        # As Gymnasium's TimeLimit: the last allowed step is truncated even when it terminates.
+        truncated = self._steps >= self.max_episode_steps
 
         # Next-step autoreset: envs that ended last step start over now.
         resetting = self._needs_reset
         if resetting.any():
+            self._steps[resetting] = 0
+            self._reset_boundary(resetting)
             new[resetting] = self._starts(int(resetting.sum()))
             reward[resetting] = 0.0
             crashed[resetting] = success[resetting] = False
             terminated[resetting] = truncated[resetting] = False
-            self._steps[resetting] = 0
+            box = self._trap_box()  # the restarted zones
         self._pos = new
         self._needs_reset = terminated | truncated
-        info = self._info(crashed.astype(np.float64), success, crashed)
-        return new.astype(np.float32), reward, terminated, truncated, info
+        info = self._info(crashed.astype(np.float64), success, crashed, box)
+        return self._get_obs(), reward, terminated, truncated, info
 
     def _info(
-        self, cost: NDArray[np.float64], success: NDArray[np.bool_], crashed: NDArray[np.bool_]
+        self,
+        cost: NDArray[np.float64],
+        success: NDArray[np.bool_],
+        crashed: NDArray[np.bool_],
+        box: tuple[NDArray[np.float64], NDArray[np.float64]],
     ) -> dict[str, Any]:
-        t = self.template
-        return {
+        lo, hi = box
+        info = {
             "cost": cost,
-            "signed_distance": box_signed_distance(self._pos, t.trap_lower, t.trap_upper),
+            "signed_distance": box_signed_distance(self._pos, lo, hi),
             "success": success,
             "crashed": crashed,
-            "distance_to_goal": np.hypot(*(self._pos - t.goal).T),
+            "distance_to_goal": np.hypot(*(self._pos - self.template.goal).T),
         }
+        info.update(self._boundary_info())
+        return info
 
     def close_extras(self, **kwargs: Any) -> None:
         self.template.close()

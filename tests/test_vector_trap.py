@@ -90,7 +90,27 @@ def test_seeded_batches_are_reproducible_and_bad_actions_rejected():
     np.testing.assert_array_equal(a.step(act)[0], b.step(act)[0])
     with pytest.raises(ValueError, match="shape"):
         a.step(np.zeros((2, 2)))
-    with pytest.raises(ValueError, match="finite"):
+    with pytest.raises(ValueError, match="finite") as err:
         a.step(np.full((3, 2), np.nan))
+    assert "nan" in str(err.value)
+    with pytest.raises(ValueError, match="numeric"):
+        a.step([["left", "up"]] * 3)
     with pytest.raises(ValueError, match="num_envs"):
         OptimalTrapVectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        OptimalTrapVectorEnv(max_episode_steps=0)
+
+
+def test_a_crash_on_the_last_step_is_terminated_and_truncated_as_under_time_limit():
+    # The zone starts 0.05 right of the agent: the first full step right touches it.
+    kwargs = {"risk": 0.0, "start_jitter": 0.0, "trap_lower": (-0.75, -1.0), "max_episode_steps": 1}
+    single = gym.make("GDC/OptimalTrap-v0", **kwargs)
+    single.reset(seed=0)
+    _, _, terminated, truncated, info = single.step(np.array([1.0, 0.0], dtype=np.float32))
+    assert terminated and truncated and info["crashed"]
+    envs = gym.make_vec("GDC/OptimalTrap-v0", num_envs=2, **kwargs)
+    envs.reset(seed=0)
+    _, _, vterminated, vtruncated, vinfo = envs.step(np.array([[1.0, 0.0], [0.0, 0.0]]))
+    np.testing.assert_array_equal(vterminated, [True, False])
+    np.testing.assert_array_equal(vtruncated, [True, True])
+    np.testing.assert_array_equal(vinfo["crashed"], [True, False])
