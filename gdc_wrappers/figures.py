@@ -495,6 +495,11 @@ def _fmt(stats: dict[str, float] | None, digits: int = 1) -> str:
     return f"{stats['mean']:.{digits}f} [{stats['low']:.{digits}f}, {stats['high']:.{digits}f}]"
 
 
+def _share(x: Any) -> str:
+    """A fraction in [0, 1] as a percentage with one decimal (``"-"`` when missing)."""
+    return "-" if x is None else f"{100.0 * float(x):.1f}%"
+
+
 def results_markdown(results_dir: str | Path) -> str:
     """Markdown tables of every experiment summary found in ``results_dir`` (ours beside the source's)."""
     import json
@@ -587,7 +592,8 @@ def results_markdown(results_dir: str | Path) -> str:
             f4 = s["fig4"]
             parts.append(
                 f"### Fig. 4 — Proposition 4.1 at {f4.get('n_states')} visited states of the A-GDC agent\n\n"
-                f"printed bound holds at {f4.get('printed_holds_fraction')}; corrected lower bound at "
-                f"{f4.get('corrected_lower_holds_fraction')}; corrected upper bound at {f4.get('corrected_upper_holds_fraction')}.\n"
+                f"The printed bound holds at {_share(f4.get('printed_holds_fraction'))} of the states; "
+                f"the corrected lower bound at {_share(f4.get('corrected_lower_holds_fraction'))}, "
+                f"the corrected upper bound at {_share(f4.get('corrected_upper_holds_fraction'))}.\n"
             )
     return "\n".join(parts)
