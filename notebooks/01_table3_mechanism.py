@@ -17,9 +17,9 @@
 # # Table 3, Figs. 2(c), 2(d), 3 and Table 4 — the Optimal Trap
 #
 # One sweep trains every variant (A-GDC, its ablations, plain SAC, the printed
-# controller sign, and the constrained baselines) for each seed, then evaluates
-# each agent at five risk levels and reads its own critic's risk `kappa` along
-# rollouts. This notebook runs the sweep (or reuses its cache) and draws the
+# controller sign, a running `kappa_max` cap, and the constrained baselines) for
+# each seed, then evaluates each agent at five risk levels and reads its own
+# critic's risk `kappa` along rollouts. This notebook runs the sweep (or reuses its cache) and draws the
 # results. `GDC_BUDGET` picks the budget (`tiny` in CI, `small` for RESULTS.md).
 
 # %%
