@@ -14,10 +14,13 @@ Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experi
     * ``"sensitivity"`` - Fig. 5 (eta and c) and Table 6 (Lanczos steps, target period).
     * ``"dynamic"`` - Table 5 (A-GDC vs GDC-Dynamic on the dynamic trap) and Fig. 4
       (the safety-margin bounds against the measured distance to failure).
+    * ``"horizon"`` - not in the source: SAC, A-GDC, A-GDC with a running cap and the
+      fixed threshold at 1x and 4x the budget's steps, to tell budget effects from
+      method effects in Table 3.
 
 Budgets (:data:`BUDGETS`): ``tiny`` (a smoke run, used by CI through the notebooks),
-``small`` (the reproduced numbers of ``RESULTS.md``; the three experiments take
-about two hours on two CPU cores) and ``paper`` (the source's scale: Table 8
+``small`` (the reproduced numbers of ``RESULTS.md``; the three source experiments
+take about two hours on two CPU cores, ``horizon`` half an hour more) and ``paper`` (the source's scale: Table 8
 networks, 30 seeds). Every result records its budget and the exact command.
 """
 
@@ -71,12 +74,16 @@ class Budget:
     sensitivity_seeds: int
     dynamic_seeds: int
     dynamic_steps: int
+    horizon_seeds: int = 3
+    horizon_factors: tuple[int, ...] = (1, 4)
 
 
 BUDGETS: dict[str, Budget] = {
-    "tiny": Budget("tiny", 300, 2, 3, 100, 100, "quick", 2, 12, 1, 1, 300),
+    "tiny": Budget("tiny", 300, 2, 3, 100, 100, "quick", 2, 12, 1, 1, 300, 1, (1, 2)),
     "small": Budget("small", 6_000, 10, 20, 1000, 500, "quick", 5, 40, 5, 10, 6_000),
-    "paper": Budget("paper", 100_000, 30, 50, 5000, 5000, "paper", 10, 64, 10, 30, 100_000),
+    "paper": Budget(
+        "paper", 100_000, 30, 50, 5000, 5000, "paper", 10, 64, 10, 30, 100_000, 5, (1, 10)
+    ),
 }
 
 #: Risk levels of the evaluation (Fig. 2(d)); training runs at the default risk 1.0.
@@ -490,10 +497,31 @@ def _dynamic_jobs(b: Budget) -> list[Job]:
     return jobs
 
 
+#: Variants of the training-length check (the ones Table 3 cannot separate at ``small``).
+HORIZON_VARIANTS = ("sac", "agdc", "agdc-running", "gdc-fixed")
+
+
+def _horizon_jobs(b: Budget) -> list[Job]:
+    """Does the Table 3 picture change with training length? ``steps x factor`` per variant.
+
+    The ``x1`` jobs train exactly as Table 3's jobs of the same seeds (only the
+    evaluation extras differ), so their success at risk 1.0 must match Table 3's;
+    the longer ones differ only in ``steps``.
+    """
+    jobs = []
+    for factor in b.horizon_factors:
+        setting = _trap_setting(b, steps=b.steps * factor, label=f"x{factor}")
+        jobs.extend(
+            Job("trap", v, s, setting) for v in HORIZON_VARIANTS for s in range(b.horizon_seeds)
+        )
+    return jobs
+
+
 EXPERIMENTS: dict[str, Callable[[Budget], list[Job]]] = {
     "table3": _table3_jobs,
     "sensitivity": _sensitivity_jobs,
     "dynamic": _dynamic_jobs,
+    "horizon": _horizon_jobs,
 }
 
 

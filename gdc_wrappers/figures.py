@@ -470,10 +470,63 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
     }
 
 
+def _summarize_horizon(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
+    """Success and violations per (variant, training length); figure: success against steps."""
+    plt = _plt()
+
+    def group(r: dict[str, Any]) -> str:
+        return f"{r['job']['variant']}@{int(r['job']['setting']['steps'])}"
+
+    success = _pct(per_variant(records, lambda r: r["success_rate"], group=group))
+    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=group))
+    table: dict[str, dict[str, Any]] = {}
+    for key in success:
+        variant, steps = key.rsplit("@", 1)
+        table.setdefault(variant, {})[steps] = {
+            "success_pct": success[key],
+            "violation_pct": violation[key],
+        }
+    rows = [
+        {
+            "variant": v,
+            "steps": int(steps),
+            "success_pct": round(c["success_pct"]["mean"], 2),
+            "success_ci": f"[{c['success_pct']['low']:.1f}, {c['success_pct']['high']:.1f}]",
+            "violation_pct": round(c["violation_pct"]["mean"], 2),
+            "seeds": c["success_pct"]["n"],
+        }
+        for v, by_steps in table.items()
+        for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
+    ]
+    _write_csv(out / "horizon.csv", rows)
+    fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
+    for i, (v, by_steps) in enumerate(table.items()):
+        keys = sorted(by_steps, key=int)
+        xs = np.array([int(k) for k in keys], dtype=float) * (1.0 + 0.03 * (i - 1.5))
+        m = [by_steps[k]["success_pct"]["mean"] for k in keys]
+        lo = [by_steps[k]["success_pct"]["low"] for k in keys]
+        hi = [by_steps[k]["success_pct"]["high"] for k in keys]
+        ax.errorbar(xs, m, yerr=_err(m, lo, hi), marker="o", capsize=3, label=v)
+    ax.set_xscale("log")
+    ax.set_xlabel("training steps (points offset slightly for legibility)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-5, 105)
+    ax.set_title(f"Success against training length (budget {budget.name})", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.savefig(out / "horizon.png", dpi=120)
+    plt.close(fig)
+    return {
+        "horizon": table,
+        "horizon_success_pct": success,
+        "files": ["horizon.csv", "horizon.png"],
+    }
+
+
 _SUMMARIES = {
     "table3": _summarize_table3,
     "sensitivity": _summarize_sensitivity,
     "dynamic": _summarize_dynamic,
+    "horizon": _summarize_horizon,
 }
 
 
@@ -596,4 +649,20 @@ def results_markdown(results_dir: str | Path) -> str:
                 f"the corrected lower bound at {_share(f4.get('corrected_lower_holds_fraction'))}, "
                 f"the corrected upper bound at {_share(f4.get('corrected_upper_holds_fraction'))}.\n"
             )
+    h_path = out / "horizon.json"
+    if h_path.is_file():
+        s = json.loads(h_path.read_text())
+        b = s["budget"]
+        parts.append(
+            f"### Training length — success % at 1x and more of the budget's steps "
+            f"(budget `{b['name']}`, {b['horizon_seeds']} seeds; not in the source)\n"
+        )
+        parts.append("| variant | steps | success % (95% CI) | violation % |")
+        parts.append("| --- | --- | --- | --- |")
+        for v, by_steps in s["horizon"].items():
+            for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0])):
+                parts.append(
+                    f"| {v} | {int(steps):,} | {_fmt(c['success_pct'])} | {_fmt(c['violation_pct'])} |"
+                )
+        parts.append("")
     return "\n".join(parts)

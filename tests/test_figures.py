@@ -82,3 +82,40 @@ def test_table3_summary_and_markdown_report_the_seed_means(tmp_path):
     )
     md = results_markdown(tmp_path)
     assert "| sac | 50.0 [" in md and "| agdc | 83.3 [" in md and "5.2" in md
+
+
+def test_horizon_jobs_differ_from_table3_only_in_steps_and_extras():
+    from gdc_wrappers.experiments import EXPERIMENTS, HORIZON_VARIANTS
+
+    b = BUDGETS["small"]
+    jobs = EXPERIMENTS["horizon"](b)
+    assert len(jobs) == len(HORIZON_VARIANTS) * b.horizon_seeds * len(b.horizon_factors)
+    assert {j.setting["steps"] for j in jobs} == {b.steps * f for f in b.horizon_factors}
+    table3 = {(j.variant, j.seed): j.setting for j in EXPERIMENTS["table3"](b)}
+    extras = {"eval_risks", "kappa_episodes", "label", "field_size", "keep_paths", "steps"}
+    for job in jobs:
+        mine, theirs = job.setting, table3[(job.variant, job.seed)]
+        assert {k: v for k, v in mine.items() if k not in extras} == {
+            k: v for k, v in theirs.items() if k not in extras
+        }
+
+
+def test_horizon_summary_groups_by_variant_and_length(tmp_path):
+    import json
+
+    records = []
+    for steps, rates in ((300, [0.0, 0.5]), (1200, [1.0, 1.0])):
+        for seed, x in enumerate(rates):
+            r = record("agdc", seed, x)
+            r["job"]["setting"] = {"steps": steps}
+            records.append(r)
+    summary = summarize_experiment("horizon", records, tmp_path, BUDGETS["tiny"])
+    assert summary["horizon"]["agdc"]["300"]["success_pct"]["mean"] == 25.0
+    assert summary["horizon"]["agdc"]["1200"]["success_pct"]["mean"] == 100.0
+    assert summary["horizon"]["agdc"]["1200"]["violation_pct"]["mean"] == 0.0
+    assert (tmp_path / "horizon.csv").is_file() and (tmp_path / "horizon.png").is_file()
+    (tmp_path / "horizon.json").write_text(
+        json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
+    )
+    md = results_markdown(tmp_path)
+    assert "| agdc | 300 | 25.0 [" in md and "| agdc | 1,200 | 100.0 [" in md

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-NAMES = ("table3", "sensitivity", "dynamic")
+NAMES = ("table3", "sensitivity", "dynamic", "horizon")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -15,13 +15,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "Run an experiment of the source on the Optimal Trap and write "
             "RESULTS/<name>.json, CSV tables and PNG figures. table3: Table 3, Figs. 2(c), "
             "2(d), 3 and Table 4 from the same runs; sensitivity: Fig. 5 and Table 6; "
-            "dynamic: Table 5 and Fig. 4. Budgets: tiny (smoke run), small (the numbers "
-            "of RESULTS.md, about two hours for all three on 2 CPU cores), paper (Table 8 "
+            "dynamic: Table 5 and Fig. 4; horizon: success against training length (not "
+            "in the source). Budgets: tiny (smoke run), small (the numbers "
+            "of RESULTS.md, about two and a half hours for all four on 2 CPU cores), paper (Table 8 "
             "networks, 30 seeds). Finished jobs are cached under RESULTS/cache/<budget>/, "
             "so an interrupted run resumes."
         ),
     )
-    p.add_argument("name", choices=[*NAMES, "all"], help="which experiment ('all' runs the three)")
+    p.add_argument("name", choices=[*NAMES, "all"], help="which experiment ('all' runs every one)")
     p.add_argument(
         "--budget",
         choices=["tiny", "small", "paper"],
@@ -56,13 +57,17 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"== {name} (budget {args.budget}): {summary['n_jobs']} jobs, {summary['n_cached']} cached"
         )
-        headline = {k: v for k, v in summary.items() if k in ("table3", "table5", "table6", "fig5")}
+        headline = {
+            k: v
+            for k, v in summary.items()
+            if k in ("table3", "table5", "table6", "fig5", "horizon_success_pct")
+        }
         for key, value in headline.items():
             block = value.get("success_pct", value) if isinstance(value, dict) else value
             for group, stats in block.items():
                 if isinstance(stats, dict) and "mean" in stats:
                     print(
-                        f"  {key:7s} {group:14s} success {stats['mean']:6.1f}%  [{stats['low']:.1f}, {stats['high']:.1f}]  n={stats['n']}"
+                        f"  {key.removesuffix('_success_pct'):7s} {group:14s} success {stats['mean']:6.1f}%  [{stats['low']:.1f}, {stats['high']:.1f}]  n={stats['n']}"
                     )
         print(f"  files: {', '.join(summary.get('files', []))} -> {args.results}/")
     return 0
