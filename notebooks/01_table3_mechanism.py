@@ -107,3 +107,29 @@ rows = {
 }
 display(pd.DataFrame(rows).T.round(2))
 print("A-GDC / SAC training time:", summary["table4"].get("agdc_over_sac_time"))
+
+# %% [markdown]
+# ## Beyond the source: does a longer run change the picture?
+#
+# SAC, A-GDC, A-GDC with a running cap and the fixed threshold, trained for 1x and
+# 4x the budget's steps (the `horizon` experiment). The 1x runs train exactly as
+# the Table 3 runs of the same seeds.
+
+# %%
+horizon = run_experiment("horizon", BUDGET, RESULTS, progress=False)
+display(
+    pd.DataFrame(
+        {
+            (v, int(steps)): {
+                "success %": c["success_pct"]["mean"],
+                "CI low": c["success_pct"]["low"],
+                "CI high": c["success_pct"]["high"],
+                "violation %": c["violation_pct"]["mean"],
+                "seeds": c["success_pct"]["n"],
+            }
+            for v, by_steps in horizon["horizon"].items()
+            for steps, c in by_steps.items()
+        }
+    ).T.round(2)
+)
+display(Image(filename=str(RESULTS / "horizon.png")))
