@@ -14,7 +14,7 @@ numbers are reported beside ours where it gives them.
 from __future__ import annotations
 
 import csv
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -553,39 +553,47 @@ def _share(x: Any) -> str:
     return "-" if x is None else f"{100.0 * float(x):.1f}%"
 
 
+def _md_table(title: str, columns: Sequence[str], rows: Iterable[Sequence[Any]]) -> list[str]:
+    """A ``### title`` section holding one markdown table (a blank line after it)."""
+    lines = [f"### {title}\n", "| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return [*lines, ""]
+
+
 def results_markdown(results_dir: str | Path) -> str:
     """Markdown tables of every experiment summary found in ``results_dir`` (ours beside the source's)."""
     import json
 
     out = Path(results_dir)
+
+    def load(name: str) -> dict[str, Any] | None:
+        path = out / f"{name}.json"
+        return json.loads(path.read_text()) if path.is_file() else None
+
     parts: list[str] = []
-    t3_path = out / "table3.json"
-    if t3_path.is_file():
-        s = json.loads(t3_path.read_text())
-        t3 = s["table3"]
-        b = s["budget"]
-        parts.append(
-            f"### Table 3 — success rate on the Optimal Trap (budget `{b['name']}`: {b['steps']} steps, "
-            f"{b['seeds']} seeds, {b['eval_episodes']} evaluation episodes at risk 1.0)\n"
-        )
-        parts.append("| variant | success % (95% CI) | violation % | return | source success % |")
-        parts.append("| --- | --- | --- | --- | --- |")
-        for v, st in t3["success_pct"].items():
-            paper = t3["paper_success_pct"].get(v)
-            parts.append(
-                f"| {v} | {_fmt(st)} | {_fmt(t3['violation_pct'][v])} | {_fmt(t3['return'][v], 2)} | "
-                f"{'-' if paper is None else paper} |"
-            )
-        parts.append("")
-        parts.append(
-            "### Fig. 2(d) — success % against the evaluation risk level (trained at 1.0)\n"
+    if (s := load("table3")) is not None:
+        t3, b = s["table3"], s["budget"]
+        parts += _md_table(
+            f"Table 3 — success rate on the Optimal Trap (budget `{b['name']}`: {b['steps']} steps, "
+            f"{b['seeds']} seeds, {b['eval_episodes']} evaluation episodes at risk 1.0)",
+            ["variant", "success % (95% CI)", "violation %", "return", "source success %"],
+            (
+                [
+                    v,
+                    _fmt(st),
+                    _fmt(t3["violation_pct"][v]),
+                    _fmt(t3["return"][v], 2),
+                    "-" if t3["paper_success_pct"].get(v) is None else t3["paper_success_pct"][v],
+                ]
+                for v, st in t3["success_pct"].items()
+            ),
         )
         risks = sorted({r for c in s["fig2d"].values() for r in c}, key=float)
-        parts.append("| variant | " + " | ".join(f"risk {r}" for r in risks) + " |")
-        parts.append("| --- |" + " --- |" * len(risks))
-        for v, c in s["fig2d"].items():
-            parts.append(f"| {v} | " + " | ".join(_fmt(c.get(r), 0) for r in risks) + " |")
-        parts.append("")
+        parts += _md_table(
+            "Fig. 2(d) — success % against the evaluation risk level (trained at 1.0)",
+            ["variant", *(f"risk {r}" for r in risks)],
+            ([v, *(_fmt(c.get(r), 0) for r in risks)] for v, c in s["fig2d"].items()),
+        )
         if s.get("fig2c"):
             parts.append(
                 "### Fig. 2(c) — failure within the horizon against kappa (quantile bins)\n"
@@ -599,48 +607,52 @@ def results_markdown(results_dir: str | Path) -> str:
                 )
             parts.append("")
         if s.get("table4"):
-            parts.append(
-                "### Table 4 — training cost on this machine (2 CPU cores shared by 2 jobs)\n"
+            parts += _md_table(
+                "Table 4 — training cost on this machine (2 CPU cores shared by 2 jobs)",
+                [
+                    "variant",
+                    "env steps/s",
+                    "h per 1M steps (extrapolated)",
+                    "peak RSS MB",
+                    "source h per 1M (A100)",
+                ],
+                (
+                    [
+                        v,
+                        _fmt(d["env_steps_per_second"]),
+                        _fmt(d["hours_per_1M_steps"], 2),
+                        _fmt(d["peak_rss_mb"], 0),
+                        d.get("paper_hours_per_1M") or "-",
+                    ]
+                    for v, d in s["table4"].items()
+                    if isinstance(d, dict)
+                ),
             )
-            parts.append(
-                "| variant | env steps/s | h per 1M steps (extrapolated) | peak RSS MB | source h per 1M (A100) |"
-            )
-            parts.append("| --- | --- | --- | --- | --- |")
-            for v, d in s["table4"].items():
-                if isinstance(d, dict):
-                    parts.append(
-                        f"| {v} | {_fmt(d['env_steps_per_second'])} | {_fmt(d['hours_per_1M_steps'], 2)} | "
-                        f"{_fmt(d['peak_rss_mb'], 0)} | {d.get('paper_hours_per_1M') or '-'} |"
-                    )
             if "agdc_over_sac_time" in s["table4"]:
-                parts.append(
-                    f"\nA-GDC / SAC training time: {s['table4']['agdc_over_sac_time']:.2f}x (source: 1.56x)."
-                )
-            parts.append("")
-    sens = out / "sensitivity.json"
-    if sens.is_file():
-        s = json.loads(sens.read_text())
+                parts[-1:] = [
+                    f"\nA-GDC / SAC training time: {s['table4']['agdc_over_sac_time']:.2f}x "
+                    "(source: 1.56x).",
+                    "",
+                ]
+    if (s := load("sensitivity")) is not None:
         b = s["budget"]
-        parts.append(
-            f"### Fig. 5 and Table 6 — A-GDC sensitivity (budget `{b['name']}`: {b['steps']} steps, {b['sensitivity_seeds']} seeds)\n"
+        parts += _md_table(
+            f"Fig. 5 and Table 6 — A-GDC sensitivity (budget `{b['name']}`: {b['steps']} steps, "
+            f"{b['sensitivity_seeds']} seeds)",
+            ["setting", "success % (95% CI)", "source success %"],
+            (
+                [k, _fmt(st), s["paper_table6"].get(k, "-")]
+                for k, st in {**s["fig5"], **s["table6"]}.items()
+            ),
         )
-        parts.append("| setting | success % (95% CI) | source success % |")
-        parts.append("| --- | --- | --- |")
-        for k, st in {**s["fig5"], **s["table6"]}.items():
-            parts.append(f"| {k} | {_fmt(st)} | {s['paper_table6'].get(k, '-')} |")
-        parts.append("")
-    dyn = out / "dynamic.json"
-    if dyn.is_file():
-        s = json.loads(dyn.read_text())
-        b = s["budget"]
-        parts.append(
-            f"### Table 5 — the dynamic trap (budget `{b['name']}`: {b['dynamic_steps']} steps, {b['dynamic_seeds']} seeds; the source prints no numbers)\n"
+    if (s := load("dynamic")) is not None:
+        b, t5 = s["budget"], s["table5"]
+        parts += _md_table(
+            f"Table 5 — the dynamic trap (budget `{b['name']}`: {b['dynamic_steps']} steps, "
+            f"{b['dynamic_seeds']} seeds; the source prints no numbers)",
+            ["variant", "success % (95% CI)", "violation %"],
+            ([v, _fmt(st), _fmt(t5["violation_pct"][v])] for v, st in t5["success_pct"].items()),
         )
-        parts.append("| variant | success % (95% CI) | violation % |")
-        parts.append("| --- | --- | --- |")
-        for v, st in s["table5"]["success_pct"].items():
-            parts.append(f"| {v} | {_fmt(st)} | {_fmt(s['table5']['violation_pct'][v])} |")
-        parts.append("")
         if s.get("fig4"):
             f4 = s["fig4"]
             parts.append(
@@ -649,20 +661,16 @@ def results_markdown(results_dir: str | Path) -> str:
                 f"the corrected lower bound at {_share(f4.get('corrected_lower_holds_fraction'))}, "
                 f"the corrected upper bound at {_share(f4.get('corrected_upper_holds_fraction'))}.\n"
             )
-    h_path = out / "horizon.json"
-    if h_path.is_file():
-        s = json.loads(h_path.read_text())
+    if (s := load("horizon")) is not None:
         b = s["budget"]
-        parts.append(
-            f"### Training length — success % at 1x and more of the budget's steps "
-            f"(budget `{b['name']}`, {b['horizon_seeds']} seeds; not in the source)\n"
+        parts += _md_table(
+            "Training length — success % at 1x and more of the budget's steps "
+            f"(budget `{b['name']}`, {b['horizon_seeds']} seeds; not in the source)",
+            ["variant", "steps", "success % (95% CI)", "violation %"],
+            (
+                [v, f"{int(steps):,}", _fmt(c["success_pct"]), _fmt(c["violation_pct"])]
+                for v, by_steps in s["horizon"].items()
+                for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
+            ),
         )
-        parts.append("| variant | steps | success % (95% CI) | violation % |")
-        parts.append("| --- | --- | --- | --- |")
-        for v, by_steps in s["horizon"].items():
-            for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0])):
-                parts.append(
-                    f"| {v} | {int(steps):,} | {_fmt(c['success_pct'])} | {_fmt(c['violation_pct'])} |"
-                )
-        parts.append("")
     return "\n".join(parts)
