@@ -20,7 +20,7 @@ Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experi
 
 Budgets (:data:`BUDGETS`): ``tiny`` (a smoke run, used by CI through the notebooks),
 ``small`` (the reproduced numbers of ``RESULTS.md``; the three source experiments
-take about two hours on two CPU cores, ``horizon`` half an hour more) and ``paper`` (the source's scale: Table 8
+take about two hours on two CPU cores, ``horizon`` under an hour more) and ``paper`` (the source's scale: Table 8
 networks, 30 seeds). Every result records its budget and the exact command.
 """
 

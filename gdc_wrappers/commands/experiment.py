@@ -17,7 +17,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "2(d), 3 and Table 4 from the same runs; sensitivity: Fig. 5 and Table 6; "
             "dynamic: Table 5 and Fig. 4; horizon: success against training length (not "
             "in the source). Budgets: tiny (smoke run), small (the numbers "
-            "of RESULTS.md, about two and a half hours for all four on 2 CPU cores), paper (Table 8 "
+            "of RESULTS.md, about two hours for the source's three and three for all four on 2 CPU cores), paper (Table 8 "
             "networks, 30 seeds). Finished jobs are cached under RESULTS/cache/<budget>/, "
             "so an interrupted run resumes."
         ),
