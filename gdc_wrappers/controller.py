@@ -321,11 +321,15 @@ class AdaptiveThreshold:
                 self._reservoir[slot] = value
             self._n_kappa_seen += len(tail)
 
+    def _cap_of(self, values: Any) -> float:
+        """The cap a set of finite kappa values gives: their configured quantile, at least 0."""
+        return max(float(np.quantile(np.asarray(values), self.config.kappa_max_quantile)), 0.0)
+
     def _track_cap(self, kappa: NDArray[np.float64]) -> None:
         finite = kappa[np.isfinite(kappa)]
         if finite.size == 0:
             return
-        q = max(float(np.quantile(finite, self.config.kappa_max_quantile)), 0.0)
+        q = self._cap_of(finite)
         if self._kappa_max is None or not math.isfinite(self._kappa_max):
             self._kappa_max = q
         else:
@@ -333,8 +337,7 @@ class AdaptiveThreshold:
 
     def _finish_warmup(self) -> None:
         if self._reservoir:
-            q = float(np.quantile(np.asarray(self._reservoir), self.config.kappa_max_quantile))
-            self._kappa_max = max(q, 0.0)
+            self._kappa_max = self._cap_of(self._reservoir)
         else:
             self._kappa_max = math.inf
         self._reservoir = []

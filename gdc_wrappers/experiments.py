@@ -20,8 +20,8 @@ Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experi
 
 Budgets (:data:`BUDGETS`): ``tiny`` (a smoke run, used by CI through the notebooks),
 ``small`` (the reproduced numbers of ``RESULTS.md``; the three source experiments
-take about two hours on two CPU cores, ``horizon`` under an hour more) and ``paper`` (the source's scale: Table 8
-networks, 30 seeds). Every result records its budget and the exact command.
+take about two hours on two CPU cores, ``horizon`` under an hour more) and
+``paper`` (the source's scale: Table 8 networks, 30 seeds). Every result records its budget and the exact command.
 """
 
 from __future__ import annotations
