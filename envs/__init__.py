@@ -4,6 +4,8 @@ Importing this package registers the Gymnasium ids (idempotently):
 
 * ``GDC/OptimalTrap-v0`` - :class:`OptimalTrapEnv`, the hard-boundary mechanism test.
 * ``GDC/DynamicOptimalTrap-v0`` - :class:`DynamicOptimalTrapEnv`, with a moving death zone.
+* Safety-Gymnasium's velocity and goal tasks under its own ids (``SafetyHumanoidVelocity-v1``,
+  ``SafetyPointGoal1-v0``, ...): see :mod:`gdc_envs.safety`.
 
 ``gym.make_vec`` uses the numpy-batched
 :class:`~gdc_envs.vector.OptimalTrapVectorEnv` (``GDC/OptimalTrap-v0``) and
@@ -21,6 +23,7 @@ import gymnasium as gym
 
 from .dynamic_trap import DynamicOptimalTrapEnv
 from .optimal_trap import OptimalTrapEnv
+from .safety import register_safety_envs
 
 __all__ = ["ENV_IDS", "DynamicOptimalTrapEnv", "OptimalTrapEnv", "register_envs"]
 
@@ -38,7 +41,7 @@ VECTOR_ENTRY_POINTS: dict[str, str] = {
 
 
 def register_envs() -> None:
-    """Register the ``GDC/...`` ids with Gymnasium; calling it again does nothing."""
+    """Register the ``GDC/...`` and Safety-Gymnasium ids with Gymnasium; calling it again does nothing."""
     for env_id, (entry_point, max_steps) in ENV_IDS.items():
         if env_id in gym.registry:
             continue
@@ -48,6 +51,7 @@ def register_envs() -> None:
             vector_entry_point=VECTOR_ENTRY_POINTS.get(env_id),
             max_episode_steps=max_steps,
         )
+    register_safety_envs()
 
 
 register_envs()
