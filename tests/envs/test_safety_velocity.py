@@ -50,8 +50,8 @@ def test_registration_is_idempotent_and_imports_no_mujoco() -> None:
         assert isinstance(gym.registry[env_id].entry_point, str)
     code = (
         "import sys, gymnasium as gym, gdc_envs\n"
-        "print(all(i in gym.registry for i in %r), 'mujoco' in sys.modules,"
-        " 'torch' in sys.modules)" % (list(SAFETY_ENV_IDS),)
+        f"print(all(i in gym.registry for i in {list(SAFETY_ENV_IDS)!r}), 'mujoco' in sys.modules,"
+        " 'torch' in sys.modules)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
