@@ -294,7 +294,8 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ) -> dict[str, Any]:
         lo, hi = self._trap_box()
         info: dict[str, Any] = {
-            "cost": cost,
+            # A numpy float: readers that take ``value.dtype`` (TorchRL's info reader) accept it.
+            "cost": np.float64(cost),
             "signed_distance": point_box_signed_distance(
                 float(self._pos[0]), float(self._pos[1]), lo, hi
             ),

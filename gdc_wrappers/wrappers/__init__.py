@@ -18,13 +18,22 @@ from __future__ import annotations
 
 from .._lazy import lazy_loader
 
-__all__ = ["GDCShapeReward", "GymnasiumToSafety", "RecordEpisodeCost", "SafetyToGymnasium"]
+__all__ = [
+    "GDCShapeReward",
+    "GymnasiumToSafety",
+    "RecordEpisodeCost",
+    "SafetyToGymnasium",
+    "real_next_obs",
+    "vector_costs",
+]
 
 _LAZY: dict[str, str] = {
     "GDCShapeReward": ".shaping",
     "RecordEpisodeCost": ".cost",
     "GymnasiumToSafety": ".compat",
     "SafetyToGymnasium": ".compat",
+    "real_next_obs": ".infos",
+    "vector_costs": ".infos",
 }
 
 
