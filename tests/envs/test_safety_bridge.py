@@ -287,7 +287,9 @@ def test_bridged_goal_task_is_bit_identical_to_stock_in_process(task: str, tmp_p
         for _ in range(int(steps)):
             obs, reward, terminated, truncated, info = env.step(actions[k])
             k += 1
-            for name, value in zip(rec, (obs, reward, info["cost"], terminated, truncated), strict=False):
+            for name, value in zip(
+                rec, (obs, reward, info["cost"], terminated, truncated), strict=False
+            ):
                 rec[name].append(value)
     env.close()
     _, err = stock.communicate(timeout=120)
