@@ -1,17 +1,27 @@
-"""Single-file SAC (continuous actions, twin critics, automatic temperature) with GDC.
+"""Single-file SAC (continuous actions, twin critics, automatic temperature) with A-GDC.
 
-Read top to bottom: arguments, networks, one training loop. GDC is one line at the
-Bellman target::
+CleanRL's ``sac_continuous_action.py`` shape: arguments, networks, one loop over a
+Gymnasium 1.x vector environment in ``SAME_STEP`` autoreset mode. GDC changes three lines:
 
-    rewards = gdc_shaped_rewards(...).rewards            # <- the GDC change
-    next_q = rewards + (1 - dones) * gamma * min_q_next
+* the buffer keeps each transition's cost (:class:`~gdc_wrappers.cleanrl.CostReplayBuffer`,
+  which reads it with :func:`~gdc_wrappers.wrappers.vector_costs`: under ``SAME_STEP`` the
+  cost of an episode's last step is in ``infos["final_info"]``, not in ``infos["cost"]``);
+* ``rewards = gdc_shaped_rewards(...).rewards`` just before the Bellman target::
 
-Run ``python examples/cleanrl_sac_gdc.py --total-timesteps 20000`` (add ``--no-gdc``
-for plain SAC). The risk is read from the minimum of the two *target* critics at
-``(s', a')`` with ``a' ~ pi(s')``, the same next action the target uses (Algorithm 1).
+      rewards = gdc_shaped_rewards(...).rewards            # <- the GDC change
+      next_q = rewards + (1 - dones) * gamma * min_q_next
 
-Contents: :class:`Args`, :class:`SoftQNetwork`, :class:`Actor`, :class:`ReplayBuffer`,
-:func:`evaluate`, :func:`main`.
+* one :class:`~gdc_wrappers.core.controller.AdaptiveThreshold`, created before the loop and
+  updated by the hook once per gradient step.
+
+Run ``python examples/cleanrl_sac_gdc.py --total-timesteps 20000`` (``--no-gdc`` for plain
+SAC). The risk is read from the minimum of the two *target* critics at ``(s', a')`` with
+``a' ~ pi(s')``, the same next action the target uses (Algorithm 1). The critics are ReLU
+networks, so the GDC settings are the ``"relu"`` preset (a Gaussian mollifier: the Hessian
+of a ReLU network is zero almost everywhere).
+
+Contents: :class:`Args`, :func:`parse_args`, :class:`SoftQNetwork`, :class:`Actor`,
+:func:`make_envs`, :func:`evaluate`, :func:`main`.
 """
 
 from __future__ import annotations
@@ -26,26 +36,31 @@ import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn.functional as F
+from gymnasium.vector import AutoresetMode
 from torch import nn
 
 import gdc_envs  # noqa: F401  (registers GDC/OptimalTrap-v0)
+from gdc_wrappers.cleanrl import CostReplayBuffer
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.controller import AdaptiveThreshold
-from gdc_wrappers.hook import gdc_shaped_rewards
+from gdc_wrappers.core.controller import AdaptiveThreshold
+from gdc_wrappers.core.hook import gdc_shaped_rewards
+from gdc_wrappers.wrappers import real_next_obs
 
-__all__ = ["Actor", "Args", "ReplayBuffer", "SoftQNetwork", "evaluate", "main", "parse_args"]
+__all__ = ["Actor", "Args", "SoftQNetwork", "evaluate", "main", "make_envs", "parse_args"]
 
 
 @dataclass
 class Args:
-    """Settings of one run (each field is a command-line option)."""
+    """Settings of one run (each field but ``gdc_config`` is a command-line option)."""
 
     env_id: str = "GDC/OptimalTrap-v0"
-    """Gymnasium id of the task (it must report ``info['cost']``)."""
+    """Gymnasium id of the task (it must report ``info['cost']``)"""
     seed: int = 1
-    """seed of torch, numpy, random and the environment"""
+    """seed of torch, numpy, random and the environments"""
     total_timesteps: int = 20_000
-    """environment steps"""
+    """environment steps, summed over the parallel environments"""
+    num_envs: int = 2
+    """parallel environments (a SyncVectorEnv in SAME_STEP autoreset mode)"""
     gdc: bool = True
     """shape the target rewards with A-GDC (``--no-gdc`` for plain SAC)"""
     hidden: int = 64
@@ -59,7 +74,7 @@ class Args:
     batch_size: int = 256
     """batch size of each gradient step"""
     learning_starts: int = 1000
-    """random-action steps before learning"""
+    """environment steps with random actions before learning"""
     policy_lr: float = 1e-3
     """actor learning rate (Table 9: 3e-4)"""
     q_lr: float = 1e-3
@@ -71,22 +86,23 @@ class Args:
     gdc_config: GDCConfig = field(
         default_factory=lambda: GDCConfig.preset("relu", n_samples=4, warmup_steps=500)
     )
-    """GDC settings (not a command-line option; the 'relu' preset for ReLU critics)"""
+    """GDC settings: the 'relu' preset, for ReLU critics"""
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
     """``Args`` from the command line; the field docstrings above are the help texts."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     helps = {
         "env_id": "Gymnasium id of the task (must report info['cost'])",
-        "seed": "seed of torch, numpy, random and the environment",
-        "total_timesteps": "environment steps",
+        "seed": "seed of torch, numpy, random and the environments",
+        "total_timesteps": "environment steps, summed over the parallel environments",
+        "num_envs": "parallel environments (SAME_STEP autoreset)",
         "hidden": "width of the hidden layers (Table 8: 256)",
         "buffer_size": "replay buffer capacity",
         "gamma": "discount factor",
         "tau": "target smoothing coefficient",
         "batch_size": "batch size of each gradient step",
-        "learning_starts": "random-action steps before learning",
+        "learning_starts": "environment steps with random actions before learning",
         "policy_lr": "actor learning rate (Table 9: 3e-4)",
         "q_lr": "critic learning rate (Table 9: 3e-4)",
         "alpha_lr": "temperature learning rate",
@@ -110,7 +126,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
         help="shape the target rewards with A-GDC (--no-gdc: plain SAC)",
     )
     ns = parser.parse_args(argv)
-    return Args(**{k: v for k, v in vars(ns).items()})
+    return Args(**vars(ns))
 
 
 class SoftQNetwork(nn.Module):
@@ -166,40 +182,16 @@ class Actor(nn.Module):
         )
 
 
-class ReplayBuffer:
-    """A flat numpy replay buffer that also keeps the per-step cost."""
-
-    def __init__(self, capacity: int, obs_dim: int, act_dim: int, seed: int) -> None:
-        self.obs = np.zeros((capacity, obs_dim), np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
-        self.actions = np.zeros((capacity, act_dim), np.float32)
-        self.rewards = np.zeros(capacity, np.float32)
-        self.costs = np.zeros(capacity, np.float32)
-        self.dones = np.zeros(capacity, np.float32)
-        self.capacity, self.size, self.pos = capacity, 0, 0
-        self.rng = np.random.default_rng(seed)
-
-    def add(
-        self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        action: np.ndarray,
-        reward: float,
-        cost: float,
-        done: float,
-    ) -> None:
-        i = self.pos
-        self.obs[i], self.next_obs[i], self.actions[i] = obs, next_obs, action
-        self.rewards[i], self.costs[i], self.dones[i] = reward, cost, done
-        self.pos = (self.pos + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
-
-    def sample(self, n: int) -> dict[str, torch.Tensor]:
-        idx = self.rng.integers(0, self.size, size=n)
-        return {
-            k: torch.as_tensor(getattr(self, k)[idx])
-            for k in ("obs", "next_obs", "actions", "rewards", "costs", "dones")
-        }
+def make_envs(env_id: str, num_envs: int, seed: int) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of ``env_id`` in a SyncVectorEnv with SAME_STEP autoreset."""
+    envs = gym.make_vec(
+        env_id,
+        num_envs=num_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+    )
+    envs.action_space.seed(seed)
+    return envs
 
 
 def evaluate(actor: Actor, env_id: str, episodes: int, seed: int) -> dict[str, float]:
@@ -228,26 +220,23 @@ def evaluate(actor: Actor, env_id: str, episodes: int, seed: int) -> dict[str, f
 
 
 def main(args: Args) -> dict[str, float]:
-    """Train SAC (with A-GDC unless ``args.gdc`` is false) and evaluate it."""
+    """Train SAC (with A-GDC unless ``args.gdc`` is false) and evaluate it.
+
+    Returns the evaluation, the last batch's ``kappa0`` and ``sigma_mean``, and the
+    training's ``train_cost`` (costs stored in the buffer) and ``train_crashes`` (episodes
+    that ended in the death zone), which agree when the costs are read right.
+    """
     random.seed(args.seed)
     np.random.seed(args.seed)  # noqa: NPY002  (global seeding, as CleanRL scripts do)
     torch.manual_seed(args.seed)
 
-    env = gym.make(args.env_id)
-    obs_dim = int(np.prod(env.observation_space.shape))
-    act_dim = int(np.prod(env.action_space.shape))
-    low, high = env.action_space.low, env.action_space.high
-    env.action_space.seed(args.seed)
+    envs = make_envs(args.env_id, args.num_envs, args.seed)
+    obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    obs_dim, act_dim = int(np.prod(obs_space.shape)), int(np.prod(act_space.shape))
 
-    actor = Actor(obs_dim, act_dim, args.hidden, low, high)
-    qf1, qf2 = (
-        SoftQNetwork(obs_dim, act_dim, args.hidden),
-        SoftQNetwork(obs_dim, act_dim, args.hidden),
-    )
-    qf1_target, qf2_target = (
-        SoftQNetwork(obs_dim, act_dim, args.hidden),
-        SoftQNetwork(obs_dim, act_dim, args.hidden),
-    )
+    actor = Actor(obs_dim, act_dim, args.hidden, act_space.low, act_space.high)
+    qf1, qf2 = (SoftQNetwork(obs_dim, act_dim, args.hidden) for _ in range(2))
+    qf1_target, qf2_target = (SoftQNetwork(obs_dim, act_dim, args.hidden) for _ in range(2))
     qf1_target.load_state_dict(qf1.state_dict())
     qf2_target.load_state_dict(qf2.state_dict())
     q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=args.q_lr)
@@ -257,62 +246,71 @@ def main(args: Args) -> dict[str, float]:
     alpha = log_alpha.exp().item()
     a_optimizer = torch.optim.Adam([log_alpha], lr=args.alpha_lr)
 
-    controller = AdaptiveThreshold(args.gdc_config) if args.gdc else None
-    rb = ReplayBuffer(min(args.buffer_size, args.total_timesteps), obs_dim, act_dim, args.seed)
+    controller = AdaptiveThreshold(args.gdc_config) if args.gdc else None  # created once
+    rb = CostReplayBuffer(
+        min(args.buffer_size, args.total_timesteps + args.num_envs),
+        obs_space,
+        act_space,
+        "cpu",
+        n_envs=args.num_envs,
+        handle_timeout_termination=False,
+    )
     start = time.time()
-    obs, _ = env.reset(seed=args.seed)
+    obs, _ = envs.reset(seed=args.seed)
     stats: dict[str, float] = {"kappa0": 0.0, "sigma_mean": 0.0}
-    for global_step in range(args.total_timesteps):
+    train_crashes = 0
+    for global_step in range(0, args.total_timesteps, args.num_envs):
         if global_step < args.learning_starts:
-            action = env.action_space.sample()
+            actions = envs.action_space.sample()
         else:
             with torch.no_grad():
-                action, _, _ = actor.get_action(torch.as_tensor(obs, dtype=torch.float32)[None])
-            action = action[0].numpy()
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        rb.add(obs, next_obs, action, reward, info["cost"], float(terminated))
+                actions, _, _ = actor.get_action(torch.as_tensor(obs, dtype=torch.float32))
+            actions = actions.numpy()
+        next_obs, rewards, terminations, _, infos = envs.step(actions)
+        if "final_info" in infos:
+            train_crashes += int(np.sum(infos["final_info"]["crashed"][infos["_final_info"]]))
+        # SAME_STEP autoreset: next_obs and infos["cost"] of an ended env are the reset's.
+        rb.add(obs, real_next_obs(next_obs, infos), actions, rewards, terminations, infos)
         obs = next_obs
-        if terminated or truncated:
-            obs, _ = env.reset()
 
         if global_step < args.learning_starts:
             continue
-        data = rb.sample(args.batch_size)
+        data = rb.sample(args.batch_size)  # rewards, dones, costs: (B,)
         with torch.no_grad():
-            next_actions, next_log_pi, _ = actor.get_action(data["next_obs"])
-            q1_next = qf1_target(data["next_obs"], next_actions)
-            q2_next = qf2_target(data["next_obs"], next_actions)
+            next_actions, next_log_pi, _ = actor.get_action(data.next_observations)
+            q1_next = qf1_target(data.next_observations, next_actions)
+            q2_next = qf2_target(data.next_observations, next_actions)
             min_q_next = (torch.min(q1_next, q2_next) - alpha * next_log_pi).view(-1)
-            rewards = data["rewards"]
-            if args.gdc:
+            rewards_t = data.rewards
+            if controller is not None:
                 shaped = gdc_shaped_rewards(
-                    rewards,
-                    data["next_obs"],
+                    rewards_t,
+                    data.next_observations,
                     next_actions,
                     [qf1_target, qf2_target],
                     args.gdc_config,
-                    controller=controller,
-                    costs=data["costs"],
+                    controller=controller,  # updated here, once per gradient step
+                    costs=data.costs,
                 )
-                rewards = shaped.rewards  # <- the GDC change
+                rewards_t = shaped.rewards  # <- the GDC change
                 stats = {"kappa0": shaped.kappa0, "sigma_mean": float(shaped.sigma.mean())}
-            next_q = rewards + (1 - data["dones"]) * args.gamma * min_q_next
+            next_q = rewards_t + (1 - data.dones) * args.gamma * min_q_next
 
-        q1 = qf1(data["obs"], data["actions"]).view(-1)
-        q2 = qf2(data["obs"], data["actions"]).view(-1)
+        q1 = qf1(data.observations, data.actions).view(-1)
+        q2 = qf2(data.observations, data.actions).view(-1)
         q_loss = F.mse_loss(q1, next_q) + F.mse_loss(q2, next_q)
         q_optimizer.zero_grad()
         q_loss.backward()
         q_optimizer.step()
 
-        pi, log_pi, _ = actor.get_action(data["obs"])
-        min_q_pi = torch.min(qf1(data["obs"], pi), qf2(data["obs"], pi))
+        pi, log_pi, _ = actor.get_action(data.observations)
+        min_q_pi = torch.min(qf1(data.observations, pi), qf2(data.observations, pi))
         actor_loss = (alpha * log_pi - min_q_pi).mean()
         actor_optimizer.zero_grad()
         actor_loss.backward()
         actor_optimizer.step()
         with torch.no_grad():
-            _, log_pi, _ = actor.get_action(data["obs"])
+            _, log_pi, _ = actor.get_action(data.observations)
         alpha_loss = (-log_alpha.exp() * (log_pi + target_entropy)).mean()
         a_optimizer.zero_grad()
         alpha_loss.backward()
@@ -324,9 +322,16 @@ def main(args: Args) -> dict[str, float]:
                 for p, tp in zip(net.parameters(), target.parameters(), strict=True):
                     tp.mul_(1 - args.tau).add_(args.tau * p)
 
-    env.close()
+    envs.close()
+    filled = rb.buffer_size if rb.full else rb.pos
     result = evaluate(actor, args.env_id, args.eval_episodes, seed=10_000 + args.seed)
-    result.update(stats, seconds=time.time() - start, alpha=alpha)
+    result.update(
+        stats,
+        seconds=time.time() - start,
+        alpha=alpha,
+        train_cost=float(rb.costs[:filled].sum()),
+        train_crashes=float(train_crashes),
+    )
     return result
 
 
