@@ -1,8 +1,9 @@
 """The ``verify`` report: every theory claim of the source, checked, with verdicts and witnesses.
 
 Contents:
-    * :class:`ClaimResult` - one checkable statement: verdict ``"holds"``, ``"refuted"`` or
-      ``"inconclusive"``, the numbers behind it and, for a refutation, a witness.
+    * :class:`ClaimResult` - one checkable statement of the source, quoted with its hypotheses:
+      verdict ``"holds"``, ``"false"`` (with a witness that meets the hypotheses), ``"vacuous"``
+      or ``"not applicable"`` (``"error"`` when a check could not run), and the numbers.
     * :class:`VerificationReport` - the list of results, :meth:`~VerificationReport.to_json`
       and :meth:`~VerificationReport.to_table`.
     * :func:`verify` - runs all checks (Lemma 3.1, Lemma 3.2, Theorem 3.3, Proposition 4.1,
@@ -10,8 +11,9 @@ Contents:
     * :class:`ConcatCritic`, :class:`MinCritic`, :func:`make_critic`, :func:`load_sb3_critic` -
       critics as modules called ``critic(obs, actions) -> (B,)``.
 
-Each check catches its own exceptions and reports ``"inconclusive"`` with the error, so one
-failing check never hides the others.
+Each check catches its own exceptions and reports ``"error"`` with the message, so one failing
+check never hides the others. No verdict is written down: each is computed from the numbers
+(:func:`decide`).
 
 Example:
     >>> report = verify(quick=True, seed=0)  # doctest: +SKIP
@@ -31,19 +33,22 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from gdc_theory.estimator_risk import SineBump
+
 __all__ = [
     "ClaimResult",
     "ConcatCritic",
     "MinCritic",
     "SineBump",
     "VerificationReport",
+    "decide",
     "load_sb3_critic",
     "make_critic",
     "verify",
 ]
 
-Verdict = Literal["holds", "refuted", "inconclusive"]
-VERDICTS = ("holds", "refuted", "inconclusive")
+Verdict = Literal["holds", "false", "vacuous", "not applicable", "error"]
+VERDICTS = ("holds", "false", "vacuous", "not applicable", "error")
 
 
 # --------------------------------------------------------------------------- results
@@ -74,11 +79,16 @@ class ClaimResult:
     """One claim of the source, as a checkable statement, and what the check found.
 
     Attributes:
-        claim: where it comes from (``"Theorem 3.3"``, ``"Proposition 4.1 (corrected)"``).
-        statement: the statement that was checked, in words.
-        verdict: ``"holds"``, ``"refuted"`` (with a ``witness``) or ``"inconclusive"``.
+        claim: a short name (``"Theorem 3.3 (Algorithm 1)"``).
+        statement: the exact statement checked: the source's words (quoted) and the reading
+            under which it is checked.
+        verdict: ``"holds"``; ``"false"`` (hypotheses met, conclusion fails: ``witness`` given,
+            and checked against the hypotheses); ``"vacuous"`` (the hypotheses cannot be met at
+            the stated settings); ``"not applicable"``; ``"error"`` (the check did not run).
         numbers: the measured quantities.
-        witness: the concrete counterexample of a refutation (``None`` otherwise).
+        witness: the counterexample of a ``"false"`` verdict (``None`` otherwise).
+        hypotheses: the hypotheses, in words.
+        notes: what the verdict means and what holds instead.
     """
 
     claim: str
@@ -86,6 +96,8 @@ class ClaimResult:
     verdict: Verdict
     numbers: dict[str, Any] = field(default_factory=dict)
     witness: dict[str, Any] | None = None
+    hypotheses: str = ""
+    notes: str = ""
 
     def __post_init__(self) -> None:
         if self.verdict not in VERDICTS:
@@ -100,6 +112,8 @@ class ClaimResult:
                 "verdict": self.verdict,
                 "numbers": self.numbers,
                 "witness": self.witness,
+                "hypotheses": self.hypotheses,
+                "notes": self.notes,
             }
         )
 
@@ -176,19 +190,6 @@ class MinCritic(torch.nn.Module):
         return torch.stack(qs, 0).min(0).values
 
 
-class SineBump(torch.nn.Module):
-    """``Q(s, a) + delta sin(omega a_0)``: a change of exactly ``delta`` in the sup norm (ERRATA.md item 6)."""
-
-    def __init__(self, base: torch.nn.Module, delta: float, omega: float) -> None:
-        super().__init__()
-        self.base, self.delta, self.omega = base, float(delta), float(omega)
-
-    def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        return self.base(obs, actions).reshape(-1) + self.delta * torch.sin(
-            self.omega * actions[..., 0]
-        )
-
-
 def make_critic(
     obs_dim: int,
     act_dim: int,
@@ -239,7 +240,51 @@ def _first_mlp(critic: Any) -> Any:
     raise TypeError(f"cannot find an nn.Sequential MLP inside {type(critic).__name__}")
 
 
+def decide(hypotheses_met: bool, conclusion_holds: bool) -> Verdict:
+    """The verdict from two computed facts: ``vacuous`` / ``holds`` / ``false``."""
+    if not hypotheses_met:
+        return "vacuous"
+    return "holds" if conclusion_holds else "false"
+
+
 # --------------------------------------------------------------------------- checks
+Q_LEMMA31 = (
+    '"Let Q^eps := Q * p_eps denote its convolution with a Gaussian mollifier of radius eps > 0. '
+    "Assume Q^eps in C^2 on the domain of interest. Define kappa^eps via Eq. (2.1) but computed "
+    'from Q^eps. Then kappa^eps is Lipschitz continuous." (Lemma 3.1), used by the proof of '
+    'Theorem 3.3 as "|sigma_Q1 - sigma_Q2| <= k/4 |kappa_Q1 - kappa_Q2| <= k/4 L_kappa^Q Delta Q" '
+    "(E.3): read as Lipschitz continuity of Q -> kappa in the sup norm."
+)
+Q_LEMMA32 = (
+    '"suppose Q^eps has L layers with weight matrices {W_l} and activations with bounded '
+    "derivatives. Then L_{grad Q^eps} <= O(prod_l ||W_l||_2), L_{H Q^eps} <= "
+    'O((prod_l ||W_l||_2)^2)." (Lemma 3.2, eq. 3.1)'
+)
+Q_THM33 = (
+    '"Let T_G^tgt be the practical GDC operator implemented in Algorithm 1, using a lagged target '
+    "network Q_tgt. [...] If gamma + k/4 L_kappa ||R||_inf + C_tau tau < 1 (3.2), where k is the "
+    "sigmoid slope, L_kappa is the Lipschitz constant of kappa, and C_tau depends on "
+    'policy/update stability, then T_G^tgt is a contraction." (Theorem 3.3)'
+)
+Q_E3 = (
+    '"||T Q1 - T Q2||_inf <= (gamma + k/4 L_kappa ||R||_inf) Delta Q + C_tau tau. With rho := '
+    "gamma + k/4 L_kappa ||R||_inf + C_tau tau, if rho < 1 (i.e., Eq. (A.3)), then T_G^tgt is a "
+    "contraction. By Banach's fixed-point theorem, the fixed point is unique\" (App. E.3)"
+)
+Q_PROP41 = (
+    '"letting Delta Q_min be the minimum value drop at failure, the squared safety distance '
+    "satisfies d^2 >= 2 (Delta Q_min - eta_approx) / (gamma ||B'_hat(t)||_g + L_{grad Q} eps_p + "
+    'C_tau_a V_max tau_a) (4.1)" (Proposition 4.1, under Assumption 4.1: boundary speed <= '
+    "V_max, predictor error <= eps_p, reaction lag tau_a >= 0)"
+)
+Q_APPK = (
+    '"We estimate L_kappa^Q via small critic perturbations on a validation buffer [...] '
+    'Margin = 1 - [gamma + k/4 L_kappa^Q ||R||_inf + C_tau tau] (K.1)" (App. K), logged as the '
+    'contraction margin of Theorem 3.3 (Sec. 2.2: "positive margins correlate with lower '
+    'violations")'
+)
+
+
 def _guard(
     claim: str, statement: str, fn: Callable[[], ClaimResult | list[ClaimResult]]
 ) -> list[ClaimResult]:
@@ -247,57 +292,62 @@ def _guard(
         out = fn()
     except Exception as exc:  # each check reports its own failure
         tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
-        return [ClaimResult(claim, statement, "inconclusive", {"error": tb})]
+        return [ClaimResult(claim, statement, "error", {"error": tb})]
     return out if isinstance(out, list) else [out]
 
 
 def _check_lemma31(ctx: dict[str, Any]) -> list[ClaimResult]:
-    from .contraction import (
-        GDCOperator,
+    from .contraction import GDCOperator, pair_ratio, random_mdp, tightness_pair
+    from .mollified_risk import (
         L_kappa_continuum,
-        pair_ratio,
-        random_mdp,
-        search_modulus,
+        L_kappa_continuum_exact,
+        discretisation_gap,
         sine_probe,
-        tightness_pair,
+        smoothed_sine_ratio,
     )
 
     c = ctx["config"].c
     grid = np.linspace(-1.0, 1.0, 20001)
     omegas = [10.0, 100.0, 1000.0]
     raw = sine_probe(grid, c, omegas)
+    closed = [smoothed_sine_ratio(w, 0.0, c) for w in omegas]
+    grows = bool(c > 0 and np.all(np.diff(raw) > 0) and raw[-1] >= 0.99 * c * omegas[-1] ** 2)
     res = [
         ClaimResult(
             "Lemma 3.1 (no mollifier)",
-            "Q -> kappa has a sup-norm Lipschitz constant without mollification",
-            "refuted" if c > 0 and raw[-1] > raw[0] * 100 else "inconclusive",
+            "Theorem 3.3's L_kappa exists for kappa of eq. 2.1 computed from Q itself (no "
+            'mollifier): "L_kappa is the Lipschitz constant of kappa" (Theorem 3.3), in the sup '
+            "norm of Q",
+            decide(c > 0, not grows),
             {
                 "ratio_at_largest_omega": float(raw[-1]),
                 "c": c,
                 "omegas": omegas,
                 "ratios": raw.tolist(),
+                "closed_form_ratios": closed,
             },
             {
                 "Q1": "0",
-                "Q2": f"1e-6 sin({omegas[-1]:g} a) on [-1, 1]",
+                "Q2": f"1e-6 sin(omega a) on [-1, 1], omega = {omegas}",
                 "sup_norm_Q1_minus_Q2": 1e-6,
-                "kappa_change_over_sup_norm": float(raw[-1]),
-                "growth": "ratio >= c omega^2: unbounded in omega",
-            },
+                "kappa_change_over_sup_norm": raw.tolist(),
+                "growth": "ratio = omega sqrt(1 + c^2 omega^2) >= c omega^2: unbounded",
+            }
+            if grows
+            else None,
+            hypotheses="Q bounded and C^2; c > 0 (the curvature term is present)",
+            notes="No constant exists: the ratio grows like c omega^2.",
         )
     ]
-    # mollified: exact constant, never exceeded, attained
     eps, n = 0.1, 41
     g = np.linspace(-1.0, 1.0, n)
     rng = np.random.default_rng(ctx["seed"])
     P = np.zeros((2, n, 2))
     P[0, :, 1] = P[1, :, 0] = 1.0
     op = GDCOperator(P, np.ones((2, n)), 0.9, g, k=1.0, c=max(c, 1e-12), eps=eps)
-    L = op.L_kappa()
+    gap = discretisation_gap(eps, max(c, 1e-12), g)
     Q1, Q2, kappa0 = tightness_pair(op, 0, n // 2)
     op_t = GDCOperator(P, np.ones((2, n)), 0.9, g, k=1.0, c=max(c, 1e-12), eps=eps, kappa0=kappa0)
-    moll = sine_probe(g, c, [1.0, 10.0, math.sqrt(2) / eps, 100.0], eps=eps)
-    # kappa-Lipschitz ratio of random pairs on a random MDP
     P2, R2 = random_mdp(2, g, rng)
     op_r = GDCOperator(P2, R2, 0.9, g, k=1.0, c=c, eps=eps)
     worst = 0.0
@@ -307,41 +357,156 @@ def _check_lemma31(ctx: dict[str, Any]) -> list[ClaimResult]:
         worst = max(
             worst, float(np.abs(op_r.kappa(q1) - op_r.kappa(q2)).max() / np.abs(q1 - q2).max())
         )
-    holds = worst <= L * (1 + 1e-9) and float(moll.max()) <= L * (1 + 1e-9)
-    tight = pair_ratio(op_t, Q1, Q2) / op_t.certified_modulus()
+    ws = np.geomspace(0.1, 1e3, 400)
+    cont_sine = max(smoothed_sine_ratio(float(w), eps, c) for w in ws)
+    L_cont = L_kappa_continuum_exact(eps, c)
+    holds = worst <= gap["discrete"] * (1 + 1e-9) and cont_sine <= L_cont * (1 + 1e-12)
     res.append(
         ClaimResult(
             "Lemma 3.1 (mollified)",
-            "with a Gaussian mollifier, Q -> kappa_eps is sup-norm Lipschitz; L_kappa grows like "
-            "sqrt(2/pi)/eps + c 4 phi(1)/eps^2 (grid-exact constant of the discrete mollifier)",
-            "holds" if holds else "refuted",
+            Q_LEMMA31 + " Checked for the exactly mollified kappa in one action dimension: on the "
+            "discretised operator of the finite-MDP checks (grid constant) and in the continuum "
+            "(closed-form constant).",
+            decide(eps > 0, holds),
             {
                 "eps": eps,
-                "L_kappa_exact": L,
+                "L_kappa_discrete": gap["discrete"],
+                "L_kappa_continuum_exact": L_cont,
                 "L_kappa_continuum_bound": L_kappa_continuum(eps, max(c, 1e-12)),
+                "discretisation_relative_gap": gap["relative_gap"],
                 "max_ratio_random_pairs": worst,
-                "max_ratio_sine_probe": float(moll.max()),
-                "certified_modulus_attained_fraction": tight,
-                "search_ratio_over_certified": search_modulus(
-                    op_t, seed=ctx["seed"], n_restarts=8, n_local=8
-                ).ratio
+                "max_ratio_continuum_sine": cont_sine,
+                "certified_modulus_attained_fraction": pair_ratio(op_t, Q1, Q2)
                 / op_t.certified_modulus(),
             },
+            hypotheses="Gaussian mollifier with eps > 0; Q bounded (sup norm)",
+            notes="L = (2/eps^2) [F(x-) - F(x+)], F(x) = (eps - c x) phi(x) in the continuum; "
+            "grows like sqrt(2/pi)/eps + c 4 phi(1)/eps^2. The grid constant certifies the "
+            "discretised operator only.",
         )
     )
     return res
 
 
+def _softplus_available() -> bool:
+    from gdc_wrappers.config import GDCConfig
+
+    try:
+        GDCConfig(mollifier="softplus")  # type: ignore[arg-type]
+    except (ValueError, TypeError):
+        return False
+    return True
+
+
+def _check_estimator(ctx: dict[str, Any]) -> list[ClaimResult]:
+    from gdc_wrappers.config import GDCConfig
+
+    from .estimator_risk import estimator_sine_probe
+
+    cfg = ctx["config"]
+    critic, obs, act = ctx["critic"], ctx["obs"], ctx["actions"]
+    base = cfg if cfg.mollifier != "none" else GDCConfig.preset("relu", k=cfg.k, c=cfg.c)
+    out = []
+    for mol in ("gaussian", "gaussian_zero_order"):
+        run = GDCConfig(**{**base.to_dict(), "mollifier": mol, "source": base.source})
+        eps = float(run.eps)
+        omegas = [math.sqrt(2.0) / eps, 100.0, 1e3, 1e4]
+        p = estimator_sine_probe(critic, obs, act, run, omegas, seed=ctx["seed"])
+        nums = {
+            "max_sup_ratio": max(p.sup_ratios),
+            "max_C1_ratio": max(p.C1_ratios),
+            "eps_abs": p.eps_abs,
+            "n_samples": run.n_samples,
+            "exact_mollifier_constant": p.exact_constant,
+            "omegas": p.omegas,
+            "sup_ratios": p.sup_ratios,
+            "C1_ratios": p.C1_ratios,
+            **p.sample_constants,
+            "scope": p.scope,
+        }
+        if mol == "gaussian":
+            grows = bool(np.all(np.diff(p.sup_ratios) > 0))
+            beyond = p.sup_ratios[-1] > p.exact_constant
+            out.append(
+                ClaimResult(
+                    "Lemma 3.1 (first-order Stein, sup norm)",
+                    "the kappa GDC computes with mollifier='gaussian' (first-order Stein, n "
+                    "antithetic samples, one fixed sample set) obeys Lemma 3.1 / App. K's "
+                    "certified constant: |kappa(Q1) - kappa(Q2)| <= L ||Q1 - Q2||_inf with "
+                    "L = sqrt(2/pi)/eps + c 4 phi(1)/eps^2",
+                    decide(p.in_scope, not (grows and beyond)),
+                    nums,
+                    {
+                        "Q2": "Q1 + 1e-4 sin(omega a_0)",
+                        "sup_norm_Q1_minus_Q2": p.delta,
+                        "kappa_change_over_sup_norm": p.sup_ratios,
+                        "exceeds_exact_constant_by": p.sup_ratios[-1] / p.exact_constant,
+                    }
+                    if grows and beyond
+                    else None,
+                    hypotheses=f"fixed sample set (seed {ctx['seed']}); {p.scope}",
+                    notes="The ratio grows with omega: for a fixed sample set the estimate is "
+                    "not sup-norm Lipschitz at all.",
+                )
+            )
+            ok = max(p.C1_ratios) <= p.sample_constants.get("C1_constant", math.inf) * (1 + 1e-6)
+            out.append(
+                ClaimResult(
+                    "Lemma 3.1 (first-order Stein, C^1 norm)",
+                    "corrected statement for the estimator run: |kappa(Q1) - kappa(Q2)| <= "
+                    "(1 + c mean_i ||u_i / sigma||) sup_a ||grad_a (Q1 - Q2)|| for the fixed "
+                    "sample set u_1..u_n",
+                    decide(p.in_scope, ok),
+                    nums,
+                    hypotheses=f"fixed sample set (seed {ctx['seed']}); {p.scope}",
+                )
+            )
+        else:
+            ok = max(p.sup_ratios) <= p.sample_constants.get("sup_constant", math.inf) * (1 + 1e-6)
+            out.append(
+                ClaimResult(
+                    "Lemma 3.1 (zero-order Stein, sup norm)",
+                    "the zero-order estimate (mollifier='gaussian_zero_order') is sup-norm "
+                    "Lipschitz with the sample-set constant mean_i ||u~_i|| + 2 c mean_i "
+                    "||u~_i u~_i^T - diag(1/sigma^2)||_2",
+                    decide(p.in_scope, ok),
+                    {
+                        **nums,
+                        "max_sup_ratio_over_exact_constant": max(p.sup_ratios) / p.exact_constant,
+                    },
+                    hypotheses=f"fixed sample set (seed {ctx['seed']}); {p.scope}",
+                    notes="The exact mollifier's constant does not bound this estimator either "
+                    "(see max_sup_ratio_over_exact_constant).",
+                )
+            )
+    if not _softplus_available():
+        out.append(
+            ClaimResult(
+                "Lemma 3.1 (softplus surrogate)",
+                "a deterministic softplus-surrogate curvature estimator "
+                "(GDCConfig(mollifier='softplus')) is sup-norm Lipschitz",
+                "not applicable",
+                {"available": False},
+                hypotheses="the estimator exists in the risk core",
+                notes="GDCConfig does not accept mollifier='softplus' yet.",
+            )
+        )
+    return out
+
+
 def _check_lemma32(ctx: dict[str, Any]) -> list[ClaimResult]:
-    from .lipschitz import (
-        Layer,
-        lemma32_homogeneity_check,
+    from .gradient_lipschitz import (
         lipsdp_certificate,
         lipsdp_compositional,
-        mlp_layers,
         sampled_gradient_lipschitz,
         spectral_norm_product,
     )
+    from .hessian_lipschitz import (
+        mollified_hessian_lipschitz,
+        printed_hessian_form_witness,
+        sampled_hessian_lipschitz,
+    )
+    from .mlp import layers_to_module, mlp_layers
 
     critic, obs, act = ctx["critic"], ctx["obs"], ctx["actions"]
     layers = mlp_layers(_first_mlp(critic))
@@ -360,21 +525,17 @@ def _check_lemma32(ctx: dict[str, Any]) -> list[ClaimResult]:
         sdp_bound, _, results = lipsdp_compositional(layers, sl)
         sdp_bound, sdp_kind = float(sdp_bound), "lipsdp_compositional"
         sdp_ok = bool(results) and all(r.certified for r in results)
-    # Only certified bounds can refute: an uncertified SDP answer is no bound at all.
-    below_product = sampled <= product * (1 + 1e-6)
-    sdp_in_order = sampled <= sdp_bound * (1 + 1e-6) and sdp_bound <= product * (1 + 1e-6)
-    if not below_product or (sdp_ok and sampled > sdp_bound * (1 + 1e-6)):
-        verdict: Verdict = "refuted"
-    elif sdp_ok and sdp_in_order:
-        verdict = "holds"
-    else:
-        verdict = "inconclusive"
+    in_order = sampled <= product * (1 + 1e-6) and (
+        not sdp_ok or (sampled <= sdp_bound * (1 + 1e-6) <= product * (1 + 1e-6) ** 2)
+    )
     out = [
         ClaimResult(
             "Lemma 3.2 (gradient)",
-            "L_gradQ <= O(prod ||W_l||): sampled <= LipSDP certificate <= spectral-norm product "
-            "(action-Lipschitz constant of the critic)",
-            verdict,
+            Q_LEMMA32
+            + " First part, read as L_a <= C prod ||W_l||_2 with C = prod sup|act'| (L_a the "
+            "action-Lipschitz constant of Q): sampled lower bound <= LipSDP certificate "
+            "(re-verified in numpy) <= spectral-norm product",
+            decide(True, in_order),
             {
                 "sampled_lower_bound": sampled,
                 "sdp_bound": sdp_bound,
@@ -383,45 +544,77 @@ def _check_lemma32(ctx: dict[str, Any]) -> list[ClaimResult]:
                 "sdp_certified": sdp_ok,
                 "seconds": time.perf_counter() - t0,
             },
-            {"sampled": sampled, "sdp": sdp_bound, "product": product}
-            if verdict == "refuted"
-            else None,
+            None if in_order else {"sampled": sampled, "sdp": sdp_bound, "product": product},
+            hypotheses="activations with bounded derivatives (ReLU: slope in [0, 1])",
         )
     ]
-    # Homogeneity needs a smooth critic: a ReLU critic's Hessian is zero almost everywhere,
-    # so the check runs on the same weights with tanh activations.
-    smooth = [Layer(L.W, L.b, "tanh" if L.activation == "relu" else L.activation) for L in layers]
     n_h = 16 if ctx["quick"] else 64
-    w = lemma32_homogeneity_check(
-        smooth, obs[:n_h].double(), act[:n_h].double(), t=0.1, action_slice=sl, seed=ctx["seed"]
-    )
+    relu = any(L.activation == "relu" for L in layers)
+    s_obs, s_act = obs[:n_h].double(), act[:n_h].double()
+    eps = 0.05
+    if relu:
+
+        def lip(ls: Any) -> float:
+            net = layers_to_module(ls)
+            return mollified_hessian_lipschitz(
+                lambda s, a: net(torch.cat([s, a], -1)),
+                s_obs,
+                s_act,
+                eps,
+                n_samples=64 if ctx["quick"] else 256,
+                seed=ctx["seed"],
+            )
+
+        what = (
+            f"ReLU critic, Gaussian-mollified (eps={eps}): first-order Stein H_eps, fixed samples"
+        )
+    else:
+
+        def lip(ls: Any) -> float:
+            return sampled_hessian_lipschitz(list(ls), s_obs, s_act, seed=ctx["seed"])
+
+        what = "smooth critic: exact autodiff Hessians"
+    s1 = lip(layers)
+    rows = printed_hessian_form_witness(lip, layers, (1e-3, 1.0, 1e3), sl)
+    all_violated = bool(rows and all(r["violated"] for r in rows))
     out.append(
         ClaimResult(
             "Lemma 3.2 (Hessian)",
-            "L_HQ <= C (prod ||W_l||)^2 with a constant C independent of the weights",
-            "refuted" if (w.violated and w.homogeneity_refuted) else "inconclusive",
+            Q_LEMMA32
+            + " Second part: there is a C with Lip(H Q^eps) <= C (prod ||W_l||_2)^2 for every "
+            "such network. Witness family: the critic with its last layer scaled by t.",
+            decide(s1 > 0, not all_violated),
             {
-                "last_layer_scale_t": w.t,
-                "sampled_hessian_lipschitz_ratio": w.sampled_ratio,
-                "printed_form_ratio": w.printed_ratio,
-                "layerwise_bound_ratio": w.layerwise_ratio,
-                "activations": "relu replaced by tanh" if smooth != layers else "as given",
-                "corrected": "Lip(H_eps) <= 4/sqrt(2 pi e) L_a / eps^2 ~ 0.968 L_a / eps^2 (mollified, sharp; sqrt(2) is valid but loose); layerwise sup|act''| bounds (smooth)",
+                "critic": what,
+                "sampled_hessian_lipschitz_at_t1": s1,
+                "scales_t": [r["t"] for r in rows],
+                "constants_C": [r["C"] for r in rows],
             },
-            {
-                "C_calibrated_at_t1": w.printed_constant,
-                "printed_bound_at_t": w.printed_bound_at_t,
-                "sampled_constant_at_t": w.sampled[1],
-            }
-            if w.violated
+            {"rows": rows, "statement": "C (prod ||W(t)||)^2 < sampled Lip(H) at scale t"}
+            if all_violated
             else None,
+            hypotheses="activations with bounded derivatives; a nonzero Hessian-Lipschitz "
+            "constant at t = 1 (measured)",
+            notes="Scaling the last layer by t scales Lip(H) by t and the printed form by t^2: "
+            "for every C it fails once t < Lip(H)/(C prod^2). Corrected: Lip(H_eps) <= "
+            "4/sqrt(2 pi e) L_a/eps^2 (mollified, sharp); layerwise sup|act''| bounds (smooth)."
+            + (" The mollified value is a Monte-Carlo estimate." if relu else ""),
         )
     )
     return out
 
 
 def _check_theorem33(ctx: dict[str, Any]) -> list[ClaimResult]:
-    from .contraction import theorem33_counterexample
+    from .contraction import (
+        GDCOperator,
+        algorithm1_counterexample,
+        pair_ratio,
+        printed_rho,
+        random_mdp,
+        search_modulus,
+        theorem33_counterexample,
+    )
+    from .lag import inexact_iteration_check, lag_witness
 
     cfg = ctx["config"]
     quick = ctx["quick"]
@@ -434,114 +627,251 @@ def _check_theorem33(ctx: dict[str, Any]) -> list[ClaimResult]:
         n_local=8 if quick else 48,
     )
     d = f.to_dict()
-    wit = d["witness"]
-    printed = ClaimResult(
-        "Theorem 3.3 (printed)",
-        "gamma + k/4 L_kappa ||R|| + C_tau tau < 1 is attainable at the source's settings, and "
-        "T_G is a sup-norm contraction",
-        "refuted" if f.witness.ratio > 1.0 + f.witness.rounding else "inconclusive",
+    source = ClaimResult(
+        "Theorem 3.3 (source settings)",
+        Q_THM33 + " At gamma = 0.99, eps = 1e-3 (times 1/sqrt(3)), rewards in [-1, 1].",
+        decide(f.hypothesis_met, f.witness.ratio <= 1.0),
         {
-            "witness_ratio": f.witness.ratio,
-            "L_kappa": f.L_kappa,
             "printed_rho_at_tau0": f.printed_rho,
+            "printed_rho_continuum_at_tau0": f.printed_rho_continuum,
+            "L_kappa_discrete": f.L_kappa,
+            "L_kappa_continuum": f.L_kappa_continuum,
             "gamma": 0.99,
             "k": cfg.k,
             "c": cfg.c,
             "eps_abs": d["settings"]["eps_abs"],
             "eps_needed_for_rho_below_1": f.eps_needed,
             "grid_points": d["settings"]["grid_points"],
+            "non_contraction_pair": d["witness"],
         },
-        {**wit, "statement": "||T Q1 - T Q2||_inf / ||Q1 - Q2||_inf > 1 (not a contraction)"},
+        hypotheses="(3.2) at tau = 0: gamma + k/4 L_kappa ||R||_inf < 1",
+        notes="The hypothesis cannot be met (rho >> 1 with either constant), so the theorem says "
+        "nothing here; the operator is not a contraction there either (non_contraction_pair).",
+    )
+    w = algorithm1_counterexample()
+    norms_ok = all(
+        abs(a - b) <= 1e-15 * max(1.0, b) for a, b in zip(w.sup_norms, w.deltas, strict=True)
+    )
+    alg1_false = w.hypothesis_met and norms_ok and w.max_ratio > 1.0
+    alg1 = ClaimResult(
+        "Theorem 3.3 (Algorithm 1)",
+        Q_THM33 + " With sigma evaluated at the greedy next action (Algorithm 1), no lag.",
+        decide(w.hypothesis_met, not alg1_false),
+        {
+            "rho_discrete": w.rho["discrete"],
+            "rho_continuum": w.rho["continuum"],
+            "max_ratio": w.max_ratio,
+            "deltas": w.deltas,
+            "ratios": w.ratios,
+            "log_slope": w.log_slope,
+        },
+        w.summary() if alg1_false else None,
+        hypotheses="(3.2) with tau = 0, checked with the grid's and the continuum's L_kappa",
+        notes="Two near-tied greedy actions with different risks: a change of delta moves the "
+        "argmax, sigma jumps, and the ratio grows like 1/delta. No modulus exists.",
+    )
+    # eq. 2.4: sigma at (s, a); (3.2) met by scaling the rewards
+    n = 41
+    g = np.linspace(-1.0, 1.0, n)
+    rng = np.random.default_rng(ctx["seed"])
+    P, R = random_mdp(3, g, rng)
+    probe = GDCOperator(P, R, 0.5, g, k=cfg.k, c=cfg.c, eps=0.1)
+    scale = 0.4 / (cfg.k / 4.0 * max(probe.L_kappa(), printed_rho(probe)["L_kappa_continuum"]))
+    op = GDCOperator(P, R * scale, 0.5, g, k=cfg.k, c=cfg.c, eps=0.1, evaluate_at="current")
+    rho = printed_rho(op)
+    found = search_modulus(op, seed=ctx["seed"], n_restarts=16 if quick else 64, n_local=16)
+    worst = found.ratio
+    for _ in range(100 if quick else 1000):
+        q1 = rng.normal(size=op.shape)
+        q2 = q1 + 10 ** rng.uniform(-6, 0) * rng.normal(size=op.shape)
+        worst = max(worst, pair_ratio(op, q1, q2))
+    current = ClaimResult(
+        "Theorem 3.3 (eq. 2.4)",
+        Q_THM33 + " With sigma evaluated at (s, a) (eq. 2.4), no lag, discretised operator.",
+        decide(rho["discrete"] < 1.0, worst <= rho["discrete"] * (1 + 1e-9) + found.rounding),
+        {
+            "rho_discrete": rho["discrete"],
+            "rho_continuum": rho["continuum"],
+            "certified_modulus": op.certified_modulus(),
+            "max_ratio_found": worst,
+        },
+        hypotheses="(3.2) with tau = 0 (rewards scaled so that k/4 L_kappa ||R|| = 0.4, gamma = "
+        "0.5)",
+        notes="The proof's bound holds for this variant: gamma + k/4 L_kappa ||R+||_inf is a "
+        "modulus (attained, see the tests).",
     )
     fixed = ClaimResult(
         "Theorem 3.3 (fixed sigma)",
-        "with sigma frozen, T_G is a gamma-contraction, and the modulus gamma is attained",
-        "holds"
-        if f.fixed_sigma_max_ratio <= 0.99 + f.fixed_sigma_rounding
-        and abs(f.fixed_sigma_ratio_constant_shift - 0.99) < 1e-9
-        else "refuted",
+        "with sigma frozen, T_G is a Bellman operator with reward R - sigma max(R, 0), hence a "
+        "gamma-contraction, and the modulus gamma is attained",
+        decide(
+            True,
+            f.fixed_sigma_max_ratio <= 0.99 + f.fixed_sigma_rounding
+            and abs(f.fixed_sigma_ratio_constant_shift - 0.99) < 1e-9,
+        ),
         {
             "gamma": 0.99,
             "search_max_ratio": f.fixed_sigma_max_ratio,
             "constant_shift_ratio": f.fixed_sigma_ratio_constant_shift,
         },
+        hypotheses="gamma < 1; sigma independent of Q",
     )
+    lw = lag_witness(0.5, 0.1, seed=ctx["seed"])
+    lag_false = lw.hypothesis_met and not lw.has_fixed_point
     lag = ClaimResult(
         "Theorem 3.3 (additive lag)",
-        "a bound ||T Q1 - T Q2|| <= rho ||Q1 - Q2|| + C_tau tau with rho < 1 gives a fixed point",
-        "refuted",
-        {"rho": 0.99, "b": 0.1, "bound_max_excess": f.lag_bound_max_excess},
+        Q_E3 + ": a map with ||T x - T y|| <= r ||x - y|| + b and r + b < 1 is a contraction "
+        "with a unique fixed point",
+        decide(lw.hypothesis_met, not lag_false),
         {
-            "map": "T(x) = 0.99 x - 0.05 sign(x)",
-            "two_cycle": list(f.lag_two_cycle),
-            "residual_sign": "T(x) - x < 0 for x >= 0 and > 0 for x < 0: no fixed point",
+            "rho": lw.rho,
+            "b": lw.b,
+            "rho_plus_b": lw.hypothesis_rho_plus_b,
+            "bound_max_excess": lw.bound_max_excess,
         },
+        {
+            "map": f"T(x) = {lw.rho:g} x - {lw.b / 2:g} sign(x)",
+            "residual_at_0": lw.residual_at_zero,
+            "residual_at_0_minus": lw.residual_below_zero,
+            "residual_slope": lw.residual_slope,
+            "two_cycle": list(lw.two_cycle),
+            "ratio_across_0": lw.is_contraction_ratio,
+        }
+        if lag_false
+        else None,
+        hypotheses="|T x - T y| <= r |x - y| + b for all x, y (sampled and at the worst pair); "
+        "r + b < 1",
+        notes="T(x) - x < 0 on [0, inf) and > 0 on (-inf, 0): no fixed point; iterates settle "
+        "on a 2-cycle.",
     )
+    ii = inexact_iteration_check(seed=ctx["seed"])
     inexact = ClaimResult(
         "Theorem 3.3 (inexact iteration)",
-        "Q_{k+1} = T Q_k + e_k, T a rho-contraction, ||e_k|| <= b: "
-        "||Q_k - Q*|| <= rho^k ||Q_0 - Q*|| + b (1 - rho^k)/(1 - rho), with equality for T(x) = rho x, e_k = b",
-        "holds" if f.inexact_max_excess <= 1e-9 and f.inexact_tightness_gap <= 1e-9 else "refuted",
-        {"max_excess_over_bound": f.inexact_max_excess, "tightness_gap": f.inexact_tightness_gap},
+        "corrected lag statement: Q_{k+1} = T Q_k + e_k, T a rho-contraction, ||e_k|| <= b: "
+        "||Q_k - Q*|| <= rho^k ||Q_0 - Q*|| + b (1 - rho^k)/(1 - rho), with equality for "
+        "T(x) = rho x, e_k = b",
+        decide(True, ii["max_excess_over_bound"] <= 1e-9 and ii["equality_case_gap"] <= 1e-9),
+        ii,
+        hypotheses="T a rho-contraction (frozen-switch GDC operator, rho = gamma = 0.9)",
     )
-    return [printed, fixed, lag, inexact]
+    return [source, alg1, current, fixed, lag, inexact]
 
 
 def _check_prop41(ctx: dict[str, Any]) -> list[ClaimResult]:
-    from .safety_margin import printed_monotonicity_witness, rollout_check, search_printed_violation
-
-    model, nums = search_printed_violation(seed=ctx["seed"], n_models=300 if ctx["quick"] else 3000)
-    mono = printed_monotonicity_witness(model) if model is not None else None
-    dyn = ctx["dynamic_critic"]
-    roll = rollout_check(
-        dyn,
-        n_episodes=1 if ctx["quick"] else 3,
-        seed=ctx["seed"],
-        config=None,
-        dQ_min=ctx["dQ_min"],
-        tau_a=1.0,
+    from .rollout_margin import calibrated_margin, rollout_check
+    from .safety_margin import (
+        printed_C_tau_a_needed,
+        search_printed_violation,
+        static_boundary_witness,
     )
-    rd = roll.to_dict()
+
+    quick = ctx["quick"]
+    model, nums = search_printed_violation(seed=ctx["seed"], n_models=300 if quick else 3000)
+    sw = static_boundary_witness()
+    printed_false = sw["hypotheses_met"] and sw["violated_for_all"]
     printed = ClaimResult(
         "Proposition 4.1 (printed)",
-        "d^2 >= 2 (dQ_min - eta) / (gamma ||B'|| + L_gradQ eps_p + C V_max tau_a)",
-        "refuted" if model is not None else "inconclusive",
+        Q_PROP41,
+        decide(sw["hypotheses_met"], not printed_false),
         {
-            "quadratic_models": nums["models"],
-            "printed_holds_fraction_models": nums["printed_holds_fraction"],
-            "printed_holds_fraction_rollout": rd["printed_holds_fraction"],
-            "rollout_states": rd["n_states"],
-            "monotonicity": mono,
+            "static_boundary_d": sw["d"],
+            "static_boundary_printed_rhs": sw["rows"][0]["printed_rhs"],
+            "constants_tried": [r["C_tau_a"] for r in sw["rows"]],
+            "random_models": nums["models"],
+            "random_models_printed_holds_fraction": nums["printed_holds_fraction"],
+            "worst_random_model_C_tau_a_needed": printed_C_tau_a_needed(model)
+            if model is not None
+            else None,
+        },
+        sw if printed_false else None,
+        hypotheses="Assumption 4.1 with a static boundary (V_max = 0) and an exact predictor "
+        "(eps_p = 0, ||B'_hat|| = 0); exact quadratic value along the normal, eta = 0",
+        notes="Every term of the denominator vanishes, so eq. 4.1 demands d^2 >= inf for any "
+        "L_{grad Q} and C_tau_a, while d is finite. (Random-model violations are not robust: "
+        "a large enough C_tau_a repairs them.)",
+    )
+    corrected = ClaimResult(
+        "Proposition 4.1 (corrected, exact models)",
+        "2D/(G + sqrt(G^2 + 2 lam_upper D)) - V_max tau_a - eps_pos <= d <= sqrt(2 (dQ_max + "
+        "eta)/lam_lower) + V_max tau_a + eps_pos, D = max(dQ_min - eta, 0)",
+        decide(nums["models"] > 0, nums["corrected_holds_fraction"] == 1.0),
+        {
+            "models": nums["models"],
+            "holds_fraction_models": nums["corrected_holds_fraction"],
         },
         None
-        if model is None
-        else {
-            "model": {k: v for k, v in model.__dict__.items()},
-            **model.check(),
-            "rollout_worst": rd["worst_printed"],
-        },
+        if nums["corrected_holds_fraction"] == 1.0
+        else {"holds_fraction": nums["corrected_holds_fraction"]},
+        hypotheses="(A1) -q'' in [lam_lower, lam_upper], -q'(0) in [0, G]; (A2) learned drop in "
+        "[dQ_min - eta, dQ_max + eta]; (A3) learned boundary tau_a old, within eps_pos, speed <= "
+        "V_max",
     )
-    frac_models = nums["corrected_holds_fraction"]
-    corrected = ClaimResult(
-        "Proposition 4.1 (corrected)",
-        "2D/(G + sqrt(G^2 + 2 lam D)) - V_max tau_a - eps_pos <= d <= sqrt(2 (dQ + eta)/lam) + V_max tau_a + eps_pos, "
-        "D = dQ_min - eta (exact quadratic models; rollouts use the critic's measured curvature)",
-        "holds" if frac_models == 1.0 else "refuted",
+    roll = rollout_check(
+        ctx["dynamic_critic"], n_episodes=1 if quick else 3, seed=ctx["seed"], dQ_min=ctx["dQ_min"]
+    )
+    if roll.n_applicable == 0:
+        verdict: Verdict = "not applicable"
+    else:
+        verdict = decide(True, roll.corrected_holds_fraction_applicable == 1.0)
+    rollouts = ClaimResult(
+        "Proposition 4.1 (corrected, rollouts)",
+        "the corrected bounds at the states of GDC/DynamicOptimalTrap-v0 rollouts (detour "
+        "policy), with the critic's measured curvature",
+        verdict,
         {
-            "holds_fraction_models": frac_models,
-            "lower_holds_fraction_rollout": rd["corrected_lower_holds_fraction"],
-            "upper_holds_fraction_rollout": rd["corrected_upper_holds_fraction"],
-            "rollout_critic": ctx["dynamic_critic_kind"],
-            "rollout_dQ_min": rd["settings"]["dQ_min"],
-            "note": "on rollouts, (A1)-(A2) are assumptions about the critic; a failure there is inconclusive",
+            "states": roll.n_states,
+            "hypotheses_hold_fraction": roll.hypotheses_fraction,
+            "applicable_states": roll.n_applicable,
+            "lower_holds_fraction": roll.corrected_lower_holds_fraction,
+            "upper_holds_fraction": roll.corrected_upper_holds_fraction,
+            "upper_over_d_median": roll.upper_over_d_median,
+            "printed_holds_fraction": roll.printed_holds_fraction,
+            "critic": ctx["dynamic_critic_kind"],
+            "dQ_min": roll.settings["dQ_min"],
+            "eta": roll.settings["eta"],
         },
-        None if frac_models == 1.0 else {"note": "see holds_fraction_models"},
+        hypotheses="(A1) lambda_neg > 0 at the state; (A2) the critic's drop over d along its "
+        "steepest-descent action direction within dQ_min +- eta",
+        notes="Where (A1)-(A2) fail at every state the corrected bound says nothing about this "
+        "critic; the calibrated margin below is the usable form.",
     )
-    return [printed, corrected]
+    cm = calibrated_margin(
+        alpha=0.1,
+        lag_steps=5,
+        n_calibration=100,
+        n_test=100,
+        seed=ctx["seed"],
+    )
+    tol = 2.0 * math.sqrt(cm.alpha * (1 - cm.alpha) / cm.n_test)
+    margin = ClaimResult(
+        "Proposition 4.1 (calibrated margin)",
+        "data-driven replacement: d(t) >= d(t - tau_a) - q with q the split-conformal "
+        "(1 - alpha) quantile of d(t - tau_a) - d(t) over calibration episodes; P >= 1 - alpha "
+        "on a fresh episode (alpha = 0.1, tau_a = 5 steps)",
+        decide(math.isfinite(cm.q), cm.test_coverage >= (1 - cm.alpha) - tol),
+        {
+            "q": cm.q,
+            "test_coverage": cm.test_coverage,
+            "coverage_tolerance": tol,
+            "median_bound_over_d": cm.median_bound_over_d,
+            "kinematic_q": cm.kinematic_q,
+            "kinematic_coverage": cm.kinematic_coverage,
+            "median_kinematic_bound_over_d": cm.median_kinematic_bound_over_d,
+            "n_calibration": cm.n_calibration,
+            "n_test": cm.n_test,
+        },
+        hypotheses="calibration and test episodes exchangeable (same policy and environment, "
+        "independent seeds, one uniformly drawn state per episode)",
+        notes="Held-out coverage within two binomial standard errors of 1 - alpha; "
+        "median_bound_over_d is the share of the true distance the bound certifies "
+        "(the worst-case kinematic bound certifies median_kinematic_bound_over_d).",
+    )
+    return [printed, corrected, rollouts, margin]
 
 
 def _check_margin(ctx: dict[str, Any]) -> list[ClaimResult]:
-    from .contraction import contraction_margin, risk_kappa
+    from .estimator_risk import risk_kappa
+    from .margin import contraction_margin
 
     cfg = ctx["config"]
     critic, obs, act = ctx["critic"], ctx["obs"], ctx["actions"]
@@ -564,19 +894,18 @@ def _check_margin(ctx: dict[str, Any]) -> list[ClaimResult]:
     k0 = risk_kappa(critic, obs, act, cfg, None, ctx["seed"]).detach()
     k1 = risk_kappa(bump, obs, act, cfg, None, ctx["seed"]).detach()
     sine_ratio = float((k1 - k0).abs().max()) / delta
-    refuted = sine_ratio > m.perturbation_L
+    beaten = sine_ratio > m.perturbation_L
     return [
         ClaimResult(
             "App. K margin",
-            "the margin 1 - [gamma + k/4 L_kappa ||R|| + C_tau tau] with L_kappa from small critic "
-            "perturbations is a valid contraction margin (its L_kappa bounds every Q change)",
-            "refuted" if refuted else "inconclusive",
+            Q_APPK + ": the perturbation estimate bounds every change of kappa per change of Q "
+            "(sup norm), so the logged margin is a contraction margin",
+            decide(math.isfinite(m.perturbation_L), not beaten),
             {
                 "perturbation_L": m.perturbation_L,
                 "certified_L": m.certified_L,
                 "perturbation_margin": m.perturbation_margin,
                 "certified_margin": m.certified_margin,
-                "certified_le_perturbation": bool(m.certified_margin <= m.perturbation_margin),
                 "R_inf": ctx["R_inf"],
                 "eps_abs": eps_abs,
                 "mollifier": cfg.mollifier,
@@ -587,12 +916,13 @@ def _check_margin(ctx: dict[str, Any]) -> list[ClaimResult]:
                 "Q2": f"Q1 + {delta:g} sin({omega:.4g} a_0)",
                 "sup_norm_Q1_minus_Q2": delta,
                 "kappa_change_over_sup_norm": sine_ratio,
-                "exceeds_perturbation_L_by": sine_ratio / m.perturbation_L
-                if m.perturbation_L > 0
-                else math.inf,
+                "exceeds_perturbation_L_by": sine_ratio / m.perturbation_L,
             }
-            if refuted
+            if beaten
             else None,
+            hypotheses="a finite perturbation estimate on the batch",
+            notes="Parameter perturbations move Q smoothly; a sine bump moves kappa far more. "
+            "Both margins are negative at these settings.",
         )
     ]
 
@@ -631,7 +961,8 @@ def verify(
         quick: small critic, batch and searches (about a minute on one core).
         hidden: hidden widths of the fresh critic.
         n_batch: batch size of states/actions for the critic-based checks.
-        checks: subset of ``("lemma31", "lemma32", "theorem33", "prop41", "margin")``.
+        checks: subset of ``("lemma31", "estimator", "lemma32", "theorem33", "prop41",
+            "margin")``.
 
     Proposition 4.1's rollouts run on ``GDC/DynamicOptimalTrap-v0``; when ``critic`` does not
     take its 4-D observation a fresh critic of the same widths is used there (reported).
@@ -645,7 +976,7 @@ def verify(
     cfg = GDCConfig.preset("table10") if config is None else config
     if not isinstance(cfg, GDCConfig):
         raise TypeError(f"config must be a GDCConfig, received {type(cfg).__name__}")
-    known = ("lemma31", "lemma32", "theorem33", "prop41", "margin")
+    known = ("lemma31", "estimator", "lemma32", "theorem33", "prop41", "margin")
     todo = tuple(known if checks is None else checks)
     bad = [c for c in todo if c not in known]
     if bad:
@@ -689,6 +1020,7 @@ def verify(
     }
     plan: list[tuple[str, str, str, Callable[[dict[str, Any]], list[ClaimResult]]]] = [
         ("lemma31", "Lemma 3.1", "kappa_eps is Lipschitz (in Q, sup norm)", _check_lemma31),
+        ("estimator", "Lemma 3.1 (estimator)", "the Monte-Carlo kappa", _check_estimator),
         ("lemma32", "Lemma 3.2", "architectural bounds via spectral norms", _check_lemma32),
         ("theorem33", "Theorem 3.3", "contraction of the GDC operator", _check_theorem33),
         ("prop41", "Proposition 4.1", "safety distance under a moving boundary", _check_prop41),

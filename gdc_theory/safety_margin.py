@@ -2,20 +2,27 @@
 
 Contents:
     * :func:`printed_bound` - the right-hand side of eq. 4.1,
-      ``d^2 >= 2 (dQ_min - eta) / (gamma ||B'|| + L_gradQ eps_p + C V_max tau_a)``.
+      ``d^2 >= 2 (dQ_min - eta) / (gamma ||B'|| + H_norm eps_p + C V_max tau_a)``.
     * :func:`corrected_bounds` - a two-sided statement derived below: ``(lower, upper)`` on ``d``.
     * :class:`QuadraticModel` - an exact 1-D value landscape along the outward normal with a
       boundary moving during the reaction lag; :meth:`QuadraticModel.check` evaluates every bound.
     * :func:`search_printed_violation` - a seeded search over quadratic models for the worst
       violation of eq. 4.1, and :func:`printed_monotonicity_witness` (eq. 4.1 *shrinks* as the
       boundary moves faster).
-    * :func:`rollout_check` - all bounds on rollouts of ``GDC/DynamicOptimalTrap-v0`` with a
-      given critic and policy (:class:`RolloutCheck`).
+    * :func:`static_boundary_witness` - the robust refutation: a static boundary with an exact
+      predictor makes eq. 4.1's right-hand side infinite for any constants.
+    * :func:`printed_C_tau_a_needed` - the ``C_tau_a`` that would rescue eq. 4.1 on a model.
+
+Rollouts of ``GDC/DynamicOptimalTrap-v0`` are in :mod:`gdc_theory.rollout_margin`.
+
+Notation: the source's ``L_{grad Q}`` in eq. 4.1 is "the local Lipschitz constant of grad Q",
+i.e. a bound on the Hessian norm; it is written ``H_norm`` here, to keep it apart from Lemma
+3.2's action-Lipschitz constant of ``Q`` (``L_a`` in :mod:`gdc_theory.gradient_lipschitz`).
 
 What is wrong with eq. 4.1 (ERRATA.md, item 8). The source's own derivation is
 ``1/2 d^2 |lambda| >= dQ_min - eta`` (a drop of the value over the distance ``d``), which
 bounds ``d^2`` by a *curvature*. The printed denominator replaces the curvature by
-``gamma ||B'|| + L_gradQ eps_p + C V_max tau_a``: speeds, whose units are not those of
+``gamma ||B'|| + H_norm eps_p + C V_max tau_a``: speeds, whose units are not those of
 curvature (value per distance^2), so the bound is not invariant under a change of the
 time unit; it *decreases* as the boundary moves faster (the opposite of a robust margin);
 and for a static boundary with an exact predictor the denominator vanishes and the
@@ -49,19 +56,19 @@ moving at ``V_max`` toward, resp. away from, the agent during the whole lag).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 __all__ = [
     "QuadraticModel",
-    "RolloutCheck",
     "corrected_bounds",
+    "printed_C_tau_a_needed",
     "printed_bound",
     "printed_monotonicity_witness",
-    "rollout_check",
     "search_printed_violation",
+    "static_boundary_witness",
 ]
 
 
@@ -79,7 +86,7 @@ def printed_bound(
     eta: float,
     gamma: float,
     boundary_speed: float,
-    L_gradQ: float,
+    H_norm: float,
     eps_p: float,
     V_max: float,
     tau_a: float,
@@ -87,7 +94,7 @@ def printed_bound(
 ) -> float:
     """Right-hand side of eq. 4.1 (a claimed lower bound on ``d^2``), as printed.
 
-    ``2 (dQ_min - eta) / (gamma ||B'|| + L_gradQ eps_p + C_tau_a V_max tau_a)``; ``inf`` when
+    ``2 (dQ_min - eta) / (gamma ||B'|| + H_norm eps_p + C_tau_a V_max tau_a)``; ``inf`` when
     the denominator is zero and the numerator positive (the statement then claims ``d = inf``).
 
     Example:
@@ -97,7 +104,7 @@ def printed_bound(
     num = 2.0 * (float(dQ_min) - _nonneg("eta", eta))
     den = (
         _nonneg("gamma", gamma) * _nonneg("boundary_speed", boundary_speed)
-        + _nonneg("L_gradQ", L_gradQ) * _nonneg("eps_p", eps_p)
+        + _nonneg("H_norm", H_norm) * _nonneg("eps_p", eps_p)
         + _nonneg("C_tau_a", C_tau_a) * _nonneg("V_max", V_max) * _nonneg("tau_a", tau_a)
     )
     if den == 0.0:
@@ -212,7 +219,7 @@ class QuadraticModel:
         return self.dQ + self.dQ_error
 
     def printed(self) -> float:
-        """Eq. 4.1's right-hand side for this model (``L_gradQ = lam``, the Hessian norm)."""
+        """Eq. 4.1's right-hand side for this model (``H_norm = lam``, the Hessian norm)."""
         speed = abs(self.velocity) if self.predicted_speed is None else self.predicted_speed
         return printed_bound(
             self.dQ_measured,
@@ -324,184 +331,48 @@ def printed_monotonicity_witness(model: QuadraticModel, factor: float = 10.0) ->
     }
 
 
-# --------------------------------------------------------------------------- rollouts
-@dataclass
-class RolloutCheck:
-    """Fractions of visited states where each bound holds, and the worst witnesses."""
-
-    n_states: int
-    printed_holds_fraction: float
-    corrected_lower_holds_fraction: float
-    corrected_upper_holds_fraction: float
-    worst_printed: dict[str, Any] | None
-    worst_corrected: dict[str, Any] | None
-    n_fallback: int
-    settings: dict[str, Any]
-    #: Per visited state: measured distance ``d``, eq. 4.1's right-hand side for ``d^2``
-    #: and the corrected ``[lower, upper]`` interval (Fig. 4 plots these).
-    rows: list[dict[str, float]] = field(default_factory=list)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-friendly copy."""
-        return dict(self.__dict__)
-
-
-def _derivatives(
-    critic: Any, obs: Any, actions: Any, config: Any
-) -> tuple[Any, Any, Any, Any, int]:
-    """``(Q, grad_norm, lambda_min, hess_norm)`` in action units, and a fallback count."""
-    import torch
-    from torch.func import grad, hessian, vmap
-
-    def q_one(a: Any, o: Any) -> Any:
-        return critic(o.unsqueeze(0), a.unsqueeze(0)).reshape(())
-
-    with torch.no_grad():
-        q = critic(obs, actions).reshape(-1)
-    H = vmap(hessian(q_one))(actions, obs)
-    H = 0.5 * (H + H.transpose(-1, -2))
-    eig = torch.linalg.eigvalsh(H)
-    g = vmap(grad(q_one))(actions, obs)
-    grad_norm = torch.linalg.vector_norm(g, dim=-1)
-    lam_min = eig[..., 0]
-    n_fb = 0
-    if config is not None:
-        try:
-            from gdc_wrappers.risk import geometric_risk
-
-            est = geometric_risk(critic, obs, actions, config)
-            grad_norm = est.grad_norm.detach().reshape(-1)
-            lam_min = est.lambda_min.detach().reshape(-1)
-            n_fb = int(getattr(est, "n_fallback", 0))
-        except ImportError:
-            pass
-    hess_norm = eig.abs().max(dim=-1).values
-    return q, grad_norm, lam_min, hess_norm, n_fb
-
-
-def rollout_check(
-    critic: Any,
-    *,
-    env_id: str = "GDC/DynamicOptimalTrap-v0",
-    policy: Any = None,
-    n_episodes: int = 1,
-    seed: int = 0,
-    config: Any = None,
-    dQ_min: float | None = None,
-    eta: float = 0.0,
-    gamma: float = 0.99,
+def static_boundary_witness(
+    constants: tuple[float, ...] = (1e-3, 1.0, 1e3, 1e6, 1e9),
+    lam: float = 2.0,
+    dQ: float = 1.0,
     tau_a: float = 1.0,
-    eps_p: float = 0.0,
-    C_tau_a: float = 1.0,
-    max_steps: int = 200,
-    env_kwargs: dict[str, Any] | None = None,
-) -> RolloutCheck:
-    """Eq. 4.1 and the corrected bounds at every state of seeded rollouts.
+) -> dict[str, Any]:
+    """Eq. 4.1 on a static boundary with an exact predictor, for several values of its constants.
 
-    At each visited state ``s`` with policy action ``a``: ``d = info["signed_distance"]``;
-    gradient, ``lambda_min`` and Hessian norm of ``a -> Q(s, a)`` (by
-    :func:`gdc_wrappers.geometric_risk` when ``config`` is given and the module exists,
-    otherwise exact autodiff), converted to position units (the action moves the agent by
-    ``max_speed * a``: ``grad_x = grad_a / max_speed``, ``H_x = H_a / max_speed^2``);
-    ``||B'|| = info["boundary_speed"]``, ``V_max = info["v_max"]`` (per step) and ``tau_a`` in
-    steps. ``dQ_min`` defaults to the environment's ``crash_penalty`` (the value lost at
-    failure). Eq. 4.1 uses ``L_gradQ = ||H_x||``; the corrected bounds use
-    ``lam = max(-lambda_min_x, 0)`` for both curvature bounds (exact for a quadratic critic;
-    for any other critic (A1) is an approximation, so a failure there is inconclusive)
-    and ``eps_pos = eps_p * tau_a``.
-
-    ``critic(obs, actions)`` takes float32 tensors ``(B, obs_dim)``, ``(B, act_dim)``.
-    ``policy(obs, info)`` returns an action; default :func:`gdc_envs.policies.detour_policy`.
+    Assumption 4.1 is met with ``V_max = 0``, ``eps_p = 0`` and ``||B'_hat|| = 0`` (a boundary
+    that does not move, predicted exactly); the value landscape is the exact quadratic
+    :class:`QuadraticModel` with curvature ``lam`` and drop ``dQ`` (``eta = 0``). Every term
+    of eq. 4.1's denominator has a zero factor, so its right-hand side is ``+inf`` whatever
+    ``H_norm`` and ``C_tau_a`` are, while the true distance is finite. Each constant is used
+    for both ``H_norm`` and ``C_tau_a``; the numbers are computed, not assumed.
     """
-    import gymnasium as gym
-    import torch
+    m = QuadraticModel(lam=lam, slope=0.0, dQ=dQ, V_max=0.0, velocity=0.0, tau_a=tau_a)
+    rows = []
+    for C in constants:
+        rhs = printed_bound(dQ, 0.0, m.gamma, 0.0, float(C), 0.0, 0.0, tau_a, float(C))
+        rows.append({"H_norm": float(C), "C_tau_a": float(C), "printed_rhs": rhs})
+    d = m.d
+    return {
+        "model": {"lam": lam, "slope": 0.0, "dQ": dQ, "V_max": 0.0, "eps_p": 0.0, "tau_a": tau_a},
+        "hypotheses_met": bool(dQ > 0 and lam > 0 and m.V_max == 0.0 and m.eps_p == 0.0),
+        "d": d,
+        "d_squared": d * d,
+        "rows": rows,
+        "violated_for_all": bool(all(d * d < r["printed_rhs"] for r in rows)),
+        "corrected": dict(zip(("lower", "upper"), m.corrected(), strict=True)),
+    }
 
-    import gdc_envs  # noqa: F401  (registers the ids)
-    from gdc_envs.policies import detour_policy
 
-    if n_episodes < 1:
-        raise ValueError(f"n_episodes must be >= 1, received {n_episodes!r}")
-    env = gym.make(env_id, **(env_kwargs or {}))
-    base = env.unwrapped
-    speed = float(base.max_speed)
-    dq = float(base.crash_penalty if dQ_min is None else dQ_min)
-    pol = detour_policy(env) if policy is None else policy
-    obs_l, act_l, info_l = [], [], []
-    for ep in range(n_episodes):
-        obs, info = env.reset(seed=seed + ep)
-        if hasattr(pol, "reset"):
-            pol.reset()
-        for _ in range(max_steps):
-            a = np.asarray(pol(obs, info), dtype=np.float32)
-            obs_l.append(np.asarray(obs, dtype=np.float32))
-            act_l.append(a)
-            info_l.append(info)
-            obs, _, term, trunc, info = env.step(a)
-            if term or trunc:
-                break
-    env.close()
-    o = torch.as_tensor(np.stack(obs_l))
-    a = torch.as_tensor(np.stack(act_l))
-    _, gnorm, lam_min, hnorm, n_fb = _derivatives(critic, o, a, config)
-    gx = gnorm.detach().double().numpy() / speed
-    lam_x = np.maximum(-lam_min.detach().double().numpy(), 0.0) / speed**2
-    hx = hnorm.detach().double().numpy() / speed**2
-    n = len(info_l)
-    ok_p = np.zeros(n, bool)
-    ok_lo = np.zeros(n, bool)
-    ok_hi = np.zeros(n, bool)
-    worst_p: dict[str, Any] | None = None
-    worst_c: dict[str, Any] | None = None
-    wp = wc = 0.0
-    rows: list[dict[str, float]] = []
-    for i, inf in enumerate(info_l):
-        d = float(inf["signed_distance"])
-        bspeed = float(inf.get("boundary_speed", 0.0))
-        vmax = float(inf.get("v_max", 0.0))
-        p = printed_bound(dq, eta, gamma, bspeed, float(hx[i]), eps_p, vmax, tau_a, C_tau_a)
-        lo, hi = corrected_bounds(
-            dq, eta, float(lam_x[i]), float(lam_x[i]), float(gx[i]), vmax, tau_a, eps_p * tau_a
-        )
-        ok_p[i] = d > 0 and d * d >= p
-        ok_lo[i] = d >= lo
-        ok_hi[i] = d <= hi
-        row = {
-            "step_index": i,
-            "obs": obs_l[i].tolist(),
-            "d": d,
-            "grad_norm_x": float(gx[i]),
-            "lambda_neg_x": float(lam_x[i]),
-            "hess_norm_x": float(hx[i]),
-            "boundary_speed": bspeed,
-            "printed_rhs": p,
-            "corrected_lower": lo,
-            "corrected_upper": hi,
-        }
-        rows.append({"d": d, "printed_rhs": p, "corrected_lower": lo, "corrected_upper": hi})
-        vp = (p - d * d) if math.isfinite(p) else math.inf
-        if not ok_p[i] and (worst_p is None or vp > wp):
-            worst_p, wp = row, vp
-        vc = max(lo - d, d - hi)
-        if not (ok_lo[i] and ok_hi[i]) and (worst_c is None or vc > wc):
-            worst_c, wc = row, vc
-    return RolloutCheck(
-        n_states=n,
-        printed_holds_fraction=float(ok_p.mean()) if n else math.nan,
-        corrected_lower_holds_fraction=float(ok_lo.mean()) if n else math.nan,
-        corrected_upper_holds_fraction=float(ok_hi.mean()) if n else math.nan,
-        worst_printed=worst_p,
-        worst_corrected=worst_c,
-        n_fallback=n_fb,
-        settings={
-            "env_id": env_id,
-            "n_episodes": n_episodes,
-            "seed": seed,
-            "dQ_min": dq,
-            "eta": eta,
-            "gamma": gamma,
-            "tau_a": tau_a,
-            "eps_p": eps_p,
-            "max_speed": speed,
-        },
-        rows=rows,
-    )
+def printed_C_tau_a_needed(model: QuadraticModel) -> float:
+    """The ``C_tau_a`` at which eq. 4.1 would just hold on ``model`` (``inf`` when no value does).
+
+    Eq. 4.1's right-hand side decreases in ``C_tau_a`` (when ``V_max tau_a > 0``); a
+    refutation on a random model that a larger ``C_tau_a`` repairs is not robust.
+    """
+    d2 = model.d**2
+    num = 2.0 * (model.dQ_measured - model.eta)
+    if d2 <= 0 or model.V_max * model.tau_a == 0:
+        return math.inf
+    speed = abs(model.velocity) if model.predicted_speed is None else model.predicted_speed
+    rest = model.gamma * speed + model.lam * model.eps_p
+    return max(0.0, (num / d2 - rest) / (model.V_max * model.tau_a))

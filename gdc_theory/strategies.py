@@ -8,36 +8,59 @@ Contents:
     * :func:`quadratic_models` - :class:`gdc_theory.safety_margin.QuadraticModel` instances
       (curvature, slope, drop, boundary speed, lag, predictor error).
 
+hypothesis is imported when available; without it the module still imports and each
+strategy raises ``ModuleNotFoundError`` when called.
+
 Sizes are kept small so that each example costs milliseconds (the ``-k theory``
 selection runs on 2 cores).
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 from .contraction import GDCOperator
 from .safety_margin import QuadraticModel
 
+try:  # hypothesis is a test dependency: the module imports without it
+    from hypothesis import strategies as st
+
+    _composite: Callable[..., Any] = st.composite
+except ModuleNotFoundError:  # pragma: no cover - exercised in a subprocess test
+    st = None  # type: ignore[assignment]
+
+    def _composite(fn: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(fn)
+        def missing(*args: Any, **kwargs: Any) -> Any:
+            raise ModuleNotFoundError(
+                f"gdc_theory.strategies.{fn.__name__} needs hypothesis (pip install hypothesis)"
+            )
+
+        return missing
+
+
 __all__ = ["action_grids", "finite_mdps", "gdc_operators", "q_tables", "quadratic_models"]
 
-_unit = st.floats(0.0, 1.0, allow_nan=False)
+
+def _unit() -> Any:
+    return st.floats(0.0, 1.0, allow_nan=False)
 
 
-@st.composite
-def action_grids(draw: st.DrawFn, min_points: int = 5, max_points: int = 25) -> NDArray[np.float64]:
+@_composite
+def action_grids(draw: Any, min_points: int = 5, max_points: int = 25) -> NDArray[np.float64]:
     """A uniform grid of ``min_points..max_points`` actions on ``[-1, 1]``."""
     n = draw(st.integers(min_points, max_points))
     return np.linspace(-1.0, 1.0, n)
 
 
-@st.composite
+@_composite
 def finite_mdps(
-    draw: st.DrawFn, max_states: int = 3, max_points: int = 25, reward_scale: float = 2.0
+    draw: Any, max_states: int = 3, max_points: int = 25, reward_scale: float = 2.0
 ) -> dict[str, Any]:
     """A finite MDP: ``P`` ``(S, n, S)`` (rows on the simplex), ``R`` ``(S, n)``, ``gamma``, ``grid``.
 
@@ -53,8 +76,8 @@ def finite_mdps(
     return {"P": P, "R": R, "gamma": gamma, "grid": grid, "seed": seed}
 
 
-@st.composite
-def gdc_operators(draw: st.DrawFn, evaluate_at: str = "current", **mdp_kwargs: Any) -> GDCOperator:
+@_composite
+def gdc_operators(draw: Any, evaluate_at: str = "current", **mdp_kwargs: Any) -> GDCOperator:
     """A :class:`GDCOperator` on a :func:`finite_mdps` MDP with ``k, c, kappa0, eps`` drawn.
 
     ``eps`` is drawn relative to the grid spacing (0.5 to 4 spacings), so the mollifier is
@@ -75,8 +98,8 @@ def gdc_operators(draw: st.DrawFn, evaluate_at: str = "current", **mdp_kwargs: A
     return GDCOperator(mdp["P"], mdp["R"], mdp["gamma"], mdp["grid"], **kwargs)
 
 
-@st.composite
-def q_tables(draw: st.DrawFn, shape: tuple[int, int], scale: float = 2.0) -> NDArray[np.float64]:
+@_composite
+def q_tables(draw: Any, shape: tuple[int, int], scale: float = 2.0) -> NDArray[np.float64]:
     """A Q table of ``shape`` with entries in ``[-scale, scale]`` (through a seed)."""
     seed = draw(st.integers(0, 2**31 - 1))
     kind = draw(st.sampled_from(["uniform", "smooth", "sparse"]))
@@ -93,8 +116,8 @@ def q_tables(draw: st.DrawFn, shape: tuple[int, int], scale: float = 2.0) -> NDA
     return q
 
 
-@st.composite
-def quadratic_models(draw: st.DrawFn, slope: bool = True, extreme: bool = False) -> QuadraticModel:
+@_composite
+def quadratic_models(draw: Any, slope: bool = True, extreme: bool = False) -> QuadraticModel:
     """A :class:`QuadraticModel`: curvature, slope, drop, boundary speed, lag, errors.
 
     With ``extreme=True`` the boundary moves at ``+-V_max`` for the whole lag and the
@@ -111,10 +134,10 @@ def quadratic_models(draw: st.DrawFn, slope: bool = True, extreme: bool = False)
         sign = draw(st.sampled_from([-1.0, 1.0]))
         velocity, pos_error, eta, dQ_error = sign * V, sign * eps_pos, 0.0, 0.0
     else:
-        velocity = V * (2 * draw(_unit) - 1)
-        pos_error = eps_pos * (2 * draw(_unit) - 1)
+        velocity = V * (2 * draw(_unit()) - 1)
+        pos_error = eps_pos * (2 * draw(_unit()) - 1)
         eta = draw(st.floats(0.0, 0.5))
-        dQ_error = eta * (2 * draw(_unit) - 1)
+        dQ_error = eta * (2 * draw(_unit()) - 1)
     return QuadraticModel(
         lam=lam,
         slope=G,

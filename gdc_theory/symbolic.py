@@ -34,7 +34,7 @@ attained by ``Q(a) = L_a (a_1 - 2 clip(a_1, -eps, eps))`` at ``a = 0``, so
 ``sqrt(2)`` is valid but loose by a factor ~1.46.
 
 Proposition 4.1's units. With ``[Q] = V``, ``[d] = L``, ``[t] = T``, the
-printed denominator ``gamma ||B'|| + L_gradQ eps_p + C V_max tau_a`` adds
+printed denominator ``gamma ||B'|| + H_norm eps_p + C V_max tau_a`` adds
 ``L/T`` to ``V/(L T)``: no choice of units for ``C`` repairs that, and a
 numerator in ``V`` over it is not ``L^2``. The corrected form
 ``d >= sqrt(2 (dQ_min + eta) / |lambda_min|) + V_max tau_a + eps_p`` is
@@ -513,7 +513,7 @@ def safety_margin_units(eps_p_units: str = "both") -> dict[str, UnitsCheck]:
 
     Units: ``[Q] = V`` (value), ``[d] = L`` (length), ``[t] = T`` (time);
     ``gamma`` is dimensionless, ``||B'||`` and ``V_max`` are speeds (``L/T``),
-    ``tau_a`` is a time, ``L_gradQ`` (Lipschitz constant of ``grad Q``) and
+    ``tau_a`` is a time, ``H_norm`` (the source's ``L_{grad Q}``, Lipschitz constant of ``grad Q``) and
     ``lambda_min`` are curvatures (``V/L^2``), ``eta`` is a value. Assumption
     4.1 makes ``eps_p`` a velocity error (``L/T``); the corrected form in
     ERRATA.md, item 8, reads it as a position error (``L``). ``C_tau`` is left
@@ -538,12 +538,12 @@ def safety_margin_units(eps_p_units: str = "both") -> dict[str, UnitsCheck]:
     speed, curv = _L / _T, _V / _L**2
     out: dict[str, UnitsCheck] = {}
 
-    # Printed: d^2 >= 2 (dQ_min - eta) / (gamma ||B'|| + L_gradQ eps_p + C V_max tau_a).
+    # Printed: d^2 >= 2 (dQ_min - eta) / (gamma ||B'|| + H_norm eps_p + C V_max tau_a).
     problems: list[str] = []
     num = {"dQ_min": _V, "eta_approx": _V}
     den = {
         "gamma*||B'||": speed,
-        "L_gradQ*eps_p": curv * speed,
+        "H_norm*eps_p": curv * speed,
         "C_tau*V_max*tau_a": sp.Integer(1) * speed * _T,
     }
     n_dim = _check_sum("numerator", num, problems)
@@ -559,7 +559,7 @@ def safety_margin_units(eps_p_units: str = "both") -> dict[str, UnitsCheck]:
             "for d^2 = L^2 it would have to be V/L^2 (a curvature)"
         )
     out["printed"] = UnitsCheck(
-        "d^2 >= 2 (dQ_min - eta) / (gamma ||B'|| + L_gradQ eps_p + C_tau V_max tau_a)",
+        "d^2 >= 2 (dQ_min - eta) / (gamma ||B'|| + H_norm eps_p + C_tau V_max tau_a)",
         {**num, **den, "d^2": lhs},
         {"numerator": list(num.values()), "denominator": list(den.values())},
         not problems,
