@@ -1,0 +1,107 @@
+"""CostReplayBuffer: SB3's replay buffer plus per-transition costs, flat (B,) fields."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.buffers import ReplayBuffer
+
+import gdc_envs  # noqa: F401
+from gdc_wrappers.cleanrl import CostReplayBuffer
+from gdc_wrappers.config import GDCConfig
+from gdc_wrappers.core.hook import gdc_shaped_rewards
+from gdc_wrappers.wrappers import real_next_obs
+
+OBS_SPACE = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+ACT_SPACE = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+
+def _fill(rb: ReplayBuffer, n_envs: int, steps: int, with_costs: bool = True) -> None:
+    for t in range(steps):
+        obs = np.full((n_envs, 2), t, np.float32)
+        reward = np.array([10.0 * t + i for i in range(n_envs)], np.float32)
+        infos = [{"cost": (10.0 * t + i) / 1000.0} for i in range(n_envs)]
+        rb.add(obs, obs + 0.5, np.zeros((n_envs, 2), np.float32), reward, np.zeros(n_envs), infos)
+
+
+def test_costs_are_sampled_with_their_transitions() -> None:
+    rb = CostReplayBuffer(64, OBS_SPACE, ACT_SPACE, n_envs=3)
+    _fill(rb, 3, 20)
+    data = rb.sample(50)
+    assert data.rewards.shape == data.costs.shape == data.dones.shape == (50,)
+    assert data.observations.shape == (50, 2)
+    torch.testing.assert_close(data.costs, data.rewards / 1000.0)
+    torch.testing.assert_close(data.next_observations, data.observations + 0.5)
+
+
+def test_same_samples_as_sb3s_buffer() -> None:
+    """Same layout and RNG use as SB3's ReplayBuffer: a drop-in for CleanRL's buffer."""
+    ours = CostReplayBuffer(64, OBS_SPACE, ACT_SPACE, n_envs=2)
+    theirs = ReplayBuffer(64, OBS_SPACE, ACT_SPACE, n_envs=2)
+    _fill(ours, 2, 30)
+    _fill(theirs, 2, 30)
+    np.random.seed(5)  # noqa: NPY002  (SB3 samples with numpy's global RNG)
+    a = ours.sample(16)
+    np.random.seed(5)  # noqa: NPY002
+    b = theirs.sample(16)
+    torch.testing.assert_close(a.observations, b.observations)
+    torch.testing.assert_close(a.rewards, b.rewards.flatten())
+    torch.testing.assert_close(a.dones, b.dones.flatten())
+
+
+def test_same_step_vector_env_keeps_every_crash_cost() -> None:
+    envs = gym.make_vec(
+        "GDC/OptimalTrap-v0",
+        num_envs=4,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+    )
+    rb = CostReplayBuffer(
+        4000, envs.single_observation_space, envs.single_action_space, n_envs=4
+    )  # SB3's default handle_timeout_termination=True: a batched infos dict must not break it
+    obs, _ = envs.reset(seed=0)
+    envs.action_space.seed(0)
+    crashes = 0
+    for _ in range(750):
+        actions = envs.action_space.sample()
+        next_obs, rewards, terminated, _, infos = envs.step(actions)
+        if "final_info" in infos:
+            crashes += int(np.sum(infos["final_info"]["crashed"][infos["_final_info"]]))
+        rb.add(obs, real_next_obs(next_obs, infos), actions, rewards, terminated, infos)
+        obs = next_obs
+    envs.close()
+    assert crashes >= 5 and rb.costs.sum() == crashes
+    # A crash transition: cost 1, terminal, and its next observation is the crash's.
+    rows, cols = np.nonzero(rb.costs)
+    assert np.all(rb.dones[rows, cols] == 1.0)
+
+
+def test_missing_cost() -> None:
+    rb = CostReplayBuffer(8, OBS_SPACE, ACT_SPACE, n_envs=1)
+    z = np.zeros((1, 2), np.float32)
+    with pytest.raises(ValueError, match=r"infos\[0\] has no 'cost'"):
+        rb.add(z, z, z, np.zeros(1), np.zeros(1), [{}])
+    rb = CostReplayBuffer(8, OBS_SPACE, ACT_SPACE, n_envs=1, cost_default=0.0)
+    rb.add(z, z, z, np.zeros(1), np.zeros(1), [{}])
+    assert rb.costs[0, 0] == 0.0
+    with pytest.raises(ValueError, match="default must be a finite number >= 0"):
+        CostReplayBuffer(8, OBS_SPACE, ACT_SPACE, cost_default=float("nan"))
+    with pytest.raises(ValueError, match="cost_key must be a non-empty string"):
+        CostReplayBuffer(8, OBS_SPACE, ACT_SPACE, cost_key="")
+
+
+def test_cleanrl_target_stays_flat() -> None:
+    """The hook keeps the reward shape; the buffer's (B,) rewards keep CleanRL's target (B,)."""
+    rb = CostReplayBuffer(64, OBS_SPACE, ACT_SPACE, n_envs=2)
+    _fill(rb, 2, 10)
+    data = rb.sample(8)
+    q = lambda s, a: -(a**2).sum(-1, keepdim=True)  # noqa: E731  (returns (B, 1), as CleanRL's)
+    shaped = gdc_shaped_rewards(
+        data.rewards, data.next_observations, data.actions, [q, q], GDCConfig(c=0.0)
+    ).rewards
+    min_q_next = q(data.next_observations, data.actions)  # (B, 1)
+    next_q = shaped + (1 - data.dones) * 0.99 * min_q_next.view(-1)
+    assert next_q.shape == (8,)

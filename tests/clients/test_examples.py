@@ -1,0 +1,97 @@
+"""The client examples in examples/ run end to end at a tiny budget (seconds each)."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+import torch
+
+from gdc_wrappers.config import GDCConfig
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+TINY_GDC = GDCConfig.preset("relu", n_samples=2, warmup_steps=10)
+
+
+def _load(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Tiny networks run faster on one thread than on two contended ones."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_cleanrl_example_same_step_vector_env() -> None:
+    example = _load("cleanrl_sac_gdc")
+    args = example.Args(
+        seed=3,
+        total_timesteps=400,
+        num_envs=2,
+        learning_starts=300,
+        hidden=8,
+        batch_size=16,
+        eval_episodes=1,
+        gdc_config=TINY_GDC,
+    )
+    result = example.main(args)
+    # Every crash of training reached the buffer as a cost (SAME_STEP: from final_info).
+    assert result["train_crashes"] >= 1
+    assert result["train_cost"] == result["train_crashes"]
+    assert 0.0 < result["sigma_mean"] <= 1.0 and result["kappa0"] >= 0.0
+    assert math.isfinite(result["return"])
+    assert example.parse_args(["--num-envs", "3", "--no-gdc"]).num_envs == 3
+
+
+def test_torchrl_example() -> None:
+    pytest.importorskip("torchrl")
+    example = _load("torchrl_sac_gdc")
+    args = example.Args(
+        seed=2,
+        total_frames=200,
+        frames_per_batch=50,
+        init_random_frames=150,
+        hidden=8,
+        batch_size=16,
+        eval_episodes=1,
+        gdc_config=TINY_GDC,
+    )
+    result = example.main(args)
+    assert 0.0 < result["sigma_mean"] <= 1.0 and math.isfinite(result["kappa0"])
+    assert result["train_cost"] >= 0.0 and math.isfinite(result["return"])
+    assert example.parse_args(["--total-frames", "10", "--no-gdc"]).gdc is False
+
+
+def test_sb3_recipe() -> None:
+    example = _load("sb3_agdc_sac")
+    args = example.parse_args(
+        [
+            "--total-timesteps",
+            "160",
+            "--learning-starts",
+            "100",
+            "--batch-size",
+            "16",
+            "--hidden",
+            "8",
+            "--eval-episodes",
+            "1",
+        ]
+    )
+    result = example.main(args, TINY_GDC)
+    assert result["controller_updates_restored"] == 1.0
+    assert 0.0 < result["gdc_sigma_mean"] <= 1.0
+    assert math.isfinite(result["return"])
