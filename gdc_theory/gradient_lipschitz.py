@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn  # noqa: F401  (the doctests use it)
 
 from gdc_theory import symbolic
 from gdc_theory.mlp import (
