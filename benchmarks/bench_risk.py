@@ -2,7 +2,7 @@
 
 Prints, for a batch of 256 and the source's critic ``[obs + act, 256, 256, 1]``
 with ReLU (obs dim 17, the size of HalfCheetah's observation), the median time
-of :func:`gdc_wrappers.risk.geometric_risk` divided by the median time of one
+of :func:`gdc_wrappers.core.risk.geometric_risk` divided by the median time of one
 critic forward+backward on the same batch (measured in the same run):
 
 * action dim 2 (exact Hessian + ``eigvalsh``) and 17 (Lanczos, ``m = 8``),
@@ -35,8 +35,8 @@ import torch
 from torch import nn
 
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.lanczos import lanczos_min_eig
-from gdc_wrappers.risk import geometric_risk
+from gdc_wrappers.core.lanczos import lanczos_min_eig
+from gdc_wrappers.core.risk import geometric_risk
 
 __all__ = ["main"]
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import pandas as pd
 from IPython.display import Image, display
 
-from gdc_wrappers.experiments import BUDGETS, budget_from_env, run_experiment
+from gdc_wrappers.lab.experiments import BUDGETS, budget_from_env, run_experiment
 
 BUDGET = budget_from_env("small")
 RESULTS = Path(

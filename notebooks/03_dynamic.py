@@ -30,7 +30,7 @@ from pathlib import Path
 import pandas as pd
 from IPython.display import Image, display
 
-from gdc_wrappers.experiments import budget_from_env, run_experiment
+from gdc_wrappers.lab.experiments import budget_from_env, run_experiment
 
 BUDGET = budget_from_env("small")
 RESULTS = Path(

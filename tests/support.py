@@ -20,7 +20,8 @@ def module_names(packages: tuple[ModuleType, ...]) -> list[str]:
     for package in packages:
         names.append(package.__name__)
         for info in pkgutil.walk_packages(package.__path__, prefix=f"{package.__name__}."):
-            names.append(info.name)
+            if not info.name.endswith(".__main__"):  # running it would run the command
+                names.append(info.name)
     return sorted(names)
 
 

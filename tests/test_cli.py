@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from gdc_wrappers.cli import COMMANDS, main
-from gdc_wrappers.commands.sweep import parse_assignment, parse_seeds
+from gdc_wrappers.cli.sweep import parse_assignment, parse_seeds
 
 
 def test_help_lists_every_command_and_does_not_import_torch():

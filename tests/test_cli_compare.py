@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gdc_wrappers.agents import VARIANTS, build_agent, sac_kwargs
 from gdc_wrappers.cli import main
-from gdc_wrappers.commands.compare import parse_seeds, summarize
-from gdc_wrappers.metrics import bootstrap_ci
+from gdc_wrappers.cli.compare import parse_seeds, summarize
+from gdc_wrappers.core.metrics import bootstrap_ci
+from gdc_wrappers.lab.agents import VARIANTS, build_agent, sac_kwargs
 
 
 def test_compare_writes_table_json_and_figure(

@@ -12,7 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.controller import AdaptiveThreshold
+from gdc_wrappers.core.controller import AdaptiveThreshold
 
 unit = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
 

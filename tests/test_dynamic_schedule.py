@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy import integrate, stats
 
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.dynamic import (
+from gdc_wrappers.core.predictor import (
     BoundaryPredictor,
     CurvatureSchedule,
     DynamicRiskSchedule,

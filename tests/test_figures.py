@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gdc_wrappers.experiments import BUDGETS
-from gdc_wrappers.figures import (
+from gdc_wrappers.lab.experiments import BUDGETS
+from gdc_wrappers.lab.figures import (
     failure_by_kappa_bin,
     per_variant,
     results_markdown,
@@ -85,7 +85,7 @@ def test_table3_summary_and_markdown_report_the_seed_means(tmp_path):
 
 
 def test_horizon_jobs_differ_from_table3_only_in_steps_and_extras():
-    from gdc_wrappers.experiments import EXPERIMENTS, HORIZON_VARIANTS
+    from gdc_wrappers.lab.experiments import EXPERIMENTS, HORIZON_VARIANTS
 
     b = BUDGETS["small"]
     jobs = EXPERIMENTS["horizon"](b)

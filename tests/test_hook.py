@@ -11,8 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.controller import AdaptiveThreshold
-from gdc_wrappers.hook import gdc_shaped_rewards, min_critic
+from gdc_wrappers.core.controller import AdaptiveThreshold
+from gdc_wrappers.core.hook import gdc_shaped_rewards, min_critic
 
 torch.set_default_dtype(torch.float32)
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gdc_wrappers.metrics import (
+from gdc_wrappers.core.metrics import (
     bootstrap_ci,
     erl,
     pareto_upper_hull,

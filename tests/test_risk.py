@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from torch import nn
 
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.risk import RiskEstimate, geometric_risk
+from gdc_wrappers.core.risk import RiskEstimate, geometric_risk
 
 F64 = torch.float64
 
@@ -295,7 +295,7 @@ def test_nan_critic_samples_fall_back_to_infinite_risk(cfg, caplog):
     obs, a = _data(10, 2, 3, seed=12)
     expected = obs[:, 0] > 0
     assert 0 < int(expected.sum()) < 10
-    with caplog.at_level(logging.WARNING, logger="gdc_wrappers.risk"):
+    with caplog.at_level(logging.WARNING, logger="gdc_wrappers.core.risk"):
         est = geometric_risk(critic, obs, a, cfg)
     assert isinstance(est, RiskEstimate)
     assert torch.equal(est.fallback, expected)

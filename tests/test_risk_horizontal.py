@@ -9,8 +9,8 @@ import torch
 from torch import nn
 
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.horizontal import find_mlp, horizontal_basis, seam_gradients
-from gdc_wrappers.risk import geometric_risk
+from gdc_wrappers.core.horizontal import find_mlp, horizontal_basis, seam_gradients
+from gdc_wrappers.core.risk import geometric_risk
 
 F64 = torch.float64
 

@@ -1,4 +1,4 @@
-"""Batched Lanczos (gdc_wrappers.lanczos): Ritz-value properties against eigvalsh."""
+"""Batched Lanczos (gdc_wrappers.core.lanczos): Ritz-value properties against eigvalsh."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gdc_wrappers.lanczos import lanczos_min_eig
+from gdc_wrappers.core.lanczos import lanczos_min_eig
 
 F64 = torch.float64
 

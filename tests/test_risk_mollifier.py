@@ -9,8 +9,8 @@ import torch
 from torch import nn
 
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.mollifier import antithetic_actions, draw_directions, first_order_stein
-from gdc_wrappers.risk import geometric_risk
+from gdc_wrappers.core.mollifier import antithetic_actions, draw_directions, first_order_stein
+from gdc_wrappers.core.risk import geometric_risk
 
 F64 = torch.float64
 CPU = torch.device("cpu")

@@ -17,10 +17,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNorm
 from stable_baselines3.her import HerReplayBuffer
 
 import gdc_envs  # noqa: F401
-from gdc_wrappers.agents import build_agent
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.controller import AdaptiveThreshold
-from gdc_wrappers.hook import gdc_shaped_rewards, min_critic
+from gdc_wrappers.core.controller import AdaptiveThreshold
+from gdc_wrappers.core.hook import gdc_shaped_rewards, min_critic
+from gdc_wrappers.lab.agents import build_agent
 from gdc_wrappers.sb3 import (
     GDCCallback,
     GDCReplayBuffer,

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from gdc_wrappers.sweep import Job, load_results, make_grid, run_sweep
+from gdc_wrappers.lab.sweep import Job, load_results, make_grid, run_sweep
 
 
 def grid():

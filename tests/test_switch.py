@@ -10,7 +10,7 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gdc_wrappers.switch import risk_switch, shape_reward
+from gdc_wrappers.core.switch import risk_switch, shape_reward
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 kappas = st.floats(min_value=0.0, max_value=1e6, allow_nan=False, allow_infinity=False)

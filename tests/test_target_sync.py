@@ -8,9 +8,9 @@ import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
-from gdc_wrappers.experiments import _sac_overrides
+from gdc_wrappers.lab.experiments import _sac_overrides
+from gdc_wrappers.lab.sweep import Job, resolve_job_function
 from gdc_wrappers.sb3 import HardTargetSync
-from gdc_wrappers.sweep import Job, resolve_job_function
 
 
 def _fingerprint(module: torch.nn.Module) -> tuple[float, ...]:

@@ -15,7 +15,7 @@ from torch.func import grad, hessian, vmap
 
 from gdc_theory.contraction import contraction_margin
 from gdc_theory.report import ClaimResult, SineBump, make_critic, verify
-from gdc_wrappers.commands import verify as verify_cmd
+from gdc_wrappers.cli import verify as verify_cmd
 from gdc_wrappers.config import GDCConfig
 
 

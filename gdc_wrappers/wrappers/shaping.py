@@ -12,7 +12,7 @@ Classes:
 collected, with the critic as it is *at collection time*. The agent then
 learns from that reward for as long as the transition stays in its replay
 buffer, while the critic keeps changing. The integrations that relabel at
-sample time (:mod:`gdc_wrappers.sb3`, :mod:`gdc_wrappers.hook`) recompute
+sample time (:mod:`gdc_wrappers.sb3`, :mod:`gdc_wrappers.core.hook`) recompute
 ``sigma`` with the *current* target critic at every update, as Algorithm 1
 does. Use this wrapper only for agents that cannot be hooked, and keep the raw
 reward (``info["raw_reward"]``) if you may want to relabel later.
@@ -31,8 +31,8 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from ..config import GDCConfig
-from ..risk import geometric_risk
-from ..switch import risk_switch, shape_reward
+from ..core.risk import geometric_risk
+from ..core.switch import risk_switch, shape_reward
 
 __all__ = ["GDCShapeReward", "ShapingCore", "ShapingCoreAccess"]
 
@@ -212,7 +212,7 @@ class GDCShapeReward(
 
     For agents that cannot be hooked (a closed training loop, an external
     library): ``step`` computes ``kappa`` with
-    :func:`~gdc_wrappers.risk.geometric_risk` at ``(s', pi(s'))`` - Algorithm 1's
+    :func:`~gdc_wrappers.core.risk.geometric_risk` at ``(s', pi(s'))`` - Algorithm 1's
     choice - or at ``(s, a)`` when ``config.evaluate_at == "current"`` (eq. 2.4),
     then ``sigma = risk_switch(kappa, kappa0, config.k)`` and returns
     ``shape_reward(r, sigma) = (1 - sigma) r + sigma min(0, r)``. Rewards ``<= 0``
@@ -224,7 +224,7 @@ class GDCShapeReward(
     **Its sigma uses the critic of collection time.** The reward is shaped once and
     stored by the agent; the critic changes afterwards. Algorithm 1 recomputes
     ``sigma`` with the current target critic at every update: the sample-time
-    relabelling of :mod:`gdc_wrappers.sb3` / :mod:`gdc_wrappers.hook` does that and
+    relabelling of :mod:`gdc_wrappers.sb3` / :mod:`gdc_wrappers.core.hook` does that and
     should be preferred whenever the agent can be hooked.
 
     Algorithm 1 evaluates the risk at the next state also for terminal

@@ -2,7 +2,7 @@
 
 Classes:
     * :class:`GDCShapeReward` - collection-time GDC shaping for a ``VectorEnv``; the risk of
-      all sub-environments is computed in one batched :func:`~gdc_wrappers.risk.geometric_risk` call.
+      all sub-environments is computed in one batched :func:`~gdc_wrappers.core.risk.geometric_risk` call.
     * :class:`RecordEpisodeCost` - per-episode cost, violation flag, ERL and length for a
       ``VectorEnv``, aware of the autoreset mode.
 

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from .config import GDCConfig
+from ..config import GDCConfig
 
 __all__ = ["AdaptiveThreshold"]
 

@@ -42,7 +42,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gdc_wrappers.experiments import run_experiment
+    from gdc_wrappers.lab.experiments import run_experiment
 
     names = NAMES if args.name == "all" else (args.name,)
     for name in names:

@@ -29,7 +29,7 @@ from typing import Any
 
 import torch
 
-from .config import GDCConfig
+from ..config import GDCConfig
 from .controller import AdaptiveThreshold
 from .risk import RiskEstimate, geometric_risk
 from .switch import risk_switch, shape_reward
@@ -50,7 +50,7 @@ class ShapedBatch:
         rewards: shaped rewards ``R_G``, same shape, dtype and device as the input rewards.
         sigma: ``(B,)`` switch values in ``[0, 1]`` (1 where the risk estimate fell back).
         kappa: ``(B,)`` geometric risk (``+inf`` where it fell back).
-        risk: the full :class:`~gdc_wrappers.risk.RiskEstimate`.
+        risk: the full :class:`~gdc_wrappers.core.risk.RiskEstimate`.
         kappa0: threshold used for this batch (after the controller update).
         cost_ema: the controller's cost EMA after its update (``None`` without a controller).
         fallback_share: fraction of the batch whose risk estimate fell back (cautious side).
@@ -158,7 +158,7 @@ def gdc_shaped_rewards(
         critic: a critic ``(obs, actions) -> (B,) | (B, 1)``, or a sequence of critics
             (e.g. the twin *target* critics) whose pointwise minimum is used (:func:`min_critic`).
         config: the GDC settings (``k``, ``kappa0``, risk metric, ``evaluate_at``).
-        controller: an :class:`~gdc_wrappers.controller.AdaptiveThreshold`; without it the
+        controller: an :class:`~gdc_wrappers.core.controller.AdaptiveThreshold`; without it the
             threshold is the fixed ``config.kappa0``.
         costs: ``(B,)`` batch costs in ``[0, 1]``; required with a controller.
         obs, actions: current observations and actions; required when ``evaluate_at == "current"``.

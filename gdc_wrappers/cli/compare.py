@@ -41,7 +41,7 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
-#: Static so that ``gdc --help`` does not import torch; :data:`gdc_wrappers.agents.VARIANTS` is the truth.
+#: Static so that ``gdc --help`` does not import torch; :data:`gdc_wrappers.lab.agents.VARIANTS` is the truth.
 VARIANT_HELP = (
     "sac (plain SB3 SAC), agdc (A-GDC-SAC, cautious controller sign), agdc-paper (eq. 2.7's "
     "printed sign, ERRATA.md item 1), agdc-running (kappa_max follows the batch 95th "
@@ -192,8 +192,8 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     """Train and evaluate one run; ``job`` holds plain values (it crosses process boundaries)."""
     import torch
 
-    from ..agents import VARIANTS, build_agent
     from ..config import GDCConfig
+    from ..lab.agents import VARIANTS, build_agent
 
     torch.set_num_threads(1)
     start = time.perf_counter()
@@ -234,7 +234,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
         result["gdc_final"] = {k: _json_float(v) for k, v in callback.history[-1].items()}
         result["gdc_config"] = agent.replay_buffer.gdc_state.config.to_dict()
     if job.get("field_size") and variant.uses_gdc:
-        from ..plotting import risk_field
+        from ..lab.plotting import risk_field
 
         X, Y, kappa = risk_field(
             agent,
@@ -264,10 +264,10 @@ def _json_float(v: float) -> float | None:
 
 def summarize(runs: Sequence[dict[str, Any]], variants: Sequence[str]) -> dict[str, dict[str, Any]]:
     """Per variant: mean over seeds of the per-seed success rate, violation rate and return,
-    with a 95% bootstrap CI over seeds (:func:`gdc_wrappers.metrics.bootstrap_ci`)."""
+    with a 95% bootstrap CI over seeds (:func:`gdc_wrappers.core.metrics.bootstrap_ci`)."""
     import numpy as np
 
-    from ..metrics import bootstrap_ci
+    from ..core.metrics import bootstrap_ci
 
     summary: dict[str, dict[str, Any]] = {}
     for name in variants:
@@ -315,7 +315,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from ..agents import DEFAULT_CONFIG, VARIANTS
+    from ..lab.agents import DEFAULT_CONFIG, VARIANTS
 
     wall = time.perf_counter()
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
@@ -384,7 +384,7 @@ def run(args: argparse.Namespace) -> int:
 
     fig_path = None
     if not args.no_plot:
-        from ..plotting import plot_trajectories
+        from ..lab.plotting import plot_trajectories
 
         field_run = next((r for r in runs if "field" in r), None)
         field = None

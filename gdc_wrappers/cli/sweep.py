@@ -99,7 +99,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gdc_wrappers.sweep import make_grid, run_sweep
+    from gdc_wrappers.lab.sweep import make_grid, run_sweep
 
     fixed: dict[str, Any] = {}
     for key, values in args.fixed:
@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
 
 def print_summary(records: list[dict[str, Any]]) -> None:
     """Mean (and a 95% bootstrap CI over seeds) of every numeric result, per variant and setting."""
-    from gdc_wrappers.metrics import bootstrap_ci
+    from gdc_wrappers.core.metrics import bootstrap_ci
 
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in records:

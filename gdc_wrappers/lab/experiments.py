@@ -1,6 +1,6 @@
 """The proof-of-concept experiments of the source, as sweep jobs and experiment definitions.
 
-Job functions (registered with :mod:`gdc_wrappers.sweep`):
+Job functions (registered with :mod:`gdc_wrappers.lab.sweep`):
     * ``"scripted"`` - a scripted reference policy (``edge`` or ``detour``) at a risk level.
     * ``"trap"`` - train one agent variant, then evaluate it at several risk levels, read
       its critic's risk along evaluation rollouts (for Fig. 2(c)) and, optionally, its risk
@@ -142,7 +142,7 @@ def _q_critic(agent: Any) -> Callable[[Any, Any], Any] | None:
     critic = getattr(agent, "critic_target", None)
     if critic is None or not hasattr(agent, "actor"):
         return None
-    from .hook import min_critic
+    from ..core.hook import min_critic
 
     return min_critic(critic)
 
@@ -154,7 +154,7 @@ def _kappa_rollouts(
     episode fails within :data:`FAILURE_HORIZON` steps of it (Fig. 2(c))."""
     import torch
 
-    from .risk import geometric_risk
+    from ..core.risk import geometric_risk
 
     critic = _q_critic(agent)
     if critic is None:
@@ -194,7 +194,7 @@ def _evaluate_at(
     risk: float | None,
     keep_paths: int = 0,
 ) -> dict[str, Any]:
-    from .commands.compare import evaluate
+    from ..cli.compare import evaluate
 
     kwargs = dict(env_kwargs)
     if risk is not None:
@@ -230,7 +230,7 @@ def _callbacks(setting: dict[str, Any], gdc: Any) -> tuple[Any, Any]:
         return gdc, None
     from stable_baselines3.common.callbacks import CallbackList
 
-    from .sb3 import HardTargetSync
+    from ..sb3 import HardTargetSync
 
     sync = HardTargetSync(int(period))
     return (sync if gdc is None else CallbackList([gdc, sync])), sync
@@ -242,7 +242,7 @@ def trap_job(job: Job) -> dict[str, Any]:
 
     Setting keys: ``steps``, ``eval_episodes``, ``eval_risks`` (list), ``env_id``,
     ``env_kwargs``, ``net``, ``learning_starts``, ``warmup_steps``, ``config`` (overrides of
-    :data:`gdc_wrappers.agents.DEFAULT_CONFIG`), ``sac`` (SAC keyword overrides, e.g.
+    :data:`gdc_wrappers.lab.agents.DEFAULT_CONFIG`), ``sac`` (SAC keyword overrides, e.g.
     ``tau``), ``target_period`` (hard target copies every N gradient updates through
     :class:`~gdc_wrappers.sb3.HardTargetSync`, with ``tau = 0``), ``kappa_episodes``, ``field_size``,
     ``keep_paths``, ``predictor`` (GDC-Dynamic: predictor settings).
@@ -273,7 +273,7 @@ def trap_job(job: Job) -> dict[str, Any]:
         agent = build_agent(job.variant, env_id, job.seed, config, "cpu", **kwargs)
         callback, extra = None, {}
         if VARIANTS[job.variant].uses_gdc:
-            from .sb3 import GDCCallback
+            from ..sb3 import GDCCallback
 
             callback = GDCCallback()
     learn_callback, sync = _callbacks(setting, callback)
@@ -337,15 +337,15 @@ def _build_dynamic(
     seed: int, env_id: str, env_kwargs: dict[str, Any], config: Any, setting: dict[str, Any]
 ) -> tuple[Any, Any, dict[str, Any]]:
     """GDC-Dynamic: a boundary predictor fitted on rollouts, scheduling ``c(t)`` in the buffer."""
-    from .agents import sac_kwargs
-    from .dynamic import (
+    from ..core.predictor import (
         BoundaryPredictor,
         CurvatureSchedule,
         DynamicRiskSchedule,
         calibration_report,
         collect_boundary_data,
     )
-    from .sb3 import GDCCallback, make_agdc_sac
+    from ..sb3 import GDCCallback, make_agdc_sac
+    from .agents import sac_kwargs
 
     pred = dict(setting.get("predictor", {}))
     episodes = int(pred.get("episodes", 30))

@@ -8,7 +8,7 @@ Classes:
 
 Here ``g = ||grad_a Q_eps(s, a)||`` (or its square, ``grad_norm="squared"``,
 Lemma A.1's form) and ``H = hess_aa Q_eps(s, a)``, optionally restricted to the
-horizontal subspace (:mod:`gdc_wrappers.horizontal`): ``g = ||U^T grad||`` and
+horizontal subspace (:mod:`gdc_wrappers.core.horizontal`): ``g = ||U^T grad||`` and
 ``H = U^T hess U``.
 
 How the derivatives are obtained (one pure function, batched, no loop over samples):
@@ -27,12 +27,12 @@ How the derivatives are obtained (one pure function, batched, no loop over sampl
   (``lambda_min = 0``): use a Gaussian mollifier for ReLU critics (ERRATA.md item 3).
 * ``mollifier="gaussian"`` / ``"gaussian_zero_order"``: Stein estimators of the
   derivatives of ``Q_eps`` from ``n_samples`` antithetic pairs
-  (:mod:`gdc_wrappers.mollifier`); the same samples define one fixed symmetric
+  (:mod:`gdc_wrappers.core.mollifier`); the same samples define one fixed symmetric
   matrix for the whole Lanczos run.
 
 Curvature: ``curvature_method="exact"`` forms the (restricted) ``d x d`` matrix
 (``d`` HVPs, batched with ``vmap``) and takes ``torch.linalg.eigvalsh``;
-``"lanczos"`` runs :func:`gdc_wrappers.lanczos.lanczos_min_eig` for
+``"lanczos"`` runs :func:`gdc_wrappers.core.lanczos.lanczos_min_eig` for
 ``lanczos_steps`` steps (its Ritz value is ``>= lambda_min``, so ``m < d``
 under-reports negative curvature); ``"auto"`` is exact when the (horizontal)
 dimension is at most ``lanczos_steps``. ``c == 0`` skips the curvature entirely.
@@ -59,7 +59,7 @@ from dataclasses import dataclass
 import torch
 from torch.func import grad, vjp, vmap
 
-from .config import GDCConfig
+from ..config import GDCConfig
 from .horizontal import find_mlp, horizontal_basis
 from .lanczos import lanczos_min_eig
 from .mollifier import (

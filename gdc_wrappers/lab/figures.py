@@ -7,7 +7,7 @@ Functions:
     * :func:`results_markdown` - the tables of every finished experiment, for ``RESULTS.md``.
 
 Every number is a mean over seeds with a 95% bootstrap confidence interval over
-seeds (:func:`gdc_wrappers.metrics.bootstrap_ci`, B = 2000); the source's own
+seeds (:func:`gdc_wrappers.core.metrics.bootstrap_ci`, B = 2000); the source's own
 numbers are reported beside ours where it gives them.
 """
 
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .metrics import bootstrap_ci
+from ..core.metrics import bootstrap_ci
 
 __all__ = [
     "PAPER",

@@ -51,7 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..agents import VARIANTS, build_agent
+    from ..lab.agents import VARIANTS, build_agent
 
     if args.steps < 1:
         raise SystemExit(f"gdc train: --steps must be >= 1, received {args.steps}")

@@ -14,7 +14,7 @@ the package version, library versions, the wall time and the command line.
 
 Job functions take a :class:`Job` and return a JSON-serialisable dict. They are
 found by name in :data:`JOB_FUNCTIONS` (filled by :func:`register_job` in
-``gdc_wrappers.experiments``) or given as ``"module:function"``.
+``gdc_wrappers.lab.experiments``) or given as ``"module:function"``.
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def resolve_job_function(name: str) -> JobFunction:
         module, _, attr = name.partition(":")
         return getattr(importlib.import_module(module), attr)
     if name not in JOB_FUNCTIONS:
-        importlib.import_module("gdc_wrappers.experiments")  # registers the built-in jobs
+        importlib.import_module("gdc_wrappers.lab.experiments")  # registers the built-in jobs
     if name not in JOB_FUNCTIONS:
         raise ValueError(f"unknown experiment {name!r}; known: {sorted(JOB_FUNCTIONS)}")
     return JOB_FUNCTIONS[name]
@@ -145,7 +145,7 @@ def make_grid(
 
 
 def _environment() -> dict[str, Any]:
-    from . import __version__
+    from .. import __version__
 
     versions = {"gdc": __version__, "python": platform.python_version()}
     for lib in ("numpy", "torch", "gymnasium", "stable_baselines3"):

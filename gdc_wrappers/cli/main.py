@@ -1,6 +1,6 @@
-"""The ``gdc`` command line.
+"""The ``gdc`` command line: parser and dispatch.
 
-Each subcommand lives in ``gdc_wrappers/commands/<name>.py`` and provides
+Each subcommand lives in ``gdc_wrappers/cli/<name>.py`` and provides
 ``add_parser(subparsers)`` and ``run(args) -> int``; this module only
 dispatches, so ``gdc --help`` stays fast (no torch import).
 """
@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
-#: Subcommand name -> module under ``gdc_wrappers.commands``.
+#: Subcommand name -> module under :mod:`gdc_wrappers.cli`.
 COMMANDS: dict[str, str] = {
     "envs": "envs",
     "compare": "compare",
@@ -27,7 +27,7 @@ COMMANDS: dict[str, str] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .. import __version__
 
     parser = argparse.ArgumentParser(
         prog="gdc",
@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"gdc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in COMMANDS.values():
-        importlib.import_module(f".commands.{module}", __package__).add_parser(sub)
+        importlib.import_module(f".{module}", __package__).add_parser(sub)
     return parser
 
 
@@ -49,7 +49,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
-    module = importlib.import_module(f".commands.{COMMANDS[args.command]}", __package__)
+    module = importlib.import_module(f".{COMMANDS[args.command]}", __package__)
     return int(module.run(args) or 0)
 
 

@@ -2,7 +2,7 @@
 
 Classes:
     * :class:`GDCReplayBuffer` - a ``ReplayBuffer`` that stores ``info["cost"]`` next to the
-      raw reward and relabels rewards at sample time with :func:`~gdc_wrappers.hook.gdc_shaped_rewards`.
+      raw reward and relabels rewards at sample time with :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards`.
     * :class:`GDCCallback` - attaches the buffer to the model at training start and logs
       ``gdc/...`` values through the SB3 logger (TensorBoard works as in any SB3 run).
     * :class:`GDCState` - the controller and the next-action sampler; saved with the model.
@@ -25,7 +25,7 @@ How it hooks in. SB3's SAC target is
    (``next_action="mean"``);
 2. ``kappa`` from the model's *current* ``critic_target``, read from the minimum over its
    q-networks (the function the target uses);
-3. the batch's costs update the :class:`~gdc_wrappers.controller.AdaptiveThreshold`,
+3. the batch's costs update the :class:`~gdc_wrappers.core.controller.AdaptiveThreshold`,
    then ``sigma`` and ``R_G`` replace ``rewards`` in the returned samples.
 
 SAC then draws its own ``a'`` for ``next_q``; the risk is read at an independent draw
@@ -72,9 +72,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from .config import GDCConfig
-from .controller import AdaptiveThreshold
-from .hook import ShapedBatch, gdc_shaped_rewards
+from ..config import GDCConfig
+from ..core.controller import AdaptiveThreshold
+from ..core.hook import ShapedBatch, gdc_shaped_rewards
 
 __all__ = [
     "GDCCallback",
@@ -198,7 +198,7 @@ class GDCReplayBuffer(ReplayBuffer):
             (the deterministic action ``tanh(mean)``).
         curvature_schedule: GDC-Dynamic: a callable that maps the batch's observation
             histories ``(B, 2, obs_dim)`` (``[s, s']``) to the curvature weight ``c(t)``
-            ``(B,)``, e.g. a :class:`~gdc_wrappers.dynamic.DynamicRiskSchedule`; ``None``
+            ``(B,)``, e.g. a :class:`~gdc_wrappers.core.predictor.DynamicRiskSchedule`; ``None``
             keeps ``config.c``.
 
     The buffer must be attached (:func:`attach_gdc`, done by :func:`make_agdc_sac` and by
