@@ -43,9 +43,9 @@ _LAZY: dict[str, str] = {
     "risk_switch": ".core.switch",
     "shape_reward": ".core.switch",
     "AdaptiveThreshold": ".core.controller",
-    "CurvatureSchedule": ".core.predictor",
+    "CurvatureSchedule": ".core.schedule",
     "BoundaryPredictor": ".core.predictor",
-    "DynamicRiskSchedule": ".core.predictor",
+    "DynamicRiskSchedule": ".core.schedule",
     "calibration_report": ".core.predictor",
     "laplace_crps": ".core.predictor",
     "gdc_shaped_rewards": ".core.hook",
@@ -79,7 +79,7 @@ _LAZY: dict[str, str] = {
     # lab: agents by name, data collection, plots
     "VARIANTS": ".lab.agents",
     "build_agent": ".lab.agents",
-    "collect_boundary_data": ".core.predictor",
+    "collect_boundary_data": ".lab.boundary_data",
     "risk_field": ".lab.plotting",
     "plot_trajectories": ".lab.plotting",
 }

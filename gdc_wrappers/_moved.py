@@ -39,7 +39,7 @@ MOVED: dict[str, tuple[str, ...]] = {
     "controller": ("core.controller",),
     "hook": ("core.hook",),
     "metrics": ("core.metrics",),
-    "dynamic": ("core.predictor",),
+    "dynamic": ("core.predictor", "core.schedule", "lab.boundary_data"),
     "agents": ("lab.agents",),
     "experiments": ("lab.experiments",),
     "sweep": ("lab.sweep",),

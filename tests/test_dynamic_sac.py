@@ -10,7 +10,8 @@ import torch
 import gdc_envs  # noqa: F401
 from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.core.hook import gdc_shaped_rewards
-from gdc_wrappers.core.predictor import BoundaryPredictor, CurvatureSchedule, DynamicRiskSchedule
+from gdc_wrappers.core.predictor import BoundaryPredictor
+from gdc_wrappers.core.schedule import CurvatureSchedule, DynamicRiskSchedule
 from gdc_wrappers.sb3 import make_agdc_sac
 
 ENV_ID = "GDC/DynamicOptimalTrap-v0"
@@ -71,7 +72,7 @@ def test_schedule_gets_obs_and_next_obs_and_sets_c_per_sample():
 
 
 def test_fitted_predictor_schedule_trains_and_rejects_bad_input():
-    from gdc_wrappers.core.predictor import collect_boundary_data
+    from gdc_wrappers.lab.boundary_data import collect_boundary_data
 
     X, y = collect_boundary_data(ENV_ID, 3, history=2, seed=0, env_kwargs={"pattern": "random"})
     predictor = BoundaryPredictor(history=2, seed=0)

@@ -1,117 +1,33 @@
-"""GDC-Dynamic: the curvature schedule ``c(t)`` and the boundary-velocity predictor (App. L).
+"""GDC-Dynamic's boundary-velocity predictor and its calibration (App. L).
 
 Classes:
-    * :class:`CurvatureSchedule` - ``c(t) = c0 (1 + alpha ||B'(t)|| + beta Unc(t))`` (eq. L.1).
     * :class:`BoundaryPredictor` - a small torch model that predicts the death zone's
       velocity from the last ``H`` observations of ``GDC/DynamicOptimalTrap-v0``,
       trained with an MAE loss, with a Laplace-scale uncertainty head calibrated by
       temperature scaling.
-    * :class:`DynamicRiskSchedule` - a predictor plus a schedule: observation
-      histories in, ``c(t)`` per sample out (for the SAC integrations).
 
 Functions:
-    * :func:`collect_boundary_data` - roll out the dynamic trap and return
-      ``(histories, velocity targets)``.
     * :func:`calibration_report` - MAE (and the zero-velocity baseline), CRPS and a
       reliability table of central-interval coverage.
     * :func:`laplace_crps` - closed-form CRPS of a Laplace forecast.
+
+Data for it comes from :func:`gdc_wrappers.lab.boundary_data.collect_boundary_data`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 from numpy.typing import NDArray
 from torch import nn
 
-__all__ = [
-    "BoundaryPredictor",
-    "CurvatureSchedule",
-    "DynamicRiskSchedule",
-    "calibration_report",
-    "collect_boundary_data",
-    "laplace_crps",
-]
+__all__ = ["BoundaryPredictor", "calibration_report", "laplace_crps"]
 
 DEFAULT_LEVELS = (0.5, 0.8, 0.9, 0.95)
-
-
-# --------------------------------------------------------------------------- schedule
-def _nonneg_number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise TypeError(f"{name} must be a real number >= 0, received {value!r}")
-    value = float(value)
-    if not (math.isfinite(value) and value >= 0.0):
-        raise ValueError(f"{name} must be a finite number >= 0, received {value!r}")
-    return value
-
-
-def _check_nonneg(name: str, value: Any) -> None:
-    if isinstance(value, torch.Tensor):
-        ok = bool((value >= 0).all()) and bool(torch.isfinite(value).all())
-    else:
-        if isinstance(value, str | bytes | bool) or value is None:
-            raise TypeError(f"{name} must be a number, array or tensor, received {value!r}")
-        arr = np.asarray(value)
-        if arr.dtype.kind not in "iuf":
-            raise TypeError(f"{name} must hold real numbers, received dtype {arr.dtype}")
-        ok = bool(np.all(arr >= 0)) and bool(np.all(np.isfinite(arr)))
-    if not ok:
-        raise ValueError(f"{name} must be finite and >= 0, received {value!r}")
-
-
-class CurvatureSchedule:
-    """The GDC-Dynamic curvature weight ``c(t) = c0 (1 + alpha ||B'(t)|| + beta Unc(t))`` (eq. L.1).
-
-    The faster (``speed = ||B'(t)||``) or the more uncertain (``Unc(t)``) the
-    predicted boundary motion, the larger the curvature weight, so the
-    agent reacts earlier. ``c(t)`` is non-decreasing in both inputs and equals
-    ``c0`` for a resting, perfectly predicted boundary.
-
-    Args:
-        c0: base curvature weight (the static ``c``), >= 0.
-        alpha: weight of the speed, >= 0 (``GDCConfig.schedule_alpha``).
-        beta: weight of the uncertainty, >= 0 (``GDCConfig.schedule_beta``; not the cost EMA rate).
-
-    Example:
-        >>> CurvatureSchedule(0.5, alpha=2.0, beta=1.0)(0.25, 0.5)
-        1.0
-    """
-
-    def __init__(self, c0: float, alpha: float, beta: float) -> None:
-        self.c0 = _nonneg_number("c0", c0)
-        self.alpha = _nonneg_number("alpha", alpha)
-        self.beta = _nonneg_number("beta", beta)
-
-    @classmethod
-    def from_config(cls, config: Any) -> CurvatureSchedule:
-        """``c0 = config.c``, ``alpha = config.schedule_alpha``, ``beta = config.schedule_beta``."""
-        return cls(config.c, config.schedule_alpha, config.schedule_beta)
-
-    def __call__(self, speed: Any, uncertainty: Any) -> Any:
-        """``c(t)`` for speeds and uncertainties (floats, arrays or tensors; both >= 0)."""
-        _check_nonneg("speed", speed)
-        _check_nonneg("uncertainty", uncertainty)
-        if isinstance(speed, torch.Tensor) or isinstance(uncertainty, torch.Tensor):
-            ref = speed if isinstance(speed, torch.Tensor) else uncertainty
-            dtype = ref.dtype if ref.is_floating_point() else torch.get_default_dtype()
-            s = torch.as_tensor(speed, dtype=dtype, device=ref.device)
-            u = torch.as_tensor(uncertainty, dtype=dtype, device=ref.device)
-            return self.c0 * (1.0 + self.alpha * s + self.beta * u)
-        out = self.c0 * (
-            1.0
-            + self.alpha * np.asarray(speed, dtype=np.float64)
-            + self.beta * np.asarray(uncertainty, dtype=np.float64)
-        )
-        return float(out) if np.ndim(out) == 0 else out
-
-    def __repr__(self) -> str:
-        return f"CurvatureSchedule(c0={self.c0}, alpha={self.alpha}, beta={self.beta})"
 
 
 # --------------------------------------------------------------------------- Laplace helpers
@@ -173,6 +89,7 @@ class BoundaryPredictor(nn.Module):
         seed: seed of the initial weights (:meth:`fit` re-initialises from its own seed).
 
     Example:
+        >>> from gdc_wrappers.lab.boundary_data import collect_boundary_data
         >>> X, y = collect_boundary_data("GDC/DynamicOptimalTrap-v0", 2, history=4, seed=0)
         >>> model = BoundaryPredictor(history=4)
         >>> _ = model.fit(X, y, epochs=2, seed=0)
@@ -445,169 +362,3 @@ def calibration_report(
         "coverage": dict(rows),
         "n": len(yv),
     }
-
-
-# --------------------------------------------------------------------------- data
-PolicyLike = str | Callable[..., Any] | None
-
-
-def _make_policy(env: gym.Env, policy: PolicyLike, seed: int) -> Callable[[Any], Any]:
-    if policy is None or policy == "random":
-        env.action_space.seed(seed)
-        return lambda obs: env.action_space.sample()
-    if policy in ("edge", "detour"):
-        from gdc_envs.policies import detour_policy, edge_policy
-
-        return edge_policy(env) if policy == "edge" else detour_policy(env)
-    if callable(policy):
-        return policy
-    raise ValueError(
-        f"policy must be None, 'random', 'edge', 'detour' or a callable obs -> action, received {policy!r}"
-    )
-
-
-def collect_boundary_data(
-    env_id_or_env: str | gym.Env,
-    n_episodes: int,
-    history: int,
-    seed: int,
-    policy: PolicyLike = None,
-    *,
-    lead: int = 1,
-    env_kwargs: dict[str, Any] | None = None,
-) -> tuple[NDArray[np.float32], NDArray[np.float64]]:
-    """Roll out the dynamic trap; return observation histories and boundary velocities.
-
-    Episode ``i`` is reset with ``seed + i``. Each row pairs the history of the
-    last ``history`` observations up to step ``t`` (the first observation is
-    repeated while fewer exist) with ``info["boundary_velocity"]`` of step
-    ``t + lead``:
-
-    * ``lead=1`` (default): the velocity of the *coming* step, which is what a
-      reaction needs; it is not in the history (the random pattern's next
-      velocity carries fresh noise);
-    * ``lead=0``: the velocity of the step that produced observation ``t``
-      (a finite difference of the last two offsets, up to float32 rounding).
-
-    Args:
-        env_id_or_env: an env id (made with ``env_kwargs`` and closed afterwards) or an env.
-        n_episodes: episodes to roll out (>= 1).
-        history: ``H`` (>= 1).
-        seed: base seed of the resets and of the random policy.
-        policy: ``None``/``"random"`` (seeded uniform actions), ``"edge"``, ``"detour"``
-            (the scripted policies of :mod:`gdc_envs.policies`) or a callable
-            ``obs -> action`` (its ``reset()`` is called at each episode start if it has one).
-            The random policy seeds the env's ``action_space`` with ``seed``.
-
-    Returns:
-        ``X`` float32 ``(N, history, obs_dim)`` and ``y`` float64 ``(N, 2)``.
-    """
-    for name, value, minimum in (("n_episodes", n_episodes, 1), ("history", history, 1)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            raise ValueError(f"{name} must be an integer >= {minimum}, received {value!r}")
-    if lead not in (0, 1):
-        raise ValueError(f"lead must be 0 or 1, received {lead!r}")
-    own = isinstance(env_id_or_env, str)
-    env = gym.make(env_id_or_env, **(env_kwargs or {})) if own else env_id_or_env
-    try:
-        act = _make_policy(env, policy, seed)
-        xs: list[NDArray[np.float32]] = []
-        ys: list[NDArray[np.float64]] = []
-        for episode in range(n_episodes):
-            obs, info = env.reset(seed=seed + episode)
-            if "boundary_velocity" not in info:
-                raise ValueError(
-                    "the environment reports no info['boundary_velocity']; use GDC/DynamicOptimalTrap-v0"
-                )
-            if hasattr(act, "reset"):
-                act.reset()
-            window = [np.asarray(obs, dtype=np.float32)] * history
-            while True:
-                past = np.stack(window)
-                obs, _, terminated, truncated, info = env.step(act(obs))
-                velocity = np.asarray(info["boundary_velocity"], dtype=np.float64)
-                window = [*window[1:], np.asarray(obs, dtype=np.float32)]
-                if lead == 1:
-                    xs.append(past)
-                    ys.append(velocity)
-                else:
-                    xs.append(np.stack(window))
-                    ys.append(velocity)
-                if terminated or truncated:
-                    break
-    finally:
-        if own:
-            env.close()
-    return np.stack(xs), np.stack(ys)
-
-
-# --------------------------------------------------------------------------- glue
-class DynamicRiskSchedule:
-    """A fitted :class:`BoundaryPredictor` plus a :class:`CurvatureSchedule`: histories in, ``c(t)`` out.
-
-    ``speed = ||mu|| / speed_scale`` and ``Unc = ||b|| / speed_scale`` (the
-    Euclidean norms of the predicted velocity and of its calibrated Laplace
-    scales), so with the default ``speed_scale`` (the top speed in the
-    predictor's training targets) ``alpha`` and ``beta`` weigh fractions of
-    the top boundary speed. A non-finite prediction falls back to the cautious
-    side, ``speed = Unc = 1`` (top speed, fully uncertain), and is counted in
-    ``n_fallback``.
-
-    Example:
-        >>> X, y = collect_boundary_data("GDC/DynamicOptimalTrap-v0", 2, history=4, seed=0)
-        >>> model = BoundaryPredictor(history=4)
-        >>> _ = model.fit(X, y, epochs=2, seed=0)
-        >>> c = DynamicRiskSchedule(model, CurvatureSchedule(0.5, 1.0, 1.0))(X[:5])
-        >>> c.shape, bool((c >= 0.5).all())
-        (torch.Size([5]), True)
-    """
-
-    def __init__(
-        self,
-        predictor: BoundaryPredictor,
-        schedule: CurvatureSchedule,
-        speed_scale: float | None = None,
-    ) -> None:
-        if not isinstance(predictor, BoundaryPredictor):
-            raise TypeError(
-                f"predictor must be a BoundaryPredictor, received {type(predictor).__name__}"
-            )
-        if not isinstance(schedule, CurvatureSchedule):
-            raise TypeError(
-                f"schedule must be a CurvatureSchedule, received {type(schedule).__name__}"
-            )
-        self.predictor = predictor
-        self.schedule = schedule
-        if speed_scale is not None:
-            speed_scale = _nonneg_number("speed_scale", speed_scale)
-            if speed_scale == 0.0:
-                raise ValueError("speed_scale must be > 0")
-        self._speed_scale = speed_scale
-        self.n_fallback = 0
-
-    @property
-    def speed_scale(self) -> float:
-        """Speed unit of ``alpha`` and ``beta``."""
-        if self._speed_scale is not None:
-            return self._speed_scale
-        return float(self.predictor.speed_ref)
-
-    def components(self, histories: Any) -> tuple[torch.Tensor, torch.Tensor]:
-        """Normalised ``(speed, Unc)``, float64 tensors of shape ``(N,)``."""
-        x = (
-            histories
-            if isinstance(histories, torch.Tensor)
-            else torch.as_tensor(np.asarray(histories))
-        )
-        mu, b = self.predictor.predict(x.detach().cpu())
-        speed = torch.linalg.vector_norm(mu, dim=1) / self.speed_scale
-        unc = torch.linalg.vector_norm(b, dim=1) / self.speed_scale
-        bad = ~(torch.isfinite(speed) & torch.isfinite(unc))
-        self.n_fallback += int(bad.sum())
-        one = torch.ones_like(speed)
-        return torch.where(bad, one, speed), torch.where(bad, one, unc)
-
-    def __call__(self, histories: Any) -> torch.Tensor:
-        """``c(t)`` per history, a float32 tensor of shape ``(N,)``."""
-        speed, unc = self.components(histories)
-        return self.schedule(speed, unc).to(torch.float32)

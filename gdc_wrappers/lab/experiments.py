@@ -337,15 +337,11 @@ def _build_dynamic(
     seed: int, env_id: str, env_kwargs: dict[str, Any], config: Any, setting: dict[str, Any]
 ) -> tuple[Any, Any, dict[str, Any]]:
     """GDC-Dynamic: a boundary predictor fitted on rollouts, scheduling ``c(t)`` in the buffer."""
-    from ..core.predictor import (
-        BoundaryPredictor,
-        CurvatureSchedule,
-        DynamicRiskSchedule,
-        calibration_report,
-        collect_boundary_data,
-    )
+    from ..core.predictor import BoundaryPredictor, calibration_report
+    from ..core.schedule import CurvatureSchedule, DynamicRiskSchedule
     from ..sb3 import GDCCallback, make_agdc_sac
     from .agents import sac_kwargs
+    from .boundary_data import collect_boundary_data
 
     pred = dict(setting.get("predictor", {}))
     episodes = int(pred.get("episodes", 30))

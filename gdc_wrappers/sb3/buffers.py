@@ -1,4 +1,4 @@
-"""A-GDC for Stable-Baselines3 SAC, without forking ``SAC.train()``.
+"""The cost-storing, reward-relabelling replay buffer of A-GDC for SB3 SAC.
 
 Classes:
     * :class:`GDCReplayBuffer` - a ``ReplayBuffer`` that stores ``info["cost"]`` next to the
@@ -49,6 +49,7 @@ Example:
     >>> import gymnasium as gym
     >>> import gdc_envs
     >>> from gdc_wrappers.config import GDCConfig
+    >>> from gdc_wrappers.sb3 import GDCCallback, make_agdc_sac
     >>> model = make_agdc_sac(gym.make("GDC/OptimalTrap-v0"), GDCConfig(c=0.0, warmup_steps=5),
     ...                       seed=0, learning_starts=50, policy_kwargs={"net_arch": [16, 16]})
     >>> _ = model.learn(80, callback=GDCCallback())
@@ -62,29 +63,18 @@ import math
 from collections.abc import Callable
 from typing import Any, cast
 
-import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
-from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecNormalize
 
 from ..config import GDCConfig
-from ..core.controller import AdaptiveThreshold
 from ..core.hook import ShapedBatch, gdc_shaped_rewards
+from .state import GDCState
 
-__all__ = [
-    "GDCCallback",
-    "GDCReplayBuffer",
-    "GDCState",
-    "attach_gdc",
-    "load_agdc_sac",
-    "make_agdc_sac",
-    "sample_arrays",
-]
+__all__ = ["GDCReplayBuffer", "sample_arrays"]
 
 NextAction = str  # "sample" | "mean"
 
@@ -121,68 +111,6 @@ def sample_arrays(
     return data, costs[batch_inds, env_indices]
 
 
-class GDCState:
-    """The mutable A-GDC state of one model: controller and next-action sampler.
-
-    Pickling (which is how ``model.save`` stores it) writes only plain data -
-    ``{"config": ..., "adaptive": ..., "controller": controller.state_dict(),
-    "sampler_seed": ..., "sampler_state": [...]}`` - taken at save time, so a
-    checkpoint saved mid-training holds the controller exactly as it was.
-
-    Args:
-        config: GDC settings.
-        adaptive: use an :class:`AdaptiveThreshold` (A-GDC); ``False`` keeps ``config.kappa0`` fixed.
-        sampler_seed: seed of the generator that draws ``a' ~ pi(s')``.
-    """
-
-    def __init__(self, config: GDCConfig, adaptive: bool = True, sampler_seed: int = 0) -> None:
-        self.config = config
-        self.adaptive = bool(adaptive)
-        self.controller: AdaptiveThreshold | None = AdaptiveThreshold(config) if adaptive else None
-        self.sampler_seed = int(sampler_seed)
-        self.generator = torch.Generator().manual_seed(self.sampler_seed)
-
-    def generator_for(self, device: torch.device) -> torch.Generator:
-        """The sampler generator on ``device`` (a device change re-seeds it from ``sampler_seed``)."""
-        if self.generator.device != torch.device(device):
-            self.generator = torch.Generator(device=device).manual_seed(self.sampler_seed)
-        return self.generator
-
-    def state_dict(self) -> dict[str, Any]:
-        """Plain, JSON-serialisable state."""
-        state: dict[str, Any] = {
-            "config": self.config.to_dict(),
-            "adaptive": self.adaptive,
-            "controller": None if self.controller is None else self.controller.state_dict(),
-            "sampler_seed": self.sampler_seed,
-            "sampler_state": None,
-        }
-        if self.generator.device.type == "cpu":
-            state["sampler_state"] = self.generator.get_state().tolist()
-        return state
-
-    @classmethod
-    def from_state_dict(cls, state: dict[str, Any]) -> GDCState:
-        """Inverse of :meth:`state_dict`."""
-        missing = {"config", "adaptive", "controller", "sampler_seed", "sampler_state"} - set(state)
-        if missing:
-            raise ValueError(f"GDCState state is missing keys {sorted(missing)}")
-        out = cls(
-            GDCConfig.from_dict(dict(state["config"])), state["adaptive"], state["sampler_seed"]
-        )
-        if out.controller is not None:
-            out.controller.load_state_dict(state["controller"])
-        if state["sampler_state"] is not None:
-            out.generator.set_state(torch.tensor(state["sampler_state"], dtype=torch.uint8))
-        return out
-
-    def __getstate__(self) -> dict[str, Any]:
-        return self.state_dict()
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(GDCState.from_state_dict(state).__dict__)
-
-
 class GDCReplayBuffer(ReplayBuffer):
     """SB3 replay buffer that stores costs and relabels rewards with GDC at sample time.
 
@@ -198,7 +126,7 @@ class GDCReplayBuffer(ReplayBuffer):
             (the deterministic action ``tanh(mean)``).
         curvature_schedule: GDC-Dynamic: a callable that maps the batch's observation
             histories ``(B, 2, obs_dim)`` (``[s, s']``) to the curvature weight ``c(t)``
-            ``(B,)``, e.g. a :class:`~gdc_wrappers.core.predictor.DynamicRiskSchedule`; ``None``
+            ``(B,)``, e.g. a :class:`~gdc_wrappers.core.schedule.DynamicRiskSchedule`; ``None``
             keeps ``config.c``.
 
     The buffer must be attached (:func:`attach_gdc`, done by :func:`make_agdc_sac` and by
@@ -408,218 +336,3 @@ class GDCReplayBuffer(ReplayBuffer):
             out["kappa0"] = float(state.config.kappa0)
         self._stats, self._n_stats = {}, 0
         return out
-
-
-# --------------------------------------------------------------------- helpers
-def _derived_seed(config: GDCConfig, model_seed: int | None) -> int:
-    seq = np.random.SeedSequence(
-        [int(config.seed), 0 if model_seed is None else int(model_seed) + 1]
-    )
-    return int(seq.generate_state(1)[0])
-
-
-def attach_gdc(model: Any, config: GDCConfig | None = None) -> GDCState:
-    """Connect ``model.replay_buffer`` to the model's target critic, actor and GDC state.
-
-    Reuses ``model.gdc_state`` when present (a fresh model, or one restored by
-    ``SAC.load``: the controller then resumes exactly where it was saved); otherwise
-    creates it from ``config`` or the buffer's config. Idempotent.
-
-    Raises:
-        ValueError: the model's replay buffer is not a :class:`GDCReplayBuffer` (HER,
-            n-step and plain buffers are refused), the model has no ``critic_target``/``actor``,
-            or ``config`` disagrees with the saved state.
-    """
-    buffer = getattr(model, "replay_buffer", None)
-    if not isinstance(buffer, GDCReplayBuffer):
-        raise ValueError(
-            "A-GDC needs replay_buffer_class=GDCReplayBuffer; this model uses "
-            f"{type(buffer).__name__} (n-step, HER and other buffers are not supported)"
-        )
-    for name in ("critic_target", "actor"):
-        if getattr(model, name, None) is None:
-            raise ValueError(
-                f"A-GDC needs a SAC-like model with `{name}`; {type(model).__name__} has none"
-            )
-    state = getattr(model, "gdc_state", None)
-    if state is not None and not isinstance(state, GDCState):
-        raise ValueError(f"model.gdc_state must be a GDCState, received {type(state).__name__}")
-    if state is None:
-        cfg = buffer.config if config is None else config
-        state = GDCState(cfg, buffer.adaptive, _derived_seed(cfg, getattr(model, "seed", None)))
-    elif config is not None and config != state.config:
-        raise ValueError(
-            "config differs from the model's saved GDC state; pass config=None to resume it "
-            f"(saved: {state.config}, given: {config})"
-        )
-    buffer.attach(model.critic_target, model.actor, state)
-    model.gdc_state = state
-    return state
-
-
-def _refuse_unsupported(env: Any, sac_kwargs: dict[str, Any]) -> None:
-    rb = sac_kwargs.get("replay_buffer_class")
-    if rb is not None and not (isinstance(rb, type) and issubclass(rb, GDCReplayBuffer)):
-        raise ValueError(
-            f"make_agdc_sac sets replay_buffer_class=GDCReplayBuffer; received {rb!r} "
-            "(HER, n-step and other buffers are not supported)"
-        )
-    if int(sac_kwargs.get("n_steps", 1)) != 1:
-        raise ValueError(
-            f"n-step returns are not supported by GDC, received n_steps={sac_kwargs['n_steps']}"
-        )
-    space = env.observation_space if isinstance(env, gym.Env | VecEnv) else None
-    if isinstance(space, spaces.Dict):
-        raise TypeError(f"A-GDC-SAC does not support Dict observation spaces, received {space}")
-
-
-def make_agdc_sac(
-    env: Any,
-    config: GDCConfig | None = None,
-    seed: int | None = None,
-    *,
-    adaptive: bool = True,
-    next_action: NextAction = "sample",
-    policy: str | type = "MlpPolicy",
-    **sac_kwargs: Any,
-) -> SAC:
-    """An SB3 ``SAC`` that trains A-GDC-SAC (GDC-shaped targets, adaptive threshold).
-
-    The returned model is a plain ``SAC`` whose replay buffer is a
-    :class:`GDCReplayBuffer`, already attached, so ``model.learn(n)`` trains with GDC;
-    pass ``callback=GDCCallback()`` to also log the ``gdc/...`` values.
-
-    Args:
-        env: a Gymnasium env, a ``VecEnv`` (Dummy/Subproc, ``VecNormalize``), or an env id.
-        config: GDC settings (default ``GDCConfig()``).
-        seed: SAC seed (the next-action sampler seed is derived from it and ``config.seed``).
-        adaptive: A-GDC controller (``True``) or a fixed ``config.kappa0``.
-        next_action: see :class:`GDCReplayBuffer`.
-        policy: SB3 policy (``"MlpPolicy"``).
-        **sac_kwargs: anything else ``SAC`` takes (``policy_kwargs``, ``learning_rate``, ...).
-    """
-    config = _as_config(config)
-    _refuse_unsupported(env, sac_kwargs)
-    rb_kwargs = dict(sac_kwargs.pop("replay_buffer_kwargs", None) or {})
-    rb_kwargs.update(config=config, adaptive=adaptive, next_action=next_action)
-    sac_kwargs.pop("replay_buffer_class", None)
-    model = SAC(
-        policy,
-        env,
-        seed=seed,
-        replay_buffer_class=GDCReplayBuffer,
-        replay_buffer_kwargs=rb_kwargs,
-        **sac_kwargs,
-    )
-    attach_gdc(model)
-    return model
-
-
-def load_agdc_sac(path: Any, env: Any = None, **kwargs: Any) -> SAC:
-    """``SAC.load(path, env)`` followed by :func:`attach_gdc` (the controller resumes exactly)."""
-    model = SAC.load(path, env=env, **kwargs)
-    attach_gdc(model)
-    return model
-
-
-class GDCCallback(BaseCallback):
-    """Attach the GDC buffer at training start and log ``gdc/...`` through the SB3 logger.
-
-    Logged after every rollout (means over the gradient steps since the last record):
-    ``gdc/kappa_mean``, ``gdc/sigma_mean``, ``gdc/grad_norm_mean``, ``gdc/curvature_mean``,
-    ``gdc/fallback_share``, ``gdc/batch_cost``, ``gdc/positive_removed``, ``gdc/kappa0``,
-    ``gdc/cost_ema``, ``gdc/kappa_max``, ``gdc/in_warmup``.
-
-    Args:
-        config: passed to :func:`attach_gdc` (``None``: the buffer's or the saved one).
-        verbose: SB3 verbosity.
-    """
-
-    def __init__(self, config: GDCConfig | None = None, verbose: int = 0) -> None:
-        super().__init__(verbose)
-        self.config = config
-        self.history: list[dict[str, float]] = []
-
-    def _on_training_start(self) -> None:
-        attach_gdc(self.model, self.config)
-
-    def _record(self) -> None:
-        buffer = self.model.replay_buffer
-        stats = buffer.pop_stats() if isinstance(buffer, GDCReplayBuffer) else {}
-        if not stats:
-            return
-        stats["timesteps"] = float(self.num_timesteps)
-        self.history.append(stats)
-        for key, value in stats.items():
-            if key not in ("n_batches", "timesteps"):
-                self.logger.record(f"gdc/{key}", value)
-
-    def _on_step(self) -> bool:
-        return True
-
-    def _on_rollout_end(self) -> None:
-        self._record()
-
-    def _on_training_end(self) -> None:
-        self._record()
-
-
-class HardTargetSync(BaseCallback):
-    """Copy SAC's critic into its target every ``period`` gradient updates (hard updates).
-
-    Why not SB3's own ``target_update_interval``: ``SAC.train`` tests
-    ``gradient_step % target_update_interval == 0`` where ``gradient_step`` is the index
-    *within one* ``train()`` call. With the default ``train_freq=1, gradient_steps=1``
-    that index is always 0, so the target is updated after every gradient step whatever
-    the interval (DLR-RM/stable-baselines3 issue #2158). This callback counts the model's
-    own ``_n_updates`` instead.
-
-    The model must be built with ``tau=0`` so that SB3's Polyak step leaves the target
-    alone; training starts with one copy, then one every ``period`` updates.
-
-    Args:
-        period: gradient updates between two copies (>= 1).
-        verbose: SB3 verbosity.
-
-    Example:
-        >>> import gymnasium as gym
-        >>> from stable_baselines3 import SAC
-        >>> model = SAC("MlpPolicy", gym.make("Pendulum-v1"), tau=0.0, learning_starts=10,
-        ...             policy_kwargs={"net_arch": [8]}, seed=0)
-        >>> sync = HardTargetSync(period=5)
-        >>> _ = model.learn(31, callback=sync)
-        >>> sync.n_syncs  # the initial copy, then after updates 5, 10, 15 and 20
-        5
-    """
-
-    def __init__(self, period: int, verbose: int = 0) -> None:
-        super().__init__(verbose)
-        if isinstance(period, bool) or not isinstance(period, int) or period < 1:
-            raise ValueError(f"period must be an int >= 1, received {period!r}")
-        self.period = period
-        self.n_syncs = 0
-        self._last = 0
-
-    def _sync(self) -> None:
-        self.model.critic_target.load_state_dict(self.model.critic.state_dict())
-        self._last = int(self.model._n_updates)
-        self.n_syncs += 1
-
-    def _on_training_start(self) -> None:
-        for name in ("critic", "critic_target", "tau", "_n_updates"):
-            if not hasattr(self.model, name):
-                raise TypeError(
-                    f"HardTargetSync needs a SAC-like model with {name!r}; "
-                    f"received {type(self.model).__name__}"
-                )
-        if float(self.model.tau) != 0.0:
-            raise ValueError(
-                f"HardTargetSync needs the model built with tau=0 (received tau={self.model.tau}); "
-                "otherwise SB3's Polyak step moves the target between the copies"
-            )
-        self._sync()
-
-    def _on_step(self) -> bool:
-        if int(self.model._n_updates) - self._last >= self.period:
-            self._sync()
-        return True

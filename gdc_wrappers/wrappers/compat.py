@@ -110,7 +110,7 @@ class GymnasiumToSafety(
         >>> env = GymnasiumToSafety(gym.make("GDC/OptimalTrap-v0"))
         >>> _ = env.reset(seed=0)
         >>> obs, reward, cost, terminated, truncated, info = env.step(env.action_space.sample())
-        >>> cost, "cost" in info
+        >>> float(cost), "cost" in info
         (0.0, False)
 
     Change logs:
