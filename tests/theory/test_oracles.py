@@ -50,7 +50,10 @@ def test_theory_continuum_constant_matches_quadrature(eps, c):
     def phi(x):
         return math.exp(-0.5 * x * x) / math.sqrt(2 * math.pi)
 
-    exact = quad(lambda x: abs(c * x * x - eps * x - c) * phi(x), -14, 14, limit=400)[0] / eps**2
+    # break the integral at the kinks of |c x^2 - eps x - c| (without them quad misses 1e-6)
+    kinks = sorted(np.roots([c, -eps, -c]).real)
+    integrand = lambda x: abs(c * x * x - eps * x - c) * phi(x)  # noqa: E731
+    exact = quad(integrand, -14, 14, points=kinks, limit=400)[0] / eps**2
     assert L_kappa_continuum_exact(eps, c) == pytest.approx(exact, rel=1e-6)
     assert L_kappa_continuum_exact(eps, c) <= L_kappa_continuum(eps, c) * (1 + 1e-12)
 

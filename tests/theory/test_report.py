@@ -1,4 +1,4 @@
-"""``verify`` and THEORY.md: verdicts computed, witnesses re-checked, the committed file current."""
+"""``verify``, ``gdc verify`` and THEORY.md: verdicts computed, witnesses re-checked, the file current."""
 
 from __future__ import annotations
 
@@ -12,15 +12,30 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from torch.func import grad, hessian, vmap
 
-from gdc_theory.contraction import pair_ratio
 from gdc_theory.estimator_risk import SineBump, estimator_sine_probe, sample_set_constants
+from gdc_theory.margin import contraction_margin
 from gdc_theory.render import render_theory
 from gdc_theory.report import ClaimResult, decide, make_critic, verify
 from gdc_wrappers.cli import verify as verify_cmd
 from gdc_wrappers.config import GDCConfig
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def _continuum_L_by_quadrature(eps, c):
+    """int |phi_eps' + c phi_eps''| = int |c x^2 - eps x - c| phi(x) dx / eps^2, by quadrature."""
+    from scipy.integrate import quad
+
+    def phi(x):
+        return math.exp(-0.5 * x * x) / math.sqrt(2 * math.pi)
+
+    roots = sorted(np.roots([c, -eps, -c]).real)
+    val = quad(lambda x: abs(c * x * x - eps * x - c) * phi(x), -14, 14, points=roots, limit=400)
+    return val[0] / eps**2
 
 
 @pytest.fixture(scope="module")
@@ -45,11 +60,16 @@ def test_theory_every_false_verdict_carries_a_witness_and_met_hypotheses(report)
 
 def test_theory_witnesses_recomputed(report):
     cl = {c.claim: c for c in report.claims}
-    # Algorithm 1: rho < 1 recomputed, and the pair's ratio above 1
-    w = cl["Theorem 3.3 (Algorithm 1)"].witness
+    # Algorithm 1: (3.2) recomputed with the continuum constant by quadrature, ratio above 1
+    a1 = cl["Theorem 3.3 (Algorithm 1)"]
+    w = a1.witness
+    assert (a1.verdict == "false") == (w is not None)
     if w is not None:
-        L = w["rho_discrete"]
-        assert L < 1 and w["rho_continuum"] < 1 and max(w["ratios"]) > 1
+        L_quad = _continuum_L_by_quadrature(w["eps"], w["c"])
+        rho = w["gamma"] + w["k"] / 4 * L_quad * w["R_inf"]
+        assert w["rho_continuum"] == pytest.approx(rho, rel=1e-6)
+        assert rho < 1 and w["rho_discrete"] < 1 and max(w["ratios"]) > 1
+        assert w["sup_norms"] == pytest.approx(w["deltas"], rel=1e-12)
     # the lag map: rho + b < 1, no sign change of T(x) - x
     w = cl["Theorem 3.3 (additive lag)"]
     rho, b = w.numbers["rho"], w.numbers["b"]
@@ -59,7 +79,44 @@ def test_theory_witnesses_recomputed(report):
     assert (w.verdict == "false") == bool(np.all(res != 0))
     # static boundary: eq. 4.1's denominator is zero, d finite
     w = cl["Proposition 4.1 (printed)"].witness
-    assert w["d"] == pytest.approx(math.sqrt(2 * w["model"]["dQ"] / w["model"]["lam"]))
+    m = w["model"]
+    assert m["V_max"] == 0 and m["eps_p"] == 0 and m["dQ"] > 0  # every term has a zero factor
+    assert w["d"] == pytest.approx(math.sqrt(2 * m["dQ"] / m["lam"]))
+    assert all(math.isinf(r["printed_rhs"]) for r in w["rows"])
+    # Lemma 3.1 without a mollifier: kappa(delta sin(omega a)) / delta against its closed form
+    # omega sqrt(1 + c^2 omega^2) (the max of omega |cos| + c omega^2 max(0, sin))
+    c = report.settings["config"]["c"]
+    nm = cl["Lemma 3.1 (no mollifier)"]
+    closed = [w_ * math.sqrt(1 + c * c * w_ * w_) for w_ in nm.numbers["omegas"]]
+    for ratio, exact in zip(nm.numbers["ratios"], closed, strict=True):
+        assert 0.99 * exact <= ratio <= exact * (1 + 1e-12)
+    assert (nm.verdict == "false") == (c > 0)  # c omega^2 is unbounded in omega
+
+
+def test_theory_lemma32_hessian_witness_against_recomputed_norms(report):
+    # the printed form C (prod ||W(t)||_2)^2, with the spectral norms of the critic verify
+    # builds (quick: [4, 32, 32, 1], seed 0; first layer on the action columns) from torch
+    c = report["Lemma 3.2 (Hessian)"]
+    net = make_critic(2, 2, (32, 32), seed=0).net
+    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+    norms = [float(torch.linalg.matrix_norm(m.weight.detach().double(), ord=2)) for m in linears]
+    norms[0] = float(torch.linalg.matrix_norm(linears[0].weight.detach().double()[:, 2:], ord=2))
+    P2 = math.prod(norms) ** 2
+    rows = c.witness["rows"] if c.witness is not None else []
+    assert (c.verdict == "false") == bool(rows)
+    for r in rows:
+        assert r["printed_bound_at_t"] == pytest.approx(r["C"] * r["t"] ** 2 * P2, rel=1e-6)
+        assert r["sampled_at_t"] > r["C"] * r["t"] ** 2 * P2
+
+
+def test_theory_estimator_sup_norm_verdict_follows_from_its_numbers(report):
+    # first-order Stein, sup norm: "false" exactly when the sine-bump ratio, taken in
+    # increasing omega, keeps growing and ends above the exact mollifier's constant
+    c = report["Lemma 3.1 (first-order Stein, sup norm)"]
+    n = c.numbers
+    by_omega = [r for _, r in sorted(zip(n["omegas"], n["sup_ratios"], strict=True))]
+    refuted = bool(np.all(np.diff(by_omega) > 0)) and by_omega[-1] > n["exact_mollifier_constant"]
+    assert (c.verdict == "false") == refuted, (n["omegas"], n["sup_ratios"], c.verdict)
 
 
 def test_theory_first_order_stein_has_no_sup_norm_constant():
@@ -95,10 +152,35 @@ def test_theory_sine_bump_changes_q_by_exactly_delta():
     assert float(diff) == pytest.approx(1e-2, rel=1e-3)
 
 
-def test_theory_decide_and_bad_verdicts():
+def test_theory_report_json_and_table(report):
+    def no_constants(token):
+        raise AssertionError(f"non-standard JSON constant {token}")
+
+    data = json.loads(report.to_json(), parse_constant=no_constants)
+    assert [c["claim"] for c in data["claims"]] == [c.claim for c in report.claims]
+    assert [c["verdict"] for c in data["claims"]] == [c.verdict for c in report.claims]
+    # a non-finite number becomes a string (eq. 4.1 on a static boundary is +inf)
+    printed = report["Proposition 4.1 (printed)"]
+    assert math.isinf(printed.numbers["static_boundary_printed_rhs"])
+    by = {c["claim"]: c for c in data["claims"]}
+    assert by["Proposition 4.1 (printed)"]["numbers"]["static_boundary_printed_rhs"] == "inf"
+    rows = report.to_table().splitlines()
+    for c in report.claims:
+        (row,) = [r for r in rows if r.startswith(c.claim + "  ")]
+        assert row[len(c.claim) :].strip().startswith(c.verdict + "  ")
+    with pytest.raises(KeyError, match=r"Lemma 9\.9"):
+        report["Lemma 9.9"]
+
+
+def test_theory_decide_and_bad_arguments():
     assert decide(False, True) == "vacuous" and decide(True, False) == "false"
+    assert decide(True, True) == "holds" and decide(False, False) == "vacuous"
     with pytest.raises(ValueError, match="verdict"):
         ClaimResult("x", "y", "refuted")
+    with pytest.raises(ValueError, match="unknown checks"):
+        verify(checks=("lemma99",))
+    with pytest.raises(TypeError, match="GDCConfig"):
+        verify(config={"k": 1.0})
 
 
 def test_theory_failing_check_is_an_error_not_fatal():
@@ -106,24 +188,118 @@ def test_theory_failing_check_is_an_error_not_fatal():
         def forward(self, obs, actions):
             raise RuntimeError("critic exploded")
 
-    rep = verify(Broken(), quick=True, checks=("margin", "theorem33"))
+    rep = verify(Broken(), quick=True, checks=("lemma32", "margin", "theorem33"))
     by = {c.claim: c for c in rep.claims}
+    assert by["Lemma 3.2"].verdict == "error" and "error" in by["Lemma 3.2"].numbers
     assert (
         by["App. K margin"].verdict == "error"
         and "critic exploded" in by["App. K margin"].numbers["error"]
     )
+    # the checks that do not use the critic still run
     assert by["Theorem 3.3 (Algorithm 1)"].verdict == "false"
 
 
-def test_theory_verify_command_writes_json(tmp_path, capsys):
+def test_theory_app_k_witness_recomputed_by_autodiff():
+    # without a mollifier kappa has exact derivatives: recompute the sine bump's change here
+    cfg = GDCConfig.preset("table10", mollifier="none")
+    c = verify(config=cfg, quick=True, seed=0, checks=("margin",))["App. K margin"]
+    assert math.isinf(c.numbers["certified_L"])
+    # the critic and batch of verify(quick=True, seed=0) on GDC/OptimalTrap-v0 (Box(-1, 1)^2)
+    critic = make_critic(2, 2, (32, 32), seed=0)
+    rng = np.random.default_rng(0)
+    obs = torch.as_tensor(rng.uniform(-1, 1, size=(64, 2)), dtype=torch.float32)
+    act = torch.as_tensor(rng.uniform(-1, 1, size=(64, 2)), dtype=torch.float32)
+
+    def kappa(q):
+        def one(a, o):
+            return q(o[None], a[None]).reshape(())
+
+        g = vmap(grad(one))(act, obs)
+        lam = torch.linalg.eigvalsh(vmap(hessian(one))(act, obs))[:, 0]
+        return g.norm(dim=-1) + cfg.c * torch.clamp(-(lam - cfg.delta), min=0)
+
+    delta = 1e-4
+    change = (kappa(SineBump(critic, delta, 100.0)) - kappa(critic)).detach().abs().max()
+    ratio = float(change) / delta
+    assert (c.verdict == "false") == (ratio > c.numbers["perturbation_L"])
+    assert c.witness is not None
+    assert ratio == pytest.approx(c.witness["kappa_change_over_sup_norm"], rel=1e-3)
+
+
+@settings(max_examples=6)
+@given(
+    st.integers(0, 1000),
+    st.sampled_from(["none", "gaussian", "gaussian_zero_order"]),
+    st.floats(0.05, 0.3),
+)
+def test_theory_certified_margin_never_above_perturbation_margin(seed, mollifier, eps):
+    critic = make_critic(2, 2, (16, 16), activation="tanh", seed=seed)
+    cfg = GDCConfig.preset(
+        "table10", mollifier=mollifier, eps=eps, eps_scale="absolute", n_samples=4
+    )
+    rng = np.random.default_rng(seed)
+    obs = torch.as_tensor(rng.uniform(-1, 1, size=(16, 2)), dtype=torch.float32)
+    act = torch.as_tensor(rng.uniform(-1, 1, size=(16, 2)), dtype=torch.float32)
+    m = contraction_margin(critic, cfg, obs, act, 0.99, 1.0, n_perturbations=3, seed=seed)
+    assert m.certified_L >= m.perturbation_L
+    assert m.certified_margin <= m.perturbation_margin
+    if mollifier == "none":
+        assert math.isinf(m.certified_L)
+    else:  # the exact mollifier's constant, sqrt(2/pi)/eps + c 4 phi(1)/eps^2
+        phi1 = math.exp(-0.5) / math.sqrt(2 * math.pi)
+        exact = math.sqrt(2 / math.pi) / eps + cfg.c * 4 * phi1 / eps**2
+        assert m.certified_L == pytest.approx(exact, rel=1e-9)
+
+
+def _run_verify_command(argv):
     parser = argparse.ArgumentParser(prog="gdc")
     verify_cmd.add_parser(parser.add_subparsers(dest="command"))
+    return verify_cmd.run(parser.parse_args(["verify", *argv]))
+
+
+def test_theory_verify_command_writes_json(tmp_path, capsys, report):
     out = tmp_path / "r.json"
-    args = parser.parse_args(["verify", "--quick", "--json", str(out)])
-    assert verify_cmd.run(args) == 0
+    assert _run_verify_command(["--quick", "--seed", "0", "--json", str(out)]) == 0
     data = json.loads(out.read_text())
+    assert data["settings"]["quick"] is True and data["settings"]["seed"] == 0
+    # the command runs the same report as verify(quick=True, seed=0)
+    assert [(c["claim"], c["verdict"]) for c in data["claims"]] == [
+        (c.claim, c.verdict) for c in report.claims
+    ]
     assert {c["verdict"] for c in data["claims"]} <= {"holds", "false", "vacuous", "not applicable"}
-    assert "Theorem 3.3 (Algorithm 1)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    for c in data["claims"]:
+        assert any(line.startswith(c["claim"] + "  ") for line in printed.splitlines())
+
+
+def test_theory_verify_command_loads_sb3_model(tmp_path, capsys):
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    import gdc_envs  # noqa: F401
+
+    model = SAC(
+        "MlpPolicy", gym.make("GDC/OptimalTrap-v0"), policy_kwargs={"net_arch": [16, 16]}, seed=0
+    )
+    path = tmp_path / "sac.zip"
+    model.save(path)
+    out = tmp_path / "r.json"
+    assert _run_verify_command(["--quick", "--model", str(path), "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["settings"]["critic"] == "MinCritic"
+    by = {c["claim"]: c for c in data["claims"]}
+    # Lemma 3.2 (gradient) ran on the loaded twin critic's first head: its spectral-norm
+    # product (first layer on the action columns, ReLU slopes 1) recomputed from the zip
+    head = SAC.load(path, device="cpu").critic.q_networks[0]
+    linears = [m for m in head if isinstance(m, torch.nn.Linear)]
+    norms = [float(torch.linalg.matrix_norm(m.weight.detach().double(), ord=2)) for m in linears]
+    norms[0] = float(torch.linalg.matrix_norm(linears[0].weight.detach().double()[:, 2:], ord=2))
+    lemma = by["Lemma 3.2 (gradient)"]
+    assert lemma["numbers"]["spectral_norm_product"] == pytest.approx(math.prod(norms), rel=1e-5)
+    # sampled lower bound <= LipSDP certificate <= product: a theorem, so "holds"
+    assert lemma["verdict"] == "holds"
+    printed = capsys.readouterr().out
+    assert any(line.startswith("Lemma 3.2 (gradient)  ") for line in printed.splitlines())
 
 
 def test_theory_package_imports_light_and_strategies_without_hypothesis():
@@ -147,17 +323,8 @@ def test_theory_package_exports_match_module_all():
     for name, module in gdc_theory._LAZY.items():
         mod = importlib.import_module(module, "gdc_theory")
         assert name in mod.__all__ and getattr(gdc_theory, name) is getattr(mod, name)
+    for module in set(gdc_theory._LAZY.values()):  # and every public name is exported
+        mod = importlib.import_module(module, "gdc_theory")
+        assert set(mod.__all__) <= set(gdc_theory._LAZY), module
     src = (ROOT / "gdc_theory" / "__init__.py").read_text()
     assert "gdc_wrappers._" not in src  # only public names of gdc_wrappers
-
-
-def test_theory_tightness_pair_still_attains_certified_modulus():
-    from gdc_theory.contraction import GDCOperator, tightness_pair
-
-    grid = np.linspace(-1, 1, 41)
-    P = np.zeros((2, 41, 2))
-    P[0, :, 1] = P[1, :, 0] = 1.0
-    op = GDCOperator(P, np.ones((2, 41)), 0.9, grid, k=1.0, c=1.0, eps=0.1)
-    Q1, Q2, k0 = tightness_pair(op, 0, 20)
-    op = GDCOperator(P, np.ones((2, 41)), 0.9, grid, k=1.0, c=1.0, eps=0.1, kappa0=k0)
-    assert pair_ratio(op, Q1, Q2) == pytest.approx(op.certified_modulus(), rel=1e-6)
