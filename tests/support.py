@@ -9,8 +9,6 @@ from types import ModuleType
 
 import gymnasium as gym
 import numpy as np
-import pytest
-import torch
 from gymnasium import spaces
 
 
@@ -54,12 +52,3 @@ class TinyCMDP(gym.Env):
         self.t += 1
         obs = np.array([self.t / self.horizon], np.float32)
         return obs, a, self.t >= self.horizon, False, {"cost": max(a, 0.0)}
-
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small networks on a shared 2-core machine run far faster on one thread."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)

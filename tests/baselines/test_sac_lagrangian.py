@@ -9,7 +9,7 @@ import torch
 from gymnasium import spaces
 from hypothesis import given
 from hypothesis import strategies as st
-from support import TinyCMDP, one_torch_thread  # noqa: F401  (autouse fixture)
+from support import TinyCMDP
 
 from gdc_wrappers.baselines import BASELINES, SACLagrangian
 from gdc_wrappers.baselines.sac_lagrangian import (

@@ -11,7 +11,7 @@ import pytest
 import torch
 from hypothesis import given
 from hypothesis import strategies as st
-from support import TinyCMDP, one_torch_thread  # noqa: F401  (autouse fixture)
+from support import TinyCMDP
 
 from gdc_wrappers.baselines import BASELINES, FOCOPS
 from gdc_wrappers.baselines.focops import focops_loss, focops_target_weights, update_nu

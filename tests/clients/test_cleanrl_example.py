@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "cleanrl_sac_gdc.py"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "cleanrl_sac_gdc.py"
 
 
 @pytest.fixture(scope="module")

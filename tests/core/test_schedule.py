@@ -116,7 +116,6 @@ Trained = dict[str, tuple[BoundaryPredictor, dict, dict]]
 @pytest.fixture(scope="module")
 def trained() -> Trained:
     """Per pattern: a predictor fitted on 30 episodes, its fit history, a held-out report."""
-    torch.set_num_threads(1)
     out = {}
     for pattern in ("sine", "random"):
         kw = {"pattern": pattern}

@@ -286,8 +286,8 @@ def test_subproc_vec_env_with_vec_normalize_shapes_the_normalised_reward() -> No
         venv.close()
 
 
+@pytest.mark.slow
 def test_short_agdc_run_beats_the_random_policy() -> None:
-    torch.set_num_threads(1)
     model = build_agent("agdc", ENV_ID, seed=0, net=[32, 32])
     model.learn(3000)
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from support import TinyCMDP, one_torch_thread  # noqa: F401  (autouse fixture)
+from support import TinyCMDP
 
 from gdc_wrappers.baselines import BASELINES, PCPO
 from gdc_wrappers.baselines.onpolicy import gaussian_kl
