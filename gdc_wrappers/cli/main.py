@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "sweep": "sweep",
     "experiment": "experiment",
     "verify": "verify",
+    "setup": "setup",
 }
 
 
