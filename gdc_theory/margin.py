@@ -140,6 +140,13 @@ def contraction_margin(
     )
     if config.mollifier == "none":
         notes = "no mollifier: no sup-norm Lipschitz constant of Q -> kappa exists"
+    elif config.mollifier in ("auto", "softplus"):
+        # "auto" is the softplus surrogate on a ReLU critic and no smoothing on a smooth one
+        L_cert = math.inf
+        notes = (
+            "softplus surrogate (or no smoothing): kappa is a function of the critic's "
+            "parameters, not a sup-norm Lipschitz functional of Q; no certified constant"
+        )
     elif config.grad_norm == "squared":
         notes = "squared gradient norm is quadratic in Q: no global constant"
     base = gamma + C_tau * tau

@@ -405,7 +405,8 @@ def _check_estimator(ctx: dict[str, Any]) -> list[ClaimResult]:
 
     cfg = ctx["config"]
     critic, obs, act = ctx["critic"], ctx["obs"], ctx["actions"]
-    base = cfg if cfg.mollifier != "none" else GDCConfig.preset("relu", k=cfg.k, c=cfg.c)
+    stein = ("gaussian", "gaussian_zero_order")
+    base = cfg if cfg.mollifier in stein else GDCConfig.preset("relu", k=cfg.k, c=cfg.c)
     out = []
     for mol in ("gaussian", "gaussian_zero_order"):
         run = GDCConfig(**{**base.to_dict(), "mollifier": mol, "source": base.source})
@@ -425,8 +426,9 @@ def _check_estimator(ctx: dict[str, Any]) -> list[ClaimResult]:
             "scope": p.scope,
         }
         if mol == "gaussian":
-            grows = bool(np.all(np.diff(p.sup_ratios) > 0))
-            beyond = p.sup_ratios[-1] > p.exact_constant
+            order = np.argsort(p.omegas)  # sqrt(2)/eps need not be the smallest frequency
+            grows = bool(np.all(np.diff(np.asarray(p.sup_ratios)[order]) > 0))
+            beyond = max(p.sup_ratios) > p.exact_constant
             out.append(
                 ClaimResult(
                     "Lemma 3.1 (first-order Stein, sup norm)",
@@ -440,7 +442,7 @@ def _check_estimator(ctx: dict[str, Any]) -> list[ClaimResult]:
                         "Q2": "Q1 + 1e-4 sin(omega a_0)",
                         "sup_norm_Q1_minus_Q2": p.delta,
                         "kappa_change_over_sup_norm": p.sup_ratios,
-                        "exceeds_exact_constant_by": p.sup_ratios[-1] / p.exact_constant,
+                        "exceeds_exact_constant_by": max(p.sup_ratios) / p.exact_constant,
                     }
                     if grows and beyond
                     else None,
@@ -479,18 +481,24 @@ def _check_estimator(ctx: dict[str, Any]) -> list[ClaimResult]:
                     "(see max_sup_ratio_over_exact_constant).",
                 )
             )
-    if not _softplus_available():
-        out.append(
-            ClaimResult(
-                "Lemma 3.1 (softplus surrogate)",
-                "a deterministic softplus-surrogate curvature estimator "
-                "(GDCConfig(mollifier='softplus')) is sup-norm Lipschitz",
-                "not applicable",
-                {"available": False},
-                hypotheses="the estimator exists in the risk core",
-                notes="GDCConfig does not accept mollifier='softplus' yet.",
-            )
+    available = _softplus_available()
+    out.append(
+        ClaimResult(
+            "Lemma 3.1 (softplus surrogate)",
+            "a deterministic softplus-surrogate curvature estimator "
+            "(GDCConfig(mollifier='softplus')) is sup-norm Lipschitz in Q",
+            "not applicable",
+            {"available": available},
+            hypotheses="kappa is a functional of Q as a function",
+            notes="The surrogate replaces each ReLU unit of the critic by a softplus whose "
+            "sharpness comes from the unit's weights, so its kappa is a function of the "
+            "critic's parameters, not of Q as a function: Lemma 3.1's sup-norm statement "
+            "in Q does not apply to it. Its accuracy against the closed-form Gaussian "
+            "smoothing is measured in benchmarks/accuracy_risk.py."
+            if available
+            else "GDCConfig does not accept mollifier='softplus'.",
         )
+    )
     return out
 
 
