@@ -6,7 +6,10 @@ of :func:`gdc_wrappers.core.risk.geometric_risk` divided by the median time of o
 critic forward+backward on the same batch (measured in the same run):
 
 * action dim 2 (exact Hessian + ``eigvalsh``) and 17 (Lanczos, ``m = 8``),
-* ``mollifier="none"`` and ``"gaussian"`` with several ``n_samples``,
+* every estimator: ``mollifier="none"`` (exact autodiff: zero curvature for ReLU),
+  ``"softplus"`` (the deterministic surrogate, the default for ReLU critics; closed form
+  for MLP chains, full Hessian at any action dimension), and the Stein estimators
+  ``"gaussian"`` (first order) and ``"gaussian_zero_order"`` at several ``n_samples``,
 * the speed-up over a literal per-sample Python loop of the source's
   Algorithms 2-3 (one double-backward HVP per call, Lanczos per sample), timed on
   a subset of the batch and scaled to the full batch,
@@ -276,18 +279,29 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 row("batched Lanczos, fwd-over-rev HVP", fwd)
             if activation == "relu":
-                for n in sample_counts:
-                    cfg_n = cfg.replace(
-                        mollifier="gaussian", eps=0.05, eps_scale="absolute", n_samples=n
-                    )
-                    timing = measure(
-                        lambda c=critic, o=obs, a=act, g=cfg_n: geometric_risk(c, o, a, g),
-                        fb,
-                        fba,
-                        max(3, repeats // 3),
-                        device,
-                    )
-                    row(f"risk gaussian n={n} ({method})", timing)
+                cfg_s = cfg.replace(mollifier="softplus", eps=0.05, eps_scale="absolute")
+                timing = measure(
+                    lambda c=critic, o=obs, a=act, g=cfg_s: geometric_risk(c, o, a, g),
+                    fb,
+                    fba,
+                    repeats,
+                    device,
+                )
+                row("risk softplus surrogate (exact, closed form)", timing)
+                for kind in ("gaussian", "gaussian_zero_order"):
+                    for n in sample_counts:
+                        cfg_n = cfg.replace(
+                            mollifier=kind, eps=0.05, eps_scale="absolute", n_samples=n
+                        )
+                        timing = measure(
+                            lambda c=critic, o=obs, a=act, g=cfg_n: geometric_risk(c, o, a, g),
+                            fb,
+                            fba,
+                            max(3, repeats // 3),
+                            device,
+                        )
+                        label = "stein 1st" if kind == "gaussian" else "stein 0th"
+                        row(f"risk {label} n={n} ({method})", timing)
     print("relu + mollifier none: the Hessian is exactly 0, so Lanczos (batched and looped)")
     print("stops after one step; the tanh rows show the cost when all m steps run.")
     return 0

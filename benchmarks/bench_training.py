@@ -10,8 +10,9 @@ times per gradient step is printed. The goal is at most 1.25x plain SAC.
 The A-GDC step adds, per batch: one actor forward for ``a' ~ pi(s')``, the risk of
 the minimum of the twin target critics (gradient and curvature in the action), the
 controller update and the shaping. Which risk configuration is used decides the
-cost; the rows show the choices (ReLU critics need the Gaussian mollifier for a
-nonzero curvature term, ERRATA.md, item 3).
+cost; the rows show the choices (ReLU critics need smoothing for a nonzero curvature
+term, ERRATA.md, item 3: the deterministic softplus surrogate, the default for them,
+or the Gaussian mollifier's Stein estimators).
 
 Run: ``python benchmarks/bench_training.py`` (``--quick`` for a short run,
 ``--profile`` to print where the A-GDC step spends its time).
@@ -39,8 +40,11 @@ __all__ = ["CONFIGS", "main"]
 
 #: name -> GDC configuration timed against plain SAC.
 CONFIGS: dict[str, GDCConfig] = {
-    "gradient only (c=0)": GDCConfig(c=0.0, warmup_steps=10),
-    "exact autodiff Hessian (mollifier none)": GDCConfig(warmup_steps=10),
+    "gradient only (c=0)": GDCConfig(c=0.0, mollifier="none", warmup_steps=10),
+    "exact autodiff Hessian (mollifier none)": GDCConfig(mollifier="none", warmup_steps=10),
+    "softplus surrogate ('softplus' preset, default for ReLU)": GDCConfig.preset(
+        "softplus", warmup_steps=10
+    ),
     "Stein zero-order, 4 pairs": GDCConfig.preset(
         "relu", mollifier="gaussian_zero_order", n_samples=4, warmup_steps=10
     ),

@@ -18,7 +18,7 @@ from typing import Any, Literal
 
 __all__ = ["PRESETS", "GDCConfig"]
 
-Mollifier = Literal["none", "gaussian", "gaussian_zero_order"]
+Mollifier = Literal["auto", "none", "softplus", "gaussian", "gaussian_zero_order"]
 CurvatureMethod = Literal["auto", "exact", "lanczos"]
 EvaluateAt = Literal["next", "current"]
 GradNorm = Literal["l2", "squared"]
@@ -46,10 +46,17 @@ class GDCConfig:
         use_gradient: include the gradient term; ``False`` is the Hessian-only ablation.
         kappa0: initial risk threshold (>= 0).
         grad_norm: ``"l2"`` (eq. 2.1) or ``"squared"`` (eq. A.1). Changes the units of ``k`` and ``kappa0``.
-        mollifier: ``"none"`` (for smooth critics: exact autodiff derivatives),
-            ``"gaussian"`` (first-order Stein estimator with antithetic samples,
-            correct for ReLU critics) or ``"gaussian_zero_order"`` (Stein with ``u u^T - I``).
-        eps: mollifier bandwidth (> 0).
+        mollifier: how the critic is smoothed before it is differentiated.
+            ``"auto"`` (default): ``"softplus"`` for a critic with ReLU units, ``"none"``
+            for a smooth one. ``"none"``: exact autodiff derivatives (right for tanh,
+            SiLU, ...; a ReLU critic's Hessian is then zero almost everywhere).
+            ``"softplus"``: the deterministic surrogate of a ReLU critic (each unit
+            becomes ``softplus_beta`` with ``beta`` matched to the bandwidth; exact
+            derivatives, no Monte Carlo). ``"gaussian"``: first-order Stein estimator of
+            the Gaussian mollifier with antithetic samples; ``"gaussian_zero_order"``:
+            Stein with ``u u^T - I``. See ERRATA.md, item 3.
+        eps: mollifier bandwidth (> 0): the std of the Gaussian smoothing in the action
+            (``"gaussian"*``) or the scale the softplus units are matched to (``"softplus"``).
         eps_scale: ``"feature_std"`` multiplies ``eps`` by a supplied per-action-dimension
             feature standard deviation; ``"absolute"`` uses ``eps`` as is.
         n_samples: antithetic sample pairs of the mollifier (>= 1).
@@ -85,7 +92,7 @@ class GDCConfig:
     use_gradient: bool = True
     kappa0: float = 0.0
     grad_norm: GradNorm = "l2"
-    mollifier: Mollifier = "none"
+    mollifier: Mollifier = "auto"
     eps: float = 1e-3
     eps_scale: EpsScale = "feature_std"
     n_samples: int = 16
@@ -129,7 +136,7 @@ class GDCConfig:
                     f"GDCConfig.{name} must be an integer >= {minimum}, received {value!r}"
                 )
         _choice(self, "grad_norm", ("l2", "squared"))
-        _choice(self, "mollifier", ("none", "gaussian", "gaussian_zero_order"))
+        _choice(self, "mollifier", ("auto", "none", "softplus", "gaussian", "gaussian_zero_order"))
         _choice(self, "eps_scale", ("feature_std", "absolute"))
         _choice(self, "out_of_box", ("extrapolate", "clip"))
         _choice(self, "curvature_method", ("auto", "exact", "lanczos"))
@@ -215,6 +222,19 @@ PRESETS: dict[str, dict[str, Any]] = {
         "beta": 0.05,
         "eta": 0.05,
         "source": "Table 10 (default numerical choices)",
+    },
+    "softplus": {
+        "k": 5.0,
+        "c": 0.5,
+        "mollifier": "softplus",
+        "eps": 0.05,
+        "eps_scale": "absolute",
+        "lanczos_steps": 8,
+        "delta": 1e-6,
+        "beta": 0.05,
+        "eta": 0.05,
+        "source": "Table 10 numerics with the deterministic softplus surrogate of a ReLU "
+        "critic, matched to a Gaussian of std eps=0.05 in the action",
     },
     "relu": {
         "k": 5.0,

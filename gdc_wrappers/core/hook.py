@@ -3,6 +3,8 @@
 Functions:
     * :func:`gdc_shaped_rewards` - risk at ``(s', a')`` (Algorithm 1) or ``(s, a)`` (eq. 2.4),
       controller update, switch and shaping, for one sampled batch.
+    * :func:`min_critic_risk` - the risk geometry of ``min(Q1, Q2, ...)``, differentiating
+      only the smaller critic of each sample.
     * :func:`min_critic` - the minimum of several (twin) critics as one critic callable.
 
 Classes:
@@ -14,17 +16,29 @@ the CleanRL-style script in ``examples/``) is a thin adapter around
 
 Which critic gives the geometry: with twin critics, SAC's target reads
 ``min(Q1_tgt, Q2_tgt)``; the hook reads the risk geometry from the same
-function, the pointwise minimum (:func:`min_critic`), so that ``kappa``
-describes the surface the Bellman target actually uses. Where the two critics
-cross, the minimum has a kink; its derivative there is the derivative of
-whichever critic is smaller at that point (autodiff of ``torch.minimum``).
+function, the pointwise minimum, so that ``kappa`` describes the surface the
+Bellman target actually uses. Away from ties the minimum *is* the smaller critic
+near each sample, so given a sequence of critics the hook evaluates all of them
+once (no gradient), splits the batch by which one is smallest, and differentiates
+only that one for its samples (:func:`min_critic_risk`): the geometry of the twin
+minimum at about the cost of one critic. Where the two critics cross, the minimum
+has a kink; its derivative there is that of the critic chosen (the first on a tie).
+A single callable that returns several heads (SB3's ``ContinuousCritic``) is
+differentiated through ``torch.minimum`` of its heads (:func:`min_critic`).
+
+Randomness: the Stein mollifier and Lanczos start vectors draw from ``generator``.
+Pass one generator that lives as long as the run (the SB3 adapter's state owns one),
+so consecutive batches are smoothed along fresh directions; without it every call
+reuses the same directions (a warning says so once). The default smoothing for ReLU
+critics, the softplus surrogate with the exact Hessian, draws nothing.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import torch
@@ -34,7 +48,16 @@ from .controller import AdaptiveThreshold
 from .risk import RiskEstimate, geometric_risk
 from .switch import risk_switch, shape_reward
 
-__all__ = ["CurvatureOverride", "ShapedBatch", "gdc_shaped_rewards", "min_critic"]
+__all__ = [
+    "CurvatureOverride",
+    "ShapedBatch",
+    "gdc_shaped_rewards",
+    "min_critic",
+    "min_critic_risk",
+]
+
+logger = logging.getLogger(__name__)
+_warned_no_generator = False
 
 Critic = Callable[[torch.Tensor, torch.Tensor], Any]
 #: A curvature weight override: a float, a ``(B,)`` tensor, or a callable of the
@@ -121,6 +144,93 @@ def _check_batch(name: str, value: Any, batch: int | None) -> torch.Tensor:
     return value
 
 
+def _merge(parts: list[tuple[torch.Tensor, RiskEstimate]], batch: int) -> RiskEstimate:
+    first = parts[0][1]
+    out: dict[str, Any] = {}
+    for name in ("kappa", "grad_norm", "lambda_min", "curvature", "fallback"):
+        like = getattr(first, name)
+        full = torch.empty((batch, *like.shape[1:]), dtype=like.dtype, device=like.device)
+        for rows, est in parts:
+            full[rows] = getattr(est, name)
+        out[name] = full
+    dims = [est.horizontal_dim for _, est in parts]
+    horizontal = None
+    if all(d is not None for d in dims):
+        horizontal = torch.empty(batch, dtype=dims[0].dtype, device=dims[0].device)  # type: ignore[union-attr]
+        for rows, est in parts:
+            horizontal[rows] = est.horizontal_dim  # type: ignore[index]
+    return replace(
+        first,
+        **out,
+        n_fallback=sum(est.n_fallback for _, est in parts),
+        horizontal_dim=horizontal,
+    )
+
+
+def min_critic_risk(
+    critics: Sequence[Critic],
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    config: GDCConfig,
+    *,
+    c: float | torch.Tensor | None = None,
+    **risk_kwargs: Any,
+) -> RiskEstimate:
+    """:func:`~gdc_wrappers.core.risk.geometric_risk` of ``min(critics)``, one critic per sample.
+
+    Every critic is evaluated once without gradients; each sample's derivatives come from
+    the critic that is smallest there (the first on a tie), so the cost is about that of
+    differentiating one critic. ``c`` may be per sample; ``risk_kwargs`` go to
+    ``geometric_risk`` (``feature_std``, ``action_low``, ``action_high``, ``generator``).
+
+    Example:
+        >>> import torch
+        >>> from gdc_wrappers.config import GDCConfig
+        >>> q1 = lambda s, a: (a**2).sum(-1)        # grad 2a
+        >>> q2 = lambda s, a: 1.0 + 3 * a.sum(-1)   # grad (3, 3)
+        >>> a = torch.tensor([[0.1, 0.0], [-2.0, -2.0]])
+        >>> est = min_critic_risk([q1, q2], torch.zeros(2, 1), a, GDCConfig(c=0.0))
+        >>> [round(v, 4) for v in est.grad_norm.tolist()]  # q1 is smaller at row 0, q2 at row 1
+        [0.2, 4.2426]
+    """
+    critics = list(critics)
+    if not critics:
+        raise ValueError("min_critic_risk needs at least one critic")
+    for i, q in enumerate(critics):
+        if not callable(q):
+            raise TypeError(f"critic {i} must be callable (obs, actions) -> Q, received {q!r}")
+    single = [min_critic(q) for q in critics]
+    if len(single) == 1:
+        return geometric_risk(single[0], obs, actions, config, c=c, **risk_kwargs)
+    batch = actions.shape[0]
+    with torch.no_grad():
+        values = torch.stack([q(obs.detach(), actions.detach()) for q in single])
+    if values.shape != (len(single), batch):
+        raise ValueError(
+            f"each critic must return one Q-value per sample ({batch}), received "
+            f"{tuple(values.shape[1:])}"
+        )
+    # NaN values: the sample goes to the first critic, whose estimate then falls back.
+    owner = torch.nan_to_num(values, nan=-torch.inf).argmin(dim=0)
+    weight = c
+    if isinstance(c, torch.Tensor) and c.ndim >= 1:
+        weight = c.reshape(-1)
+        if weight.shape[0] != batch:
+            raise ValueError(
+                f"c must be a scalar or have one value per sample ({batch}), received "
+                f"{tuple(c.shape)}"
+            )
+    parts = []
+    for k, q in enumerate(single):
+        rows = (owner == k).nonzero(as_tuple=True)[0]
+        if rows.numel() == 0:
+            continue
+        ck = weight[rows] if isinstance(weight, torch.Tensor) and weight.ndim == 1 else weight
+        est = geometric_risk(q, obs[rows], actions[rows], config, c=ck, **risk_kwargs)
+        parts.append((rows, est))
+    return _merge(parts, batch)
+
+
 def gdc_shaped_rewards(
     rewards: torch.Tensor,
     next_obs: torch.Tensor,
@@ -136,6 +246,8 @@ def gdc_shaped_rewards(
     c: CurvatureOverride | None = None,
     action_low: torch.Tensor | None = None,
     action_high: torch.Tensor | None = None,
+    generator: torch.Generator | None = None,
+    flatten: bool = False,
 ) -> ShapedBatch:
     """Shape a batch of rewards with the GDC risk switch (Algorithm 1, lines 5-10).
 
@@ -152,11 +264,17 @@ def gdc_shaped_rewards(
     A sample whose risk estimate fell back (``kappa = +inf``) gets ``sigma = 1``:
     its positive reward is removed (the cautious side); the share is reported.
 
+    Shapes: the shaped rewards keep the input's shape and dtype, ``(B,)`` or ``(B, 1)``.
+    Mixing shapes in a target broadcasts silently: ``(B, 1) + (B,)`` is ``(B, B)``. A
+    CleanRL-style target built from flat ``(B,)`` terms should pass ``flatten=True``
+    (the result is then ``(B,)`` for either input shape).
+
     Args:
-        rewards: ``(B,)`` or ``(B, 1)`` rewards; the output keeps the shape and dtype.
+        rewards: ``(B,)`` or ``(B, 1)`` rewards.
         next_obs, next_actions: ``(B, ...)`` next observations and next actions ``a' ~ pi(s')``.
         critic: a critic ``(obs, actions) -> (B,) | (B, 1)``, or a sequence of critics
-            (e.g. the twin *target* critics) whose pointwise minimum is used (:func:`min_critic`).
+            (e.g. the twin *target* critics) whose pointwise minimum is used; for a sequence
+            only each sample's smaller critic is differentiated (:func:`min_critic_risk`).
         config: the GDC settings (``k``, ``kappa0``, risk metric, ``evaluate_at``).
         controller: an :class:`~gdc_wrappers.core.controller.AdaptiveThreshold`; without it the
             threshold is the fixed ``config.kappa0``.
@@ -166,6 +284,9 @@ def gdc_shaped_rewards(
         c: curvature weight override (float, ``(B,)`` tensor, or a callable of the
             evaluation observations, e.g. GDC-Dynamic's schedule).
         action_low, action_high: action box, used when ``config.out_of_box == "clip"``.
+        generator: CPU ``torch.Generator`` for the Stein samples and Lanczos start vectors;
+            create it once per run and pass it to every call.
+        flatten: return ``(B,)`` rewards whatever the input's shape.
 
     Returns:
         A :class:`ShapedBatch`.
@@ -201,15 +322,21 @@ def gdc_shaped_rewards(
         eval_act = _check_batch("actions", actions, batch)
 
     if isinstance(critic, Sequence) and not isinstance(critic, torch.nn.Module):
-        q_fn = min_critic(*critic)
+        critics = list(critic)
     elif callable(critic):
-        q_fn = min_critic(critic)
+        critics = [critic]
     else:
         raise TypeError(f"critic must be callable or a sequence of callables, received {critic!r}")
+    if not isinstance(flatten, bool):
+        raise TypeError(f"flatten must be True or False, received {flatten!r}")
+    if generator is not None and not isinstance(generator, torch.Generator):
+        raise TypeError(f"generator must be a torch.Generator or None, received {generator!r}")
+    if generator is None and config.mollifier in ("gaussian", "gaussian_zero_order"):
+        _warn_no_generator()
 
     c_value = c(eval_obs) if callable(c) else c
-    risk = geometric_risk(
-        q_fn,
+    risk = min_critic_risk(
+        critics,
         eval_obs,
         eval_act,
         config,
@@ -217,6 +344,7 @@ def gdc_shaped_rewards(
         c=c_value,
         action_low=action_low,
         action_high=action_high,
+        generator=generator,
     )
     kappa = risk.kappa
 
@@ -239,7 +367,9 @@ def gdc_shaped_rewards(
     with torch.no_grad():
         sigma = risk_switch(kappa, kappa0, config.k).to(dtype=rewards.dtype, device=rewards.device)
         flat = rewards.detach().reshape(-1)
-        shaped = shape_reward(flat, sigma).reshape(rewards.shape)
+        shaped = shape_reward(flat, sigma)
+        if not flatten:
+            shaped = shaped.reshape(rewards.shape)
     return ShapedBatch(
         rewards=shaped,
         sigma=sigma,
@@ -249,3 +379,13 @@ def gdc_shaped_rewards(
         cost_ema=cost_ema,
         fallback_share=float(risk.n_fallback) / batch if batch else 0.0,
     )
+
+
+def _warn_no_generator() -> None:
+    global _warned_no_generator
+    if not _warned_no_generator:
+        _warned_no_generator = True
+        logger.warning(
+            "gdc_shaped_rewards: no generator given, so every call smooths along the same "
+            "Stein directions; create one torch.Generator per run and pass generator=..."
+        )

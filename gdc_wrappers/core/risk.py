@@ -23,12 +23,20 @@ How the derivatives are obtained (one pure function, batched, no loop over sampl
   forward-over-reverse (``jvp`` of ``grad``), but that one re-runs the forward and
   backward pass for every product and measured about 3x slower per product here.
   This is correct for smooth critics (tanh, SiLU, ...). **For a ReLU critic the
-  Hessian is exactly zero almost everywhere**, so the curvature term is always 0
-  (``lambda_min = 0``): use a Gaussian mollifier for ReLU critics (ERRATA.md item 3).
+  Hessian is exactly zero almost everywhere** (ERRATA.md item 3).
+* ``mollifier="softplus"``: the same exact autodiff derivatives, of the critic's
+  deterministic softplus surrogate (:mod:`gdc_wrappers.core.surrogate`): every ReLU
+  unit becomes ``softplus_beta`` with ``beta`` set per unit from the action bandwidth.
+  No Monte Carlo: repeated calls on one batch agree exactly.
+* ``mollifier="auto"`` (the default): ``"softplus"`` when one evaluation of the critic
+  makes a ReLU call, ``"none"`` otherwise, so a ReLU critic never gets a silent zero
+  curvature. The choice is made per call (one cheap probe row) and reported in
+  :attr:`RiskEstimate.mollifier`.
 * ``mollifier="gaussian"`` / ``"gaussian_zero_order"``: Stein estimators of the
   derivatives of ``Q_eps`` from ``n_samples`` antithetic pairs
   (:mod:`gdc_wrappers.core.mollifier`); the same samples define one fixed symmetric
-  matrix for the whole Lanczos run.
+  matrix for the whole Lanczos run. Pass a running ``generator`` so that consecutive
+  calls draw fresh directions.
 
 Curvature: ``curvature_method="exact"`` forms the (restricted) ``d x d`` matrix
 (``d`` HVPs, batched with ``vmap``) and takes ``torch.linalg.eigvalsh``;
@@ -70,6 +78,7 @@ from .mollifier import (
     first_order_stein,
     zero_order_stein,
 )
+from .surrogate import chain_derivatives, relu_sites, softplus_surrogate
 
 __all__ = ["RiskEstimate", "geometric_risk"]
 
@@ -94,6 +103,8 @@ class RiskEstimate:
         n_fallback: number of fallback samples.
         horizontal_dim: ``(B,)`` long, dimension of the horizontal subspace used, or ``None``.
         method: ``"exact"``, ``"lanczos"`` or ``"none"`` (curvature skipped, ``c == 0``).
+        mollifier: the smoothing actually used (``"auto"`` resolved: ``"none"``,
+            ``"softplus"``, ``"gaussian"`` or ``"gaussian_zero_order"``).
     """
 
     kappa: torch.Tensor
@@ -104,6 +115,7 @@ class RiskEstimate:
     n_fallback: int
     horizontal_dim: torch.Tensor | None
     method: str
+    mollifier: str = "none"
 
 
 # --------------------------------------------------------------------- validation
@@ -158,7 +170,7 @@ def _curvature_weight(
 def _box(
     config: GDCConfig, low: object, high: object, like: torch.Tensor
 ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-    if config.out_of_box != "clip" or config.mollifier == "none":
+    if config.out_of_box != "clip" or config.mollifier not in ("gaussian", "gaussian_zero_order"):
         return None, None
     if low is None or high is None:
         raise ValueError(
@@ -274,6 +286,14 @@ def _autodiff_derivatives(
     return gradient, torch.isfinite(values), dense, matvec
 
 
+def _chain_derivatives(
+    chain: tuple[torch.Tensor, torch.Tensor, torch.Tensor], basis: torch.Tensor | None
+) -> _Derivatives:
+    """The closed-form surrogate derivatives of an MLP chain (value, gradient, Hessian)."""
+    values, gradient, hess = chain
+    return gradient, torch.isfinite(values), _restrict_dense(hess, basis), None
+
+
 def _stein_derivatives(
     critic: Critic,
     obs: torch.Tensor,
@@ -315,6 +335,14 @@ def _stein_derivatives(
     return gradient, ok, dense, matvec
 
 
+def _resolve_mollifier(
+    config: GDCConfig, critic: Critic, obs: torch.Tensor, actions: torch.Tensor
+) -> str:
+    if config.mollifier != "auto":
+        return config.mollifier
+    return "softplus" if relu_sites(critic, obs, actions) > 0 else "none"
+
+
 # ---------------------------------------------------------------------- main
 def geometric_risk(
     critic: Critic,
@@ -341,9 +369,11 @@ def geometric_risk(
         c: curvature weight overriding ``config.c`` (scalar, ``(B,)`` or ``(B, 1)``; for a dynamic schedule).
         action_low: lower action bound, used only with ``config.out_of_box == "clip"``.
         action_high: upper action bound, used only with ``config.out_of_box == "clip"``.
-        generator: optional CPU ``torch.Generator`` for the mollifier samples and the
-            Lanczos start vectors; by default a fresh one seeded with ``config.seed``
-            (every call then draws the same samples).
+        generator: CPU ``torch.Generator`` for the Stein mollifier's samples and the
+            Lanczos start vectors. Pass one that lives as long as the training run, so
+            that consecutive calls draw fresh directions; without one a fresh generator
+            seeded with ``config.seed`` is used (every call then draws the same samples).
+            The softplus surrogate with the exact Hessian draws nothing.
 
     Returns:
         :class:`RiskEstimate`.
@@ -351,6 +381,8 @@ def geometric_risk(
     Raises:
         ValueError: bad shapes, NaN/inf inputs, a critic output that is not ``(B,)``/``(B, 1)``.
         TypeError: ``horizontal=True`` with a critic that is not an introspectable MLP.
+        UnsupportedCritic: ``mollifier="softplus"`` (or ``"auto"`` on a ReLU critic) with a
+            critic that has no ReLU or uses a piecewise-linear operation it cannot smooth.
 
     Example:
         >>> A = torch.diag(torch.tensor([-1.0, 2.0]))
@@ -389,8 +421,20 @@ def geometric_risk(
         else:
             method = config.curvature_method
 
-        if config.mollifier == "none":
+        mollifier = _resolve_mollifier(config, critic, obs, actions)
+        if mollifier == "none":
             derivs = _autodiff_derivatives(critic, obs, actions, method, basis)
+        elif mollifier == "softplus":
+            sigma = bandwidth(
+                config.eps, config.eps_scale, feature_std, d, dtype=dtype, device=device
+            )
+            chain = chain_derivatives(critic, obs, actions, sigma) if method != "none" else None
+            if chain is not None:  # closed form: the full Hessian, so lambda_min is exact
+                method = "exact"
+                derivs = _chain_derivatives(chain, basis)
+            else:
+                smooth = softplus_surrogate(critic, obs, actions, sigma)
+                derivs = _autodiff_derivatives(smooth, obs, actions, method, basis)
         else:
             derivs = _stein_derivatives(
                 critic, obs, actions, config, method, basis, feature_std, low, high, generator
@@ -453,4 +497,5 @@ def geometric_risk(
         n_fallback=n_fallback,
         horizontal_dim=None if dim is None else dim.detach(),
         method=method,
+        mollifier=mollifier,
     )

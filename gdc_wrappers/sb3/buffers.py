@@ -74,7 +74,29 @@ from ..config import GDCConfig
 from ..core.hook import ShapedBatch, gdc_shaped_rewards
 from .state import GDCState
 
-__all__ = ["GDCReplayBuffer", "sample_arrays"]
+__all__ = ["GDCReplayBuffer", "critic_heads", "sample_arrays"]
+
+
+def critic_heads(critic: Any) -> Any:
+    """SB3 ``ContinuousCritic`` -> one callable per Q-network (anything else unchanged).
+
+    Given the heads separately, the GDC hook differentiates only each sample's smaller
+    critic (:func:`~gdc_wrappers.core.hook.min_critic_risk`) instead of both.
+    """
+    nets = getattr(critic, "q_networks", None)
+    extract = getattr(critic, "extract_features", None)
+    if nets is None or extract is None or not hasattr(critic, "features_extractor"):
+        return critic
+
+    def head(net: Any) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        def q(obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+            features = extract(obs, critic.features_extractor)
+            return net(torch.cat([features, actions], dim=1))
+
+        return q
+
+    return [head(net) for net in nets]
+
 
 NextAction = str  # "sample" | "mean"
 
@@ -275,8 +297,9 @@ class GDCReplayBuffer(ReplayBuffer):
                 rewards,
                 next_obs,
                 next_actions,
-                self._critic,  # type: ignore[arg-type]
+                critic_heads(self._critic),
                 state.config,
+                generator=state.risk_generator,
                 controller=state.controller,
                 costs=torch.as_tensor(costs),
                 obs=obs,

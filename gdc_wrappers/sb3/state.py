@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch
 
 from ..config import GDCConfig
@@ -17,12 +18,18 @@ __all__ = ["GDCState"]
 
 
 class GDCState:
-    """The mutable A-GDC state of one model: controller and next-action sampler.
+    """The mutable A-GDC state of one model: controller, next-action sampler, risk generator.
 
     Pickling (which is how ``model.save`` stores it) writes only plain data -
     ``{"config": ..., "adaptive": ..., "controller": controller.state_dict(),
-    "sampler_seed": ..., "sampler_state": [...]}`` - taken at save time, so a
-    checkpoint saved mid-training holds the controller exactly as it was.
+    "sampler_seed": ..., "sampler_state": [...], "risk_state": [...]}`` - taken at save
+    time, so a checkpoint saved mid-training holds the controller exactly as it was.
+
+    Two generators, both seeded from ``sampler_seed``: ``generator`` draws ``a' ~ pi(s')``;
+    ``risk_generator`` (CPU) draws the Stein mollifier's directions and Lanczos start
+    vectors, so consecutive batches are smoothed along fresh directions and a run is
+    reproducible from its seed. A state saved before ``risk_state`` existed loads with
+    the risk generator freshly seeded.
 
     Args:
         config: GDC settings.
@@ -36,6 +43,7 @@ class GDCState:
         self.controller: AdaptiveThreshold | None = AdaptiveThreshold(config) if adaptive else None
         self.sampler_seed = int(sampler_seed)
         self.generator = torch.Generator().manual_seed(self.sampler_seed)
+        self.risk_generator = torch.Generator().manual_seed(_risk_seed(self.sampler_seed))
 
     def generator_for(self, device: torch.device) -> torch.Generator:
         """The sampler generator on ``device`` (a device change re-seeds it from ``sampler_seed``)."""
@@ -54,6 +62,7 @@ class GDCState:
         }
         if self.generator.device.type == "cpu":
             state["sampler_state"] = self.generator.get_state().tolist()
+        state["risk_state"] = self.risk_generator.get_state().tolist()
         return state
 
     @classmethod
@@ -69,6 +78,8 @@ class GDCState:
             out.controller.load_state_dict(state["controller"])
         if state["sampler_state"] is not None:
             out.generator.set_state(torch.tensor(state["sampler_state"], dtype=torch.uint8))
+        if state.get("risk_state") is not None:
+            out.risk_generator.set_state(torch.tensor(state["risk_state"], dtype=torch.uint8))
         return out
 
     def __getstate__(self) -> dict[str, Any]:
@@ -76,3 +87,8 @@ class GDCState:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(GDCState.from_state_dict(state).__dict__)
+
+
+def _risk_seed(sampler_seed: int) -> int:
+    """A seed for the risk generator, independent of the sampler's stream."""
+    return int(np.random.SeedSequence([int(sampler_seed), 1]).generate_state(1)[0])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import pytest
 import torch
 
 from gdc_wrappers.config import GDCConfig
@@ -28,11 +27,6 @@ def test_hook_keeps_the_reward_shape() -> None:
     assert gdc_shaped_rewards(rewards.reshape(-1), obs, act, _q, cfg).rewards.shape == (B,)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pending change in gdc_wrappers/core/hook.py: a keyword-only flatten=False argument "
-    "to gdc_shaped_rewards; flatten=True returns (B,) rewards for (B,) or (B, 1) input",
-)
 def test_hook_can_return_flat_rewards_for_a_flat_target() -> None:
     rewards, obs, act = _inputs()
     out = gdc_shaped_rewards(rewards, obs, act, _q, GDCConfig(c=0.0), flatten=True)

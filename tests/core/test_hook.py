@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.core.controller import AdaptiveThreshold
 from gdc_wrappers.core.hook import gdc_shaped_rewards, min_critic
+from gdc_wrappers.core.risk import geometric_risk
 
 torch.set_default_dtype(torch.float32)
 
@@ -206,3 +207,63 @@ def test_bad_input_is_refused() -> None:
         gdc_shaped_rewards(rewards.numpy(), obs, act, Q1, CFG)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="at least one critic"):
         min_critic()
+
+
+# ------------------------------------------------------------ twin critics, generators
+def _tanh_critic(seed: int):
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(torch.nn.Linear(5, 16), torch.nn.Tanh(), torch.nn.Linear(16, 1))
+    return lambda s, a: net(torch.cat([s, a], 1))
+
+
+def test_twin_geometry_is_the_smaller_critics_geometry_per_sample():
+    from gdc_wrappers.core.hook import min_critic_risk
+
+    q1, q2 = _tanh_critic(0), _tanh_critic(1)
+    s, a = torch.randn(64, 3), torch.rand(64, 2) * 2 - 1
+    cfg = GDCConfig(mollifier="none", c=1.0, delta=0.0)
+    grouped = min_critic_risk([q1, q2], s, a, cfg)
+    joint = geometric_risk(min_critic(q1, q2), s, a, cfg)  # differentiates torch.minimum
+    owner = (q2(s, a) < q1(s, a))[:, 0]
+    assert 0 < int(owner.sum()) < 64  # both critics own some samples
+    torch.testing.assert_close(grouped.kappa, joint.kappa)
+    torch.testing.assert_close(grouped.lambda_min, joint.lambda_min)
+
+
+def test_twin_hook_differentiates_each_sample_through_one_critic_only():
+    seen: dict[str, list[int]] = {"q1": [], "q2": []}
+
+    def counting(name, q):
+        def critic(s, a):
+            seen[name].append(a.shape[0])
+            return q(s, a)
+
+        return critic
+
+    q1, q2 = _tanh_critic(0), _tanh_critic(1)
+    s, a = torch.randn(50, 3), torch.rand(50, 2) * 2 - 1
+    gdc_shaped_rewards(
+        torch.ones(50),
+        s,
+        a,
+        [counting("q1", q1), counting("q2", q2)],
+        GDCConfig(mollifier="none", c=1.0),
+    )
+    # one value pass of all 50 rows per critic, then each differentiated on its own rows
+    assert len(seen["q1"]) == len(seen["q2"]) == 2
+    assert seen["q1"][0] == seen["q2"][0] == 50
+    assert seen["q1"][1] + seen["q2"][1] == 50
+
+
+def test_a_running_generator_draws_fresh_directions_and_reproduces_from_its_seed():
+    q = _tanh_critic(2)
+    s, a = torch.randn(32, 3), torch.rand(32, 2) * 2 - 1
+    cfg = GDCConfig(mollifier="gaussian", eps=0.1, eps_scale="absolute", n_samples=2, c=1.0)
+    gen = torch.Generator().manual_seed(7)
+    first = gdc_shaped_rewards(torch.ones(32), s, a, q, cfg, generator=gen).kappa
+    second = gdc_shaped_rewards(torch.ones(32), s, a, q, cfg, generator=gen).kappa
+    assert not torch.equal(first, second)  # consecutive batches: new directions
+    again = gdc_shaped_rewards(
+        torch.ones(32), s, a, q, cfg, generator=torch.Generator().manual_seed(7)
+    ).kappa
+    assert torch.equal(first, again)  # the run is reproducible from the seed

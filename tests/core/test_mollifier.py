@@ -176,7 +176,7 @@ def test_relu_kink_curvature_needs_the_mollifier():
     )
     obs = torch.zeros(4, 1, dtype=F64)
     act = torch.tensor([[0.02, 0.1], [-0.02, 0.3], [0.01, -0.5], [0.0, 0.0]], dtype=F64)
-    plain = geometric_risk(critic, obs, act, GDCConfig(c=1.0, delta=0.0))
+    plain = geometric_risk(critic, obs, act, GDCConfig(c=1.0, delta=0.0, mollifier="none"))
     assert torch.equal(plain.lambda_min, torch.zeros(4, dtype=F64))  # ReLU: Hessian exactly 0
     assert torch.equal(plain.curvature, torch.zeros(4, dtype=F64))
     cfg = GDCConfig(

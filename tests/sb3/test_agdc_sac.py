@@ -19,7 +19,7 @@ from stable_baselines3.her import HerReplayBuffer
 import gdc_envs  # noqa: F401
 from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.core.controller import AdaptiveThreshold
-from gdc_wrappers.core.hook import gdc_shaped_rewards, min_critic
+from gdc_wrappers.core.hook import gdc_shaped_rewards
 from gdc_wrappers.lab.agents import build_agent
 from gdc_wrappers.sb3 import (
     GDCCallback,
@@ -28,6 +28,7 @@ from gdc_wrappers.sb3 import (
     load_agdc_sac,
     make_agdc_sac,
 )
+from gdc_wrappers.sb3.buffers import critic_heads
 
 ENV_ID = "GDC/OptimalTrap-v0"
 SMALL = {"policy_kwargs": {"net_arch": [16, 16]}, "batch_size": 64}
@@ -79,6 +80,7 @@ def test_relabelled_rewards_equal_the_functional_hook(next_action: str) -> None:
     buf = model.replay_buffer
     twin = copy_controller(model)
     inds = np.arange(0, 256, 2)
+    risk_state = buf.gdc_state.risk_generator.get_state()
     samples = buf._get_samples(inds)
     raw = rows(buf, inds)
     if next_action == "mean":
@@ -95,10 +97,11 @@ def test_relabelled_rewards_equal_the_functional_hook(next_action: str) -> None:
         raw["rewards"][:, None],
         raw["next_observations"],
         next_actions,
-        min_critic(model.critic_target),
+        critic_heads(model.critic_target),  # the twin heads: each sample's smaller one
         CFG,
         controller=twin,
         costs=raw["costs"],
+        generator=torch.Generator().set_state(risk_state),
     )
     assert torch.equal(samples.rewards, expected.rewards)
     assert samples.rewards.shape == (len(inds), 1)

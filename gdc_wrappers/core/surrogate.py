@@ -1,0 +1,523 @@
+"""Deterministic smoothing of ReLU critics: the softplus surrogate (``mollifier="softplus"``).
+
+Functions:
+    * :func:`softplus_surrogate` - the critic with every ReLU replaced by a per-unit softplus,
+      as a callable with the critic's signature.
+    * :func:`chain_derivatives` - value, action-gradient and action-Hessian of the surrogate
+      in closed form, for critics that are an MLP chain on ``cat([features, actions])``.
+    * :func:`relu_sites` - how many ReLU calls one evaluation of a critic makes (0: smooth).
+
+Classes:
+    * :class:`UnsupportedCritic` - the critic uses a non-smooth operation the surrogate cannot smooth.
+
+Why. A ReLU critic is piecewise linear: its autodiff Hessian is exactly zero almost
+everywhere (ERRATA.md item 3), so the curvature term of ``kappa`` needs smoothing. The
+Gaussian mollifier ``Q_eps(a) = E[Q(a + sigma u)]`` does it by Monte Carlo (Stein
+estimators, :mod:`gdc_wrappers.core.mollifier`), which is noisy at the sample counts a
+training step can afford. The surrogate smooths each unit deterministically instead:
+
+``softplus_beta(x) = log(1 + exp(beta x)) / beta``, whose second derivative is a logistic
+density of scale ``1 / beta``. Smoothing one unit ``relu(u)`` with Gaussian noise of std
+``s`` in its pre-activation gives the second derivative ``phi(u / s) / s``; choosing
+``beta = 4 / (s sqrt(2 pi))`` makes the two peaks equal (peak matching; matching the
+variances instead, ``beta = pi / (sqrt(3) s)``, measured 1.3-2x larger kappa errors).
+
+The per-unit scale ``s`` is how far the unit's pre-activation moves under the action
+perturbation ``sigma * u`` of the Gaussian mollifier: ``s_i = ||T_i * sigma||`` where
+``T_i`` is the row of the pre-activation's Jacobian in the action. For the first layer
+``T`` is exactly the action columns of its weight, so for a one-hidden-layer critic the
+surrogate is the unit-wise Gaussian smoothing up to the logistic-vs-Gaussian profile
+(measured against the closed form in :mod:`benchmarks.bench_surrogate` and the README).
+For deeper layers ``T`` is the Jacobian of the *half-active linearisation* (every ReLU
+replaced by ``x / 2``, its mean slope under symmetric pre-activations): a deterministic,
+point-independent scale, a documented approximation of the true Gaussian smoothing of a
+deep network.
+
+How it binds. The critic is evaluated unchanged, inside a
+:class:`torch.overrides.TorchFunctionMode` that answers ``F.relu`` / ``torch.relu`` /
+``Tensor.relu`` (which is what ``nn.ReLU`` calls; SB3's, CleanRL's and TorchRL's MLPs
+use them) and ``F.leaky_relu`` with the smooth unit of that call site. No weights are
+copied; the k-th ReLU call of an evaluation uses the k-th call site's scales, so the
+critic must make the same sequence of ReLU calls for every input (a plain MLP, twin
+critics evaluated in turn). Piecewise-linear operations the surrogate cannot smooth
+(``hardtanh``, ``relu6``, ``hardswish``, ``hardsigmoid``, ``threshold``, ``prelu``,
+``rrelu``, ``abs``) raise :class:`UnsupportedCritic` naming the operation.
+
+The fast path. When one evaluation of the critic is a plain chain -- the actions enter
+once, through ``cat([features, actions])``, followed by ``Linear``, unit, ``Linear``,
+unit, ..., ``Linear`` to one output (SB3's and CleanRL's Q-networks, TorchRL's ``MLP``)
+-- :func:`chain_derivatives` reads the weights and pre-activations of that evaluation
+and forms the derivatives in closed form: with ``u_l`` the pre-activations, ``J_l =
+du_l/da`` (``J_1`` the action columns of the first weight, ``J_l = W_l diag(phi'(u_{l-1}))
+J_{l-1}``) and ``delta_l = dQ/dh_l``, the gradient is ``J_1^T (delta_1 * phi'(u_1))`` and
+
+``hess_aa Q = sum_l J_l^T diag(delta_l * phi''(u_l)) J_l``
+
+(linear layers have no curvature, so all of it comes from the units). That is one
+forward pass, one backward pass and one ``d``-column forward-mode pass, and it gives the
+*full* Hessian, so ``lambda_min`` is exact at any action dimension (no Lanczos). Any other
+critic falls back to autodiff of the surrogate (HVPs through ``torch.func``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch.autograd import forward_ad as fwad
+from torch.overrides import TorchFunctionMode
+
+__all__ = [
+    "PEAK_MATCH",
+    "UnsupportedCritic",
+    "chain_derivatives",
+    "relu_sites",
+    "softplus_surrogate",
+]
+
+Critic = Callable[[torch.Tensor, torch.Tensor], Any]
+
+#: ``beta * s`` for peak matching: ``beta / 4 = 1 / (s sqrt(2 pi))``.
+PEAK_MATCH = 4.0 / math.sqrt(2.0 * math.pi)
+
+_RELU = {F.relu, torch.relu, torch.Tensor.relu, torch.relu_, torch.Tensor.relu_}
+_LEAKY = {F.leaky_relu}
+_UNSUPPORTED = {
+    F.hardtanh: "hardtanh",
+    F.relu6: "relu6",
+    F.hardswish: "hardswish",
+    F.hardsigmoid: "hardsigmoid",
+    F.threshold: "threshold",
+    F.prelu: "prelu",
+    F.rrelu: "rrelu",
+    torch.abs: "abs",
+    torch.Tensor.abs: "abs",
+}
+
+
+#: ``beta x`` is clamped below at this value: the unit's value there is below
+#: ``2.1e-9 / beta`` and its slope below ``2.1e-9``; ``exp`` of far smaller arguments
+#: produces denormal floats, which are one to two orders of magnitude slower on x86 CPUs.
+Z_MIN = -20.0
+
+
+def _softplus(x: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    """``log(1 + exp(beta x)) / beta`` with ``beta x`` clamped at :data:`Z_MIN`."""
+    return F.softplus((x * beta).clamp(min=Z_MIN)) / beta
+
+
+class UnsupportedCritic(TypeError):
+    """The critic uses an operation the softplus surrogate cannot smooth."""
+
+
+def _leaky_slope(args: tuple[Any, ...], kwargs: dict[str, Any]) -> float:
+    if len(args) > 1:
+        return float(args[1])
+    return float(kwargs.get("negative_slope", 0.01))
+
+
+class _SiteMode(TorchFunctionMode):
+    """Base: count ReLU call sites, refuse unsmoothable operations."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.site = 0
+
+    def unit(self, x: torch.Tensor, site: int) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
+        kwargs = kwargs or {}
+        if func in _RELU:
+            out = self.unit(args[0], self.site)
+            self.site += 1
+            return out
+        if func in _LEAKY:
+            slope = _leaky_slope(args, kwargs)
+            x = args[0]
+            out = slope * x + (1.0 - slope) * self.unit(x, self.site)
+            self.site += 1
+            return out
+        name = _UNSUPPORTED.get(func)
+        if name is not None:
+            raise UnsupportedCritic(
+                f"the softplus surrogate smooths ReLU and leaky ReLU units only; the critic "
+                f"calls {name}, which it cannot smooth (use mollifier='gaussian' for it)"
+            )
+        return func(*args, **kwargs)
+
+
+class _Count(_SiteMode):
+    def unit(self, x: torch.Tensor, site: int) -> torch.Tensor:
+        return torch.relu(x)
+
+
+class _Probe(_SiteMode):
+    """Half-active linearisation with forward-mode tangents: records ``||T_i * sigma||``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.scales: list[torch.Tensor] = []
+
+    def unit(self, x: torch.Tensor, site: int) -> torch.Tensor:
+        tangent = fwad.unpack_dual(x).tangent
+        if tangent is None:  # the unit does not depend on the action at all
+            scale = torch.zeros(x.shape[-1], dtype=x.dtype, device=x.device)
+        else:
+            t = tangent.detach().reshape(-1, x.shape[-1])  # rows = action directions
+            scale = t.square().sum(0).sqrt()
+        self.scales.append(scale)
+        return 0.5 * x
+
+
+class _Smooth(_SiteMode):
+    def __init__(self, betas: list[torch.Tensor]) -> None:
+        super().__init__()
+        self.betas = betas
+
+    def unit(self, x: torch.Tensor, site: int) -> torch.Tensor:
+        if site >= len(self.betas):
+            raise RuntimeError(
+                f"the critic made more ReLU calls ({site + 1}) than when its scales were "
+                f"measured ({len(self.betas)}); the surrogate needs the same calls for every input"
+            )
+        beta = self.betas[site]
+        if beta.shape[-1] != x.shape[-1]:
+            raise RuntimeError(
+                f"ReLU call {site} has {x.shape[-1]} units, {beta.shape[-1]} when measured"
+            )
+        return _softplus(x, beta)
+
+
+class _Record(_SiteMode):
+    """Evaluate the critic unchanged (plain units) and record every call with its output."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple[Any, tuple[Any, ...], dict[str, Any], Any, Any]] = []
+        self._tag: Any = None
+
+    def unit(self, x: torch.Tensor, site: int) -> torch.Tensor:
+        return torch.relu(x)
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
+        kwargs = kwargs or {}
+        out = super().__torch_function__(func, types, args, kwargs)
+        tag = None
+        if func in _RELU:
+            tag = 0.0
+        elif func in _LEAKY:
+            tag = _leaky_slope(args, kwargs)
+        self.calls.append((func, args, kwargs, out, tag))
+        return out
+
+
+class _NotAChain(Exception):
+    """The critic's evaluation is not a plain MLP chain on cat([features, actions])."""
+
+
+_CATS = {torch.cat, torch.concat, torch.concatenate}
+#: Shape-only operations allowed between the last Linear and the critic's output.
+_VIEWS = {
+    torch.Tensor.__getitem__,
+    torch.Tensor.squeeze,
+    torch.squeeze,
+    torch.Tensor.view,
+    torch.Tensor.reshape,
+    torch.reshape,
+    torch.Tensor.flatten,
+    torch.flatten,
+}
+
+
+def _uses(value: Any, tensor: torch.Tensor) -> bool:
+    if value is tensor:
+        return True
+    if isinstance(value, list | tuple):
+        return any(_uses(v, tensor) for v in value)
+    return False
+
+
+def _has_tensor(value: Any) -> bool:
+    if isinstance(value, torch.Tensor):
+        return True
+    return isinstance(value, tuple | list) and any(isinstance(v, torch.Tensor) for v in value)
+
+
+def _reaches(
+    calls: list[tuple[Any, tuple[Any, ...], dict[str, Any], Any, Any]],
+    start: torch.Tensor,
+    output: Any,
+    consumers: Any,
+) -> bool:
+    """``output`` is ``start`` or ``start`` through shape-only operations, one row a sample."""
+    current = start
+    while current is not output:
+        users = consumers(current)
+        if len(users) != 1:
+            return False
+        func, args, _, out, _ = calls[users[0]]
+        if func not in _VIEWS or not args or args[0] is not current:
+            return False
+        if not isinstance(out, torch.Tensor) or out.numel() != start.shape[0]:
+            return False
+        current = out
+    return True
+
+
+def _parse_chain(
+    calls: list[tuple[Any, tuple[Any, ...], dict[str, Any], Any, Any]],
+    actions: torch.Tensor,
+    output: Any,
+) -> tuple[torch.Tensor, int, list[tuple[torch.Tensor, torch.Tensor | None, float | None]]]:
+    """``(first-layer input, action column offset, [(weight, bias, unit leak or None)])``."""
+
+    def consumers(t: torch.Tensor) -> list[int]:
+        # Calls that return no tensor (``.shape``, ``.ndim``, ``.dim()``) read metadata only.
+        return [
+            i
+            for i, (_, args, kwargs, out, _) in enumerate(calls)
+            if _has_tensor(out) and (_uses(args, t) or _uses(tuple(kwargs.values()), t))
+        ]
+
+    users = consumers(actions)
+    if len(users) != 1:
+        raise _NotAChain
+    func, args, kwargs, cat_out, _ = calls[users[0]]
+    if func not in _CATS:
+        raise _NotAChain
+    parts = args[0] if args else kwargs.get("tensors")
+    dim = args[1] if len(args) > 1 else kwargs.get("dim", 0)
+    if not isinstance(parts, list | tuple) or actions.ndim != 2 or dim not in (1, -1):
+        raise _NotAChain
+    offset, found = 0, False
+    for part in parts:
+        if part is actions:
+            found = True
+            break
+        if not isinstance(part, torch.Tensor) or part.ndim != 2:
+            raise _NotAChain
+        offset += part.shape[1]
+    if not found:
+        raise _NotAChain
+    layers: list[tuple[torch.Tensor, torch.Tensor | None, float | None]] = []
+    current: torch.Tensor = cat_out
+    while True:
+        users = consumers(current)
+        if len(users) != 1:
+            raise _NotAChain
+        func, args, kwargs, out, _ = calls[users[0]]
+        if func is not F.linear or args[0] is not current:
+            raise _NotAChain
+        weight = args[1] if len(args) > 1 else kwargs.get("weight")
+        bias = args[2] if len(args) > 2 else kwargs.get("bias")
+        if not isinstance(weight, torch.Tensor) or weight.ndim != 2:
+            raise _NotAChain
+        if out.ndim == 2 and out.shape[1] == 1 and _reaches(calls, out, output, consumers):
+            layers.append((weight, bias, None))
+            return cat_out, offset, layers
+        users = consumers(out)
+        if len(users) != 1:
+            raise _NotAChain
+        func, args, _, unit_out, tag = calls[users[0]]
+        if tag is None or args[0] is not out:
+            raise _NotAChain
+        layers.append((weight, bias, tag))
+        current = unit_out
+
+
+def chain_derivatives(
+    critic: Critic,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    sigma: torch.Tensor,
+    *,
+    match: float = PEAK_MATCH,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+    """Value ``(B,)``, action-gradient ``(B, d)`` and action-Hessian ``(B, d, d)`` of the
+    softplus surrogate in closed form, or ``None`` if the critic is not a plain MLP chain
+    on ``cat([features, actions])`` (then differentiate :func:`softplus_surrogate` instead).
+
+    Example:
+        >>> torch.manual_seed(0)  # doctest: +ELLIPSIS
+        <torch._C.Generator object at ...>
+        >>> net = torch.nn.Sequential(torch.nn.Linear(3, 8), torch.nn.ReLU(), torch.nn.Linear(8, 1))
+        >>> q = lambda s, a: net(torch.cat([s, a], 1))
+        >>> value, grad, hess = chain_derivatives(q, torch.zeros(4, 1), torch.rand(4, 2), torch.tensor(0.1))
+        >>> grad.shape, hess.shape, bool(torch.allclose(hess, hess.transpose(1, 2)))
+        (torch.Size([4, 2]), torch.Size([4, 2, 2]), True)
+    """
+    sigma = torch.as_tensor(sigma, dtype=actions.dtype, device=actions.device)
+    mode = _Record()
+    try:
+        with torch.no_grad(), mode:
+            output = critic(obs, actions)
+        x0, offset, layers = _parse_chain(mode.calls, actions, output)
+    except _NotAChain:
+        return None
+    if len(layers) < 2:  # no unit at all
+        raise UnsupportedCritic(
+            "mollifier='softplus' needs a critic with ReLU units; this critic makes no ReLU "
+            "call (for a smooth critic use mollifier='none': its autodiff Hessian is exact)"
+        )
+    batch, d = actions.shape
+    with torch.no_grad():
+        x0 = x0.detach()
+        # Per-unit scales of the half-active linearisation, from the weights alone (what
+        # _site_scales measures by forward-mode AD for any critic).
+        lin = layers[0][0][:, offset : offset + d]  # (H_1, d)
+        slopes, curves, jacobians = [], [], []
+        h = x0
+        for i, (weight, bias, leak) in enumerate(layers[:-1]):
+            assert leak is not None  # the parser pairs every hidden Linear with a unit
+            if i > 0:  # the mean slope of the previous unit: 1/2, (1 + leak)/2 for leaky ReLU
+                lin = weight @ ((1.0 + layers[i - 1][2]) / 2.0 * lin)  # type: ignore[operator]
+            beta = _betas([(lin * sigma).square().sum(1).sqrt()], match)[0]
+            pre = F.linear(h, weight, bias)
+            z = (pre * beta).clamp_(min=Z_MIN)
+            sig = torch.sigmoid(z)
+            curve = torch.sub(1.0, sig).mul_(sig).mul_(beta)  # phi'' of the softplus part
+            h = F.softplus(z).div_(beta)
+            if leak:
+                curve.mul_(1.0 - leak)
+                slopes.append(sig.mul(1.0 - leak).add_(leak))
+                h.mul_(1.0 - leak).add_(pre, alpha=leak)
+            else:
+                slopes.append(sig)
+            curves.append(curve)
+            if i == 0:
+                jacobians.append(weight[:, offset : offset + d])  # (H_1, d), the same for all rows
+            else:
+                # J_i = W_i diag(phi'(u_{i-1})) J_{i-1}, kept as (H, B, d) so that the product
+                # over all rows and action columns is one GEMM with no transposed copies.
+                prev = jacobians[-1]
+                if prev.ndim == 2:
+                    scaled = slopes[-2].T.unsqueeze(-1) * prev.unsqueeze(1)
+                else:
+                    scaled = slopes[-2].T.unsqueeze(-1) * prev
+                cols = scaled.reshape(prev.shape[0], batch * d)
+                jacobians.append((weight @ cols).reshape(weight.shape[0], batch, d))
+        last_w, last_b = layers[-1][0], layers[-1][1]
+        value = F.linear(h, last_w, last_b)[:, 0]
+        # backward: delta = dQ / dh_i; curvature sum_i J_i^T diag(delta_i phi''(u_i)) J_i
+        delta = last_w[0].expand(batch, -1)
+        hess = torch.zeros(batch, d, d, dtype=actions.dtype, device=actions.device)
+        grad = torch.zeros_like(actions)
+        for i in range(len(layers) - 2, -1, -1):
+            weight = layers[i][0]
+            j = jacobians[i]
+            coef = delta * curves[i]  # (B, H_i)
+            g = delta * slopes[i]  # dQ / du_i
+            if i == 0:  # J_1 is shared: sum_h coef[b, h] J[h, :] J[h, :]^T as one GEMM
+                outer = (j.unsqueeze(2) * j.unsqueeze(1)).reshape(j.shape[0], d * d)
+                hess = hess + (coef @ outer).reshape(batch, d, d)
+                grad = g @ j
+            else:  # j is (H_i, B, d)
+                weighted = coef.T.unsqueeze(-1) * j
+                hess = hess + torch.bmm(j.permute(1, 2, 0), weighted.permute(1, 0, 2))
+                delta = g @ weight
+    return value, grad, 0.5 * (hess + hess.transpose(1, 2))
+
+
+def _betas(scales: list[torch.Tensor], match: float) -> list[torch.Tensor]:
+    betas = []
+    for s in scales:
+        top = float(s.max()) if s.numel() else 0.0
+        floor = 1e-12 * top if top > 0 else 1e-12
+        # A unit that does not move with the action keeps its ReLU (an enormous beta).
+        betas.append(match / s.clamp(min=floor))
+    return betas
+
+
+def relu_sites(critic: Critic, obs: torch.Tensor, actions: torch.Tensor) -> int:
+    """Number of ReLU (and leaky ReLU) calls one evaluation of ``critic`` makes.
+
+    Raises :class:`UnsupportedCritic` if the critic calls an operation the surrogate
+    cannot smooth.
+
+    Example:
+        >>> net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ReLU(), torch.nn.Linear(4, 1))
+        >>> relu_sites(lambda s, a: net(torch.cat([s, a], 1)), torch.zeros(1, 1), torch.zeros(1, 2))
+        1
+    """
+    mode = _Count()
+    with torch.no_grad(), mode:
+        critic(obs[:1], actions[:1])
+    return mode.site
+
+
+def _site_scales(
+    critic: Critic, obs: torch.Tensor, actions: torch.Tensor, sigma: torch.Tensor
+) -> list[torch.Tensor]:
+    """``s_i = ||T_i * sigma||`` per unit of every ReLU call site, from the first row."""
+    d = actions.shape[1]
+    a0 = actions[:1].expand(d, d).clone()
+    s0 = obs[:1].expand(d, *obs.shape[1:]).clone()
+    tangent = torch.diag_embed(sigma.expand(d).to(actions))  # row j moves action j by sigma_j
+    mode = _Probe()
+    with torch.no_grad(), fwad.dual_level():
+        dual = fwad.make_dual(a0, tangent)
+        with mode:
+            critic(s0, dual)
+    return mode.scales
+
+
+def softplus_surrogate(
+    critic: Critic,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    sigma: torch.Tensor,
+    *,
+    match: float = PEAK_MATCH,
+) -> Callable[[torch.Tensor, torch.Tensor], Any]:
+    """``critic`` with every ReLU unit replaced by ``softplus_beta``, beta per unit.
+
+    Args:
+        critic: ``critic(obs, actions)``, built from ``nn.ReLU`` / ``F.relu`` /
+            ``F.leaky_relu`` units (any other smooth operations are left as they are).
+        obs, actions: a batch of the inputs the surrogate will be evaluated at (its first
+            row fixes the per-unit scales; for ReLU layers they do not depend on the row).
+        sigma: ``(d,)`` or scalar action bandwidth (the Gaussian mollifier's ``sigma``).
+        match: ``beta * s`` (default :data:`PEAK_MATCH`).
+
+    Returns:
+        a callable with the critic's signature that evaluates the smoothed critic (it
+        reuses the critic's own parameters: no copies).
+
+    Raises:
+        UnsupportedCritic: the critic calls a piecewise-linear operation other than ReLU.
+
+    Example:
+        >>> torch.manual_seed(0)  # doctest: +ELLIPSIS
+        <torch._C.Generator object at ...>
+        >>> net = torch.nn.Sequential(torch.nn.Linear(3, 8), torch.nn.ReLU(), torch.nn.Linear(8, 1))
+        >>> q = lambda s, a: net(torch.cat([s, a], 1))
+        >>> s, a = torch.zeros(4, 1), torch.rand(4, 2)
+        >>> smooth = softplus_surrogate(q, s, a, torch.tensor(0.05))
+        >>> bool(torch.allclose(smooth(s, a), q(s, a), atol=0.05))
+        True
+    """
+    sigma = torch.as_tensor(sigma, dtype=actions.dtype, device=actions.device)
+    scales = _site_scales(critic, obs, actions, sigma)
+    if not scales:
+        raise UnsupportedCritic(
+            "mollifier='softplus' needs a critic with ReLU units; this critic makes no ReLU "
+            "call (for a smooth critic use mollifier='none': its autodiff Hessian is exact)"
+        )
+    betas = _betas(scales, match)
+
+    def smoothed(o: torch.Tensor, a: torch.Tensor) -> Any:
+        mode = _Smooth(betas)
+        with mode:
+            out = critic(o, a)
+        if mode.site != len(betas):
+            raise RuntimeError(
+                f"the critic made {mode.site} ReLU calls, {len(betas)} when its scales were "
+                "measured; the surrogate needs the same calls for every input"
+            )
+        return out
+
+    return smoothed
