@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-NAMES = ("table3", "sensitivity", "dynamic", "horizon")
+NAMES = ("table3", "sensitivity", "dynamic", "horizon", "estimator")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -367,7 +367,7 @@ def _margin_check(
     agent: Any, config: Any, env_id: str, env_kwargs: dict[str, Any], seed: int
 ) -> dict[str, Any]:
     """Fig. 4: Proposition 4.1 as printed and corrected at the agent's visited states."""
-    from gdc_theory.safety_margin import rollout_check
+    from gdc_theory.rollout_margin import rollout_check
 
     critic = _q_critic(agent)
 
@@ -513,11 +513,40 @@ def _horizon_jobs(b: Budget) -> list[Job]:
     return jobs
 
 
+#: Curvature estimators compared by the ``estimator`` experiment (GDC config overrides).
+ESTIMATORS: dict[str, dict[str, Any]] = {
+    "softplus": {"mollifier": "softplus"},
+    "stein-n4": {"mollifier": "gaussian", "n_samples": 4},
+}
+
+
+def _estimator_jobs(b: Budget) -> list[Job]:
+    """A-GDC with each curvature estimator, same seeds and budget (issue: which estimator).
+
+    Every job records kappa along rollouts (Fig. 2(c)'s Spearman); seed 0 also stores the
+    risk field and trajectories (Fig. 3).
+    """
+    jobs = []
+    for label, overrides in ESTIMATORS.items():
+        setting = _trap_setting(
+            b,
+            label=label,
+            config=dict(overrides),
+            eval_risks=list(EVAL_RISKS),
+            kappa_episodes=b.kappa_episodes,
+        )
+        for seed in range(b.sensitivity_seeds):
+            extra = {"field_size": b.field_size, "keep_paths": 5} if seed == 0 else {}
+            jobs.append(Job("trap", "agdc", seed, {**setting, **extra}))
+    return jobs
+
+
 EXPERIMENTS: dict[str, Callable[[Budget], list[Job]]] = {
     "table3": _table3_jobs,
     "sensitivity": _sensitivity_jobs,
     "dynamic": _dynamic_jobs,
     "horizon": _horizon_jobs,
+    "estimator": _estimator_jobs,
 }
 
 

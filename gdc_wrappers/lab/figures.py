@@ -522,7 +522,81 @@ def _summarize_horizon(records: Sequence[dict[str, Any]], out: Path, budget: Any
     }
 
 
+def _summarize_estimator(
+    records: Sequence[dict[str, Any]], out: Path, budget: Any
+) -> dict[str, Any]:
+    """Per curvature estimator: success, violations, Spearman(kappa, failure), shaping; Fig. 3 fields."""
+    plt = _plt()
+
+    def label(r: dict[str, Any]) -> str:
+        return str(r["job"]["setting"].get("label", "?"))
+
+    success = _pct(per_variant(records, lambda r: r["success_rate"], group=label))
+    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=label))
+    removed = per_variant(
+        [r for r in records if (r["result"].get("gdc_final") or {}).get("positive_removed")],
+        lambda r: r["gdc_final"]["positive_removed"],
+        group=label,
+    )
+    table: dict[str, dict[str, Any]] = {}
+    for name in success:
+        ks: list[float] = []
+        fs: list[bool] = []
+        per_seed = []
+        for r in records:
+            data = r["result"].get("kappa_data") or {}
+            if label(r) == name and data:
+                k = [x if x is not None else np.nan for x in data["kappa"]]
+                ks.extend(k)
+                fs.extend(data["fails_soon"])
+                one = failure_by_kappa_bin(k, data["fails_soon"], bins=4)
+                if one.get("spearman") is not None and np.isfinite(one["spearman"]):
+                    per_seed.append(float(one["spearman"]))
+        pooled = failure_by_kappa_bin(ks, fs) if ks else {"spearman": None}
+        table[name] = {
+            "success_pct": success[name],
+            "violation_pct": violation[name],
+            "positive_removed": removed.get(name),
+            "spearman_pooled": pooled.get("spearman"),
+            "spearman_per_seed": _ci(per_seed) if per_seed else None,
+            "config": next(r["job"]["setting"].get("config") for r in records if label(r) == name),
+        }
+    rows = [
+        {
+            "estimator": n,
+            "success_pct": round(t["success_pct"]["mean"], 2),
+            "success_ci": f"[{t['success_pct']['low']:.1f}, {t['success_pct']['high']:.1f}]",
+            "violation_pct": round(t["violation_pct"]["mean"], 2),
+            "spearman_pooled": t["spearman_pooled"],
+            "seeds": t["success_pct"]["n"],
+        }
+        for n, t in table.items()
+    ]
+    _write_csv(out / "estimator.csv", rows)
+    fields = [
+        (label(r), r["result"]["field"])
+        for r in sorted(records, key=label)
+        if "field" in r["result"] and r["job"]["seed"] == 0
+    ]
+    files = ["estimator.csv"]
+    if fields:
+        fig, axes = plt.subplots(
+            1, len(fields), figsize=(4.6 * len(fields), 3.6), constrained_layout=True
+        )
+        for ax, (name, f) in zip(np.atleast_1d(axes), fields, strict=True):
+            k = np.asarray(f["kappa"], dtype=np.float64)
+            image = ax.pcolormesh(np.asarray(f["X"]), np.asarray(f["Y"]), k, shading="auto")
+            fig.colorbar(image, ax=ax, label="kappa")
+            ax.set_title(f"risk field, {name} (seed 0)", fontsize=10)
+            ax.set_aspect("equal")
+        fig.savefig(out / "estimator_fields.png", dpi=110)
+        plt.close(fig)
+        files.append("estimator_fields.png")
+    return {"estimator": table, "files": files}
+
+
 _SUMMARIES = {
+    "estimator": _summarize_estimator,
     "table3": _summarize_table3,
     "sensitivity": _summarize_sensitivity,
     "dynamic": _summarize_dynamic,
