@@ -391,15 +391,16 @@ def chain_derivatives(
             if i == 0:
                 jacobians.append(weight[:, offset : offset + d])  # (H_1, d), the same for all rows
             else:
-                # J_i = W_i diag(phi'(u_{i-1})) J_{i-1}, kept as (H, B, d) so that the product
-                # over all rows and action columns is one GEMM with no transposed copies.
+                # J_i^T = J_{i-1}^T diag(phi'(u_{i-1})) W_i^T, kept transposed as (B, d, H) so
+                # that the product over all rows and action columns is one GEMM, and the
+                # curvature's batched products below read it without a transposed copy.
                 prev = jacobians[-1]
-                if prev.ndim == 2:
-                    scaled = slopes[-2].T.unsqueeze(-1) * prev.unsqueeze(1)
+                if prev.ndim == 2:  # the shared first-layer Jacobian (H_1, d)
+                    scaled = slopes[-2].unsqueeze(1) * prev.T.unsqueeze(0)
                 else:
-                    scaled = slopes[-2].T.unsqueeze(-1) * prev
-                cols = scaled.reshape(prev.shape[0], batch * d)
-                jacobians.append((weight @ cols).reshape(weight.shape[0], batch, d))
+                    scaled = slopes[-2].unsqueeze(1) * prev
+                rows = scaled.reshape(batch * d, scaled.shape[-1]) @ weight.T
+                jacobians.append(rows.reshape(batch, d, weight.shape[0]))
         last_w, last_b = layers[-1][0], layers[-1][1]
         value = F.linear(h, last_w, last_b)[:, 0]
         # backward: delta = dQ / dh_i; curvature sum_i J_i^T diag(delta_i phi''(u_i)) J_i
@@ -415,9 +416,9 @@ def chain_derivatives(
                 outer = (j.unsqueeze(2) * j.unsqueeze(1)).reshape(j.shape[0], d * d)
                 hess = hess + (coef @ outer).reshape(batch, d, d)
                 grad = g @ j
-            else:  # j is (H_i, B, d)
-                weighted = coef.T.unsqueeze(-1) * j
-                hess = hess + torch.bmm(j.permute(1, 2, 0), weighted.permute(1, 0, 2))
+            else:  # j is J_i^T, (B, d, H_i); the weighted factor is written as (B, H_i, d)
+                weighted = j.transpose(1, 2) * coef.unsqueeze(-1)
+                hess = hess + torch.bmm(j, weighted)
                 delta = g @ weight
     return value, grad, 0.5 * (hess + hess.transpose(1, 2))
 
