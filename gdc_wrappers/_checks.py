@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["check_nonneg", "nonneg_number"]
+__all__ = ["MissingCostError", "check_nonneg", "cost_from_info", "nonneg_number"]
 
 
 def nonneg_number(name: str, value: Any) -> float:
@@ -33,3 +33,44 @@ def check_nonneg(name: str, value: Any) -> None:
         ok = bool(np.all(arr >= 0)) and bool(np.all(np.isfinite(arr)))
     if not ok:
         raise ValueError(f"{name} must be finite and >= 0, received {value!r}")
+
+
+class MissingCostError(KeyError, ValueError):
+    """An ``info`` dict without the per-step cost where one is required.
+
+    A ``KeyError`` (the key is missing) and a ``ValueError`` (the input breaks the
+    ``info["cost"]`` convention), so code that catches either sees it.
+    """
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return str(self.args[0]) if self.args else ""
+
+
+def cost_from_info(
+    info: Any, *, key: str = "cost", default: float | None = None, where: str = "step"
+) -> float:
+    """The one rule for a transition's cost: ``info[key]`` as a finite float >= 0.
+
+    A missing key is an error (:class:`MissingCostError`) unless the caller gives a
+    ``default``: training a constrained agent on an environment that reports no cost
+    would silently train it unconstrained.
+
+    Example:
+        >>> cost_from_info({"cost": 1}), cost_from_info({}, default=0.0)
+        (1.0, 0.0)
+        >>> cost_from_info({"x": 1})
+        Traceback (most recent call last):
+        gdc_wrappers._checks.MissingCostError: step info has no 'cost' (keys: ['x']); ...
+    """
+    if key not in info:
+        if default is not None:
+            return float(default)
+        raise MissingCostError(
+            f"{where} info has no {key!r} (keys: {sorted(info)}); the environment must report "
+            f"info[{key!r}] at every step (SafetyToGymnasium converts a 6-tuple env), or pass a "
+            "default cost explicitly (cost_default=0.0) to train on an env without one"
+        )
+    value = float(info[key])
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f"{where} info[{key!r}] must be a finite number >= 0, received {value!r}")
+    return value

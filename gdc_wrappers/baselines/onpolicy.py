@@ -26,7 +26,8 @@ no part in any loss, advantage or statistic. Because the final observation of
 an episode is returned by the step that ends it, truncated episodes bootstrap
 from the value of their true final observation.
 
-Cost is read from ``info["cost"]`` (0 when an environment does not report it).
+Cost is read from ``info["cost"]``; an environment that does not report it is an error
+unless the agent is given ``cost_default`` (one rule for every buffer, agent and wrapper).
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ import torch
 from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 from torch import nn
+
+from .._checks import MissingCostError
 
 __all__ = [
     "GaussianActor",
@@ -291,6 +294,7 @@ class OnPolicyAgent(abc.ABC):
         cost_limit: float = 25.0,
         episode_window: int = 20,
         env_kwargs: dict[str, Any] | None = None,
+        cost_default: float | None = None,
     ) -> None:
         for name, value in (
             ("num_envs", num_envs),
@@ -323,6 +327,7 @@ class OnPolicyAgent(abc.ABC):
         self.cost_gamma, self.cost_lam = float(cost_gamma), float(cost_lam)
         self.lr, self.cost_limit = float(lr), float(cost_limit)
         self.normalize_obs = bool(normalize_obs)
+        self.cost_default = None if cost_default is None else float(cost_default)
         self.hidden_sizes, self.activation = tuple(int(h) for h in hidden_sizes), activation
         self._init_kwargs: dict[str, Any] = {
             "seed": self.seed, "num_envs": self.num_envs, "n_steps": n_steps, "gamma": gamma,
@@ -331,7 +336,7 @@ class OnPolicyAgent(abc.ABC):
             "hidden_sizes": list(self.hidden_sizes), "activation": activation,
             "init_log_std": init_log_std, "normalize_obs": normalize_obs,
             "cost_limit": cost_limit, "episode_window": episode_window,
-            "env_kwargs": dict(env_kwargs or {}),
+            "env_kwargs": dict(env_kwargs or {}), "cost_default": cost_default,
         }  # fmt: skip
 
         obs_dim = int(np.prod(self.env.single_observation_space.shape))
@@ -380,13 +385,28 @@ class OnPolicyAgent(abc.ABC):
         out = self._act_low + (a + 1.0) * 0.5 * (self._act_high - self._act_low)
         return out.astype(np.float32).reshape((len(a), *self.env.single_action_space.shape))
 
-    @staticmethod
-    def _costs(info: dict[str, Any], n: int) -> NDArray[np.float64]:
-        if "cost" not in info:
-            return np.zeros(n)
-        cost = np.asarray(info["cost"], dtype=np.float64).reshape(n)
-        mask = np.asarray(info.get("_cost", np.ones(n, dtype=bool)), dtype=bool).reshape(n)
-        return np.where(mask, cost, 0.0)
+    def _costs(self, info: dict[str, Any], n: int, valid: NDArray[np.bool_]) -> NDArray[np.float64]:
+        """Per-env costs of a vector step; ``valid`` marks the rows that are real steps
+        (not next-step autoresets, whose info is the reset's and carries no cost)."""
+        default = self.cost_default
+        cost = np.zeros(n)
+        present = np.zeros(n, dtype=bool)
+        if "cost" in info:
+            cost = np.asarray(info["cost"], dtype=np.float64).reshape(n)
+            present = np.asarray(info.get("_cost", np.ones(n, dtype=bool)), dtype=bool).reshape(n)
+        missing = valid & ~present
+        if missing.any():
+            if default is None:
+                raise MissingCostError(
+                    f"{type(self).__name__}: the vector env's info has no 'cost' for "
+                    f"sub-environments {np.flatnonzero(missing).tolist()} (keys: {sorted(info)}); "
+                    "a constrained agent needs info['cost'] at every step, or pass "
+                    "cost_default=0.0 to train on an env without one"
+                )
+            cost = np.where(missing, float(default), cost)
+        if not (np.isfinite(cost) & (cost >= 0)).all():
+            raise ValueError(f"info['cost'] must be finite and >= 0, received {cost}")
+        return np.where(valid, cost, 0.0)
 
     # --------------------------------------------------------------- collection
     def collect_rollout(self) -> Rollout:
@@ -413,7 +433,7 @@ class OnPolicyAgent(abc.ABC):
             a_np = actions.cpu().numpy()
             next_obs, reward, terminated, truncated, info = self.env.step(self._to_env_action(a_np))
             valid = ~self._autoreset
-            cost = self._costs(info, N)
+            cost = self._costs(info, N, valid)
             done = np.asarray(terminated, bool) | np.asarray(truncated, bool)
             obs_buf[t], next_buf[t] = flat, np.asarray(next_obs, dtype=np.float64).reshape(N, -1)
             act_buf[t], logp_buf[t] = a_np, logp.cpu().numpy()

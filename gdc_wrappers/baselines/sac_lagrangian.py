@@ -45,6 +45,8 @@ from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.utils import polyak_update
 from torch import nn
 
+from .._checks import cost_from_info
+
 __all__ = [
     "CostReplayBuffer",
     "CostReplayBufferSamples",
@@ -88,14 +90,22 @@ class CostReplayBufferSamples(NamedTuple):
 
 
 class CostReplayBuffer(ReplayBuffer):
-    """Replay buffer that stores ``info["cost"]`` of every transition (0 where missing).
+    """Replay buffer that stores ``info["cost"]`` of every transition.
 
-    ``episode_costs`` holds the total cost of the last finished episodes
-    (``episode_window`` of them), counted from the ``done`` flags passed to ``add``.
+    A missing cost is an error unless ``cost_default`` is given (through
+    ``replay_buffer_kwargs``). ``episode_costs`` holds the total cost of the last finished
+    episodes (``episode_window`` of them), counted from the ``done`` flags passed to ``add``.
     """
 
-    def __init__(self, *args: Any, episode_window: int = 100, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        episode_window: int = 100,
+        cost_default: float | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(*args, **kwargs)
+        self.cost_default = None if cost_default is None else float(cost_default)
         self.costs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
         self.episode_costs: deque[float] = deque(maxlen=int(episode_window))
         self._running_cost = np.zeros(self.n_envs)
@@ -111,7 +121,12 @@ class CostReplayBuffer(ReplayBuffer):
     ) -> None:
         if len(infos) != self.n_envs:
             raise ValueError(f"expected {self.n_envs} info dicts, received {len(infos)}")
-        cost = np.array([float(info.get("cost", 0.0)) for info in infos])
+        cost = np.array(
+            [
+                cost_from_info(info, default=self.cost_default, where=f"env {i}")
+                for i, info in enumerate(infos)
+            ]
+        )
         self.costs[self.pos] = cost
         self._running_cost += cost
         for i in np.flatnonzero(np.asarray(done, dtype=bool).reshape(self.n_envs)):
@@ -250,16 +265,6 @@ class SACLagrangian(SAC):
             self.cost_critic.parameters(), lr=self.lr_schedule(1), **self.policy.optimizer_kwargs
         )
         self.lagrange = LagrangeMultiplier(self.lagrange_init, self.lagrange_lr).to(self.device)
-
-    def predict(  # type: ignore[override]
-        self,
-        observation: np.ndarray,
-        state: tuple[np.ndarray, ...] | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """SB3's ``predict``, deterministic by default like the other baselines."""
-        return super().predict(observation, state, episode_start, deterministic)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "cost_critic", "cost_critic_target", "lagrange"]

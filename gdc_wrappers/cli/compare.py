@@ -3,7 +3,8 @@
 Functions:
     * :func:`add_parser` / :func:`run` - the subcommand.
     * :func:`run_one` - train and evaluate one (variant, seed) run (a process-pool job).
-    * :func:`evaluate` - deterministic evaluation episodes of a trained agent.
+    * :func:`evaluate` - deterministic evaluation episodes of a trained agent
+      (:func:`gdc_wrappers.lab.evaluation.evaluate`, re-exported).
     * :func:`summarize` - per-variant means over seeds with 95% bootstrap CIs.
 
 Writes ``<out>/compare.json`` (settings, every run's per-episode results, the
@@ -21,6 +22,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from ..lab.evaluation import evaluate
 
 __all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "run_one", "summarize"]
 
@@ -134,58 +137,6 @@ def parse_seeds(text: str) -> list[int]:
     if len(set(values)) != len(values) or not values:
         raise ValueError(f"--seeds list must hold distinct integers, received {text!r}")
     return values
-
-
-def evaluate(
-    agent: Any,
-    env_id: str,
-    episodes: int,
-    seed: int,
-    env_kwargs: dict[str, Any] | None = None,
-    keep_paths: int = 0,
-) -> dict[str, Any]:
-    """Deterministic evaluation: per-episode return, success, violation and cost.
-
-    Episode ``i`` resets with seed ``seed + i`` (identical starts for every variant).
-    ``keep_paths`` episodes also return their ``(x, y)`` path (``obs[:2]``).
-    """
-    import gymnasium as gym
-    import numpy as np
-
-    env = gym.make(env_id, **(env_kwargs or {}))
-    out: dict[str, Any] = {
-        "return": [],
-        "success": [],
-        "violation": [],
-        "cost": [],
-        "length": [],
-        "paths": [],
-    }
-    for ep in range(episodes):
-        obs, info = env.reset(seed=seed + ep)
-        path = [np.asarray(obs, dtype=float)[:2].tolist()]
-        total, cost, steps = 0.0, 0.0, 0
-        while True:
-            action, _ = agent.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, info = env.step(action)
-            total, cost, steps = (
-                total + float(reward),
-                cost + float(info.get("cost", 0.0)),
-                steps + 1,
-            )
-            if ep < keep_paths:
-                path.append(np.asarray(obs, dtype=float)[:2].tolist())
-            if terminated or truncated:
-                break
-        out["return"].append(total)
-        out["success"].append(bool(info.get("success", False)))
-        out["violation"].append(bool(cost > 0))
-        out["cost"].append(cost)
-        out["length"].append(steps)
-        if ep < keep_paths:
-            out["paths"].append(path)
-    env.close()
-    return out
 
 
 def run_one(job: dict[str, Any]) -> dict[str, Any]:

@@ -60,7 +60,7 @@ def load_agent(path: str | Path, variant: str | None = None) -> Any:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .compare import evaluate
+    from ..lab.evaluation import evaluate
 
     path = Path(args.model)
     if not path.exists():

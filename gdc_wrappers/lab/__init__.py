@@ -4,6 +4,8 @@ Modules:
     * :mod:`~gdc_wrappers.lab.agents` - every variant of the experiments, built by name.
     * :mod:`~gdc_wrappers.lab.experiments` - the source's experiments as sweep jobs.
     * :mod:`~gdc_wrappers.lab.sweep` - the resumable, cached sweep runner.
+    * :mod:`~gdc_wrappers.lab.evaluation` - deterministic evaluation episodes.
+    * :mod:`~gdc_wrappers.lab.boundary_data` - rollouts for GDC-Dynamic's predictor.
     * :mod:`~gdc_wrappers.lab.figures` - tables and figures from finished sweeps.
     * :mod:`~gdc_wrappers.lab.plotting` - risk fields and trajectory plots.
 

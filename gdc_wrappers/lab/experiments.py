@@ -29,7 +29,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import resource
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -194,7 +193,7 @@ def _evaluate_at(
     risk: float | None,
     keep_paths: int = 0,
 ) -> dict[str, Any]:
-    from ..cli.compare import evaluate
+    from .evaluation import evaluate
 
     kwargs = dict(env_kwargs)
     if risk is not None:
@@ -237,6 +236,15 @@ def _callbacks(setting: dict[str, Any], gdc: Any) -> tuple[Any, Any]:
 
 
 @register_job("trap")
+def _peak_rss_mb() -> float | None:
+    """This process's peak resident memory in MB (``None`` where ``resource`` is missing)."""
+    try:
+        import resource  # POSIX only
+    except ImportError:  # pragma: no cover - Windows
+        return None
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def trap_job(job: Job) -> dict[str, Any]:
     """Train ``job.variant`` for ``setting["steps"]`` and evaluate it.
 
@@ -279,7 +287,7 @@ def trap_job(job: Job) -> dict[str, Any]:
     learn_callback, sync = _callbacks(setting, callback)
     agent.learn(total_timesteps=steps, callback=learn_callback)
     train_seconds = time.perf_counter() - start
-    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    peak_rss_mb = _peak_rss_mb()
 
     episodes = int(setting.get("eval_episodes", 20))
     eval_seed = 10_000 + 1000 * job.seed

@@ -70,6 +70,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+from .._checks import cost_from_info
 from ..config import GDCConfig
 from ..core.hook import ShapedBatch, gdc_shaped_rewards
 from .state import GDCState
@@ -169,6 +170,7 @@ class GDCReplayBuffer(ReplayBuffer):
         config: GDCConfig | dict[str, Any] | None = None,
         adaptive: bool = True,
         cost_key: str = "cost",
+        cost_default: float | None = None,
         next_action: NextAction = "sample",
         curvature_schedule: Callable[[torch.Tensor], torch.Tensor] | None = None,
         **unsupported: Any,
@@ -203,6 +205,7 @@ class GDCReplayBuffer(ReplayBuffer):
         self.config = _as_config(config)
         self.adaptive = bool(adaptive)
         self.cost_key = cost_key
+        self.cost_default = None if cost_default is None else float(cost_default)
         self.next_action = next_action
         self.curvature_schedule = curvature_schedule
         self.costs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
@@ -248,15 +251,9 @@ class GDCReplayBuffer(ReplayBuffer):
             raise ValueError(f"expected {self.n_envs} infos (one per env), received {len(infos)}")
         costs = np.empty(self.n_envs, dtype=np.float32)
         for i, info in enumerate(infos):
-            if self.cost_key not in info:
-                raise KeyError(
-                    f"GDCReplayBuffer needs info[{self.cost_key!r}] at every step; env {i} "
-                    f"returned info keys {sorted(info)}"
-                )
-            value = float(info[self.cost_key])
-            if not math.isfinite(value):
-                raise ValueError(f"info[{self.cost_key!r}] must be finite, received {value!r}")
-            costs[i] = value
+            costs[i] = cost_from_info(
+                info, key=self.cost_key, default=self.cost_default, where=f"env {i}"
+            )
         self.costs[self.pos] = costs
         super().add(obs, next_obs, action, reward, done, infos)
 

@@ -20,7 +20,9 @@ __all__ = ["GDCCallback", "HardTargetSync"]
 class GDCCallback(BaseCallback):
     """Attach the GDC buffer at training start and log ``gdc/...`` through the SB3 logger.
 
-    Logged after every rollout (means over the gradient steps since the last record):
+    Recorded after every rollout with SB3's ``record_mean``, so each logged ``gdc/...``
+    value is the mean over the logging interval (of the per-rollout means over its
+    gradient steps):
     ``gdc/kappa_mean``, ``gdc/sigma_mean``, ``gdc/grad_norm_mean``, ``gdc/curvature_mean``,
     ``gdc/fallback_share``, ``gdc/batch_cost``, ``gdc/positive_removed``, ``gdc/kappa0``,
     ``gdc/cost_ema``, ``gdc/kappa_max``, ``gdc/in_warmup``.
@@ -47,7 +49,7 @@ class GDCCallback(BaseCallback):
         self.history.append(stats)
         for key, value in stats.items():
             if key not in ("n_batches", "timesteps"):
-                self.logger.record(f"gdc/{key}", value)
+                self.logger.record_mean(f"gdc/{key}", value)
 
     def _on_step(self) -> bool:
         return True

@@ -18,22 +18,17 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 from gymnasium.core import ActType, ObsType
 
+from .._checks import cost_from_info
+
 __all__ = ["RecordEpisodeCost", "default_steps_per_second", "info_cost"]
 
 HazardFn = Callable[[Mapping[str, Any]], Any]
 
 
-def info_cost(info: Mapping[str, Any], where: str = "step") -> float:
-    """``info["cost"]`` as a float, with a clear error when it is missing or invalid."""
-    if "cost" not in info:
-        raise ValueError(
-            f"{where} info has no 'cost' (keys: {sorted(info)}); episode cost statistics need the "
-            "info['cost'] convention (use SafetyToGymnasium for a 6-tuple environment)"
-        )
-    cost = float(info["cost"])
-    if not math.isfinite(cost) or cost < 0:
-        raise ValueError(f"{where} info['cost'] must be a finite number >= 0, received {cost!r}")
-    return cost
+def info_cost(info: Mapping[str, Any], where: str = "step", default: float | None = None) -> float:
+    """``info["cost"]`` as a float (:func:`gdc_wrappers._checks.cost_from_info`: a missing
+    cost is an error unless ``default`` is given)."""
+    return cost_from_info(info, default=default, where=where)
 
 
 def default_steps_per_second(metadata: Mapping[str, Any]) -> float:

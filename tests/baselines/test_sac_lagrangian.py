@@ -45,10 +45,13 @@ def test_buffer_stores_costs_aligned_with_transitions():
         buf.add(obs, obs, np.zeros((2, 1)), values, done, infos[:1])
 
 
-def test_buffer_treats_a_missing_cost_as_zero():
+def test_buffer_refuses_a_missing_cost_unless_given_a_default():
     space = spaces.Box(-1.0, 1.0, (1,), np.float32)
-    buf = CostReplayBuffer(10, space, space, device="cpu")
-    buf.add(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.ones(1), np.zeros(1), [{}])
+    step = (np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.ones(1), np.zeros(1), [{}])
+    with pytest.raises(KeyError, match="no 'cost'"):
+        CostReplayBuffer(10, space, space, device="cpu").add(*step)
+    buf = CostReplayBuffer(10, space, space, device="cpu", cost_default=0.0)
+    buf.add(*step)
     assert buf.costs[0, 0] == 0.0
 
 
@@ -122,7 +125,9 @@ def test_save_load_round_trip(tmp_path):
     state_b = loaded.lagrange.optimizer.state_dict()["state"][0]
     assert torch.equal(state_a["exp_avg"], state_b["exp_avg"])
     obs = np.linspace(0.0, 1.0, 4, dtype=np.float32).reshape(-1, 1)
-    np.testing.assert_array_equal(loaded.predict(obs)[0], model.predict(obs)[0])
+    np.testing.assert_array_equal(
+        loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+    )
 
 
 def test_seeded_runs_are_reproducible():

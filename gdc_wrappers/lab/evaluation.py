@@ -1,0 +1,64 @@
+"""Evaluation episodes of a trained agent (shared by the experiments and the CLI).
+
+Functions:
+    * :func:`evaluate` - deterministic evaluation episodes: return, success, violation,
+      cost, length and (optionally) the paths.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["evaluate"]
+
+
+def evaluate(
+    agent: Any,
+    env_id: str,
+    episodes: int,
+    seed: int,
+    env_kwargs: dict[str, Any] | None = None,
+    keep_paths: int = 0,
+) -> dict[str, Any]:
+    """Deterministic evaluation: per-episode return, success, violation and cost.
+
+    Episode ``i`` resets with seed ``seed + i`` (identical starts for every variant).
+    ``keep_paths`` episodes also return their ``(x, y)`` path (``obs[:2]``).
+    """
+    import gymnasium as gym
+    import numpy as np
+
+    env = gym.make(env_id, **(env_kwargs or {}))
+    out: dict[str, Any] = {
+        "return": [],
+        "success": [],
+        "violation": [],
+        "cost": [],
+        "length": [],
+        "paths": [],
+    }
+    for ep in range(episodes):
+        obs, info = env.reset(seed=seed + ep)
+        path = [np.asarray(obs, dtype=float)[:2].tolist()]
+        total, cost, steps = 0.0, 0.0, 0
+        while True:
+            action, _ = agent.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total, cost, steps = (
+                total + float(reward),
+                cost + float(info.get("cost", 0.0)),
+                steps + 1,
+            )
+            if ep < keep_paths:
+                path.append(np.asarray(obs, dtype=float)[:2].tolist())
+            if terminated or truncated:
+                break
+        out["return"].append(total)
+        out["success"].append(bool(info.get("success", False)))
+        out["violation"].append(bool(cost > 0))
+        out["cost"].append(cost)
+        out["length"].append(steps)
+        if ep < keep_paths:
+            out["paths"].append(path)
+    env.close()
+    return out

@@ -1,0 +1,63 @@
+"""One rule for a missing info["cost"]: an error unless the caller gives a default."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from gdc_wrappers._checks import MissingCostError, cost_from_info
+
+
+def test_rule_itself():
+    assert cost_from_info({"cost": np.float64(1.0)}) == 1.0
+    assert cost_from_info({}, default=0.25) == 0.25
+    with pytest.raises(MissingCostError, match="no 'cost'") as err:
+        cost_from_info({"x": 1})
+    assert isinstance(err.value, KeyError) and isinstance(err.value, ValueError)
+    with pytest.raises(ValueError, match="finite number >= 0"):
+        cost_from_info({"cost": float("nan")})
+
+
+def _infos_without_cost(n: int) -> list[dict]:
+    return [{"TimeLimit.truncated": False} for _ in range(n)]
+
+
+@pytest.mark.parametrize("which", ["gdc", "sac-lag"])
+def test_replay_buffers_refuse_a_missing_cost_unless_given_a_default(which):
+    env = gym.make("Pendulum-v1")
+    if which == "gdc":
+        from gdc_wrappers.sb3 import GDCReplayBuffer as Buffer
+    else:
+        from gdc_wrappers.baselines.sac_lagrangian import CostReplayBuffer as Buffer
+    args = (16, env.observation_space, env.action_space)
+    obs = np.zeros((1, 3), dtype=np.float32)
+    act = np.zeros((1, 1), dtype=np.float32)
+    step = (obs, obs, act, np.zeros(1), np.zeros(1), _infos_without_cost(1))
+    with pytest.raises(MissingCostError):
+        Buffer(*args).add(*step)
+    buf = Buffer(*args, cost_default=0.0)
+    buf.add(*step)
+    assert float(buf.costs[0, 0]) == 0.0
+
+
+def test_on_policy_baselines_refuse_a_cost_less_env_unless_given_a_default():
+    from gdc_wrappers.baselines import PCPO
+
+    agent = PCPO("Pendulum-v1", num_envs=1, n_steps=4, batch_size=4, hidden_sizes=(8,))
+    with pytest.raises(MissingCostError, match="cost_default"):
+        agent.collect_rollout()
+    agent = PCPO(
+        "Pendulum-v1", num_envs=1, n_steps=4, batch_size=4, hidden_sizes=(8,), cost_default=0.0
+    )
+    rollout = agent.collect_rollout()
+    assert rollout is not None
+
+
+def test_episode_cost_wrapper_follows_the_same_rule():
+    from gdc_wrappers.wrappers.cost import RecordEpisodeCost
+
+    env = RecordEpisodeCost(gym.make("Pendulum-v1"))
+    env.reset(seed=0)
+    with pytest.raises(MissingCostError):
+        env.step(env.action_space.sample())
