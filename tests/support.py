@@ -9,6 +9,7 @@ from types import ModuleType
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from gymnasium import spaces
 
 
@@ -23,8 +24,15 @@ def module_names(packages: tuple[ModuleType, ...]) -> list[str]:
     return sorted(names)
 
 
+#: Adapter modules whose client library is an optional extra: skipped (with the reason)
+#: where that library is not installed.
+OPTIONAL_CLIENTS = {"gdc_wrappers.torchrl": "torchrl", "gdc_wrappers.tianshou": "tianshou"}
+
+
 def run_doctests(name: str) -> None:
     """Run a module's docstring examples and fail on any failed example."""
+    if name in OPTIONAL_CLIENTS:
+        pytest.importorskip(OPTIONAL_CLIENTS[name], reason=f"{name} needs an optional extra")
     module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0, f"{result.failed} of {result.attempted} examples failed in {name}"

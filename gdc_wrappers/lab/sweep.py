@@ -13,8 +13,12 @@ on disk are not run again. Each result records the job, its config, the seed,
 the package version, library versions, the wall time and the command line.
 
 Job functions take a :class:`Job` and return a JSON-serialisable dict. They are
-found by name in :data:`JOB_FUNCTIONS` (filled by :func:`register_job` in
-``gdc_wrappers.lab.experiments``) or given as ``"module:function"``.
+found by name in :data:`JOB_FUNCTIONS` (filled by :func:`register_job`), by the
+``"module:function"`` references of :data:`BUILTIN_JOBS` (the experiments' jobs, so
+that ``gdc sweep --experiment trap`` works without importing them first), or given as
+``"module:function"``. Imports run one way: the experiments import this runner; the
+runner imports a job's module only when it runs the job (worker processes receive
+the ``"module:function"`` reference the parent resolved).
 """
 
 from __future__ import annotations
@@ -35,9 +39,11 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "BUILTIN_JOBS",
     "JOB_FUNCTIONS",
     "Job",
     "JobFunction",
+    "job_reference",
     "load_results",
     "make_grid",
     "register_job",
@@ -89,6 +95,13 @@ class Job:
         return f"{self.variant}-s{self.seed}-{digest}"
 
 
+#: Job names of the experiments -> ``"module:function"``, resolved when a job runs.
+BUILTIN_JOBS: dict[str, str] = {
+    "trap": "gdc_wrappers.lab.experiments:trap_job",
+    "scripted": "gdc_wrappers.lab.experiments:scripted_job",
+}
+
+
 def register_job(name: str) -> Callable[[JobFunction], JobFunction]:
     """Register a job function under ``name`` (idempotent for the same function)."""
 
@@ -107,11 +120,18 @@ def resolve_job_function(name: str) -> JobFunction:
     if ":" in name:
         module, _, attr = name.partition(":")
         return getattr(importlib.import_module(module), attr)
-    if name not in JOB_FUNCTIONS:
-        importlib.import_module("gdc_wrappers.lab.experiments")  # registers the built-in jobs
-    if name not in JOB_FUNCTIONS:
-        raise ValueError(f"unknown experiment {name!r}; known: {sorted(JOB_FUNCTIONS)}")
-    return JOB_FUNCTIONS[name]
+    if name in JOB_FUNCTIONS:
+        return JOB_FUNCTIONS[name]
+    if name in BUILTIN_JOBS:
+        return resolve_job_function(BUILTIN_JOBS[name])
+    known = sorted({*JOB_FUNCTIONS, *BUILTIN_JOBS})
+    raise ValueError(f"unknown experiment {name!r}; known: {known}")
+
+
+def job_reference(name: str) -> str:
+    """``"module:function"`` of the job function ``name`` resolves to (for worker processes)."""
+    fn = resolve_job_function(name)
+    return f"{fn.__module__}:{fn.__qualname__}"
 
 
 def make_grid(
@@ -155,9 +175,14 @@ def _environment() -> dict[str, Any]:
     return versions
 
 
-def _execute(job: Job, cache_dir: str | None, command: str) -> dict[str, Any]:
-    """Run one job (in whatever process) and write its cache file."""
-    fn = resolve_job_function(job.experiment)
+def _execute(
+    job: Job, cache_dir: str | None, command: str, target: str | None = None
+) -> dict[str, Any]:
+    """Run one job (in whatever process) and write its cache file.
+
+    ``target`` is the ``"module:function"`` the parent resolved ``job.experiment`` to.
+    """
+    fn = resolve_job_function(target or job.experiment)
     start = time.perf_counter()
     result = fn(job)
     wall = time.perf_counter() - start
@@ -244,8 +269,9 @@ def run_sweep(
         else:
             todo.append(i)
         records.append(found)
-    for job in {jobs[i].experiment for i in todo}:
-        resolve_job_function(job)  # fail fast on an unknown experiment name
+    # Resolve every experiment name here (fails fast on an unknown one); workers get the
+    # "module:function" reference, so they need no registry of their own.
+    targets = {name: job_reference(name) for name in {jobs[i].experiment for i in todo}}
 
     from tqdm.auto import tqdm
 
@@ -253,7 +279,7 @@ def run_sweep(
     try:
         if backend == "serial" or not todo:
             for i in todo:
-                records[i] = _execute(jobs[i], cache, cmd)
+                records[i] = _execute(jobs[i], cache, cmd, targets[jobs[i].experiment])
                 bar.update()
         elif backend == "process":
             ctx = mp.get_context("spawn")
@@ -265,12 +291,15 @@ def run_sweep(
                 initializer=_worker_init,
                 max_tasks_per_child=1,
             ) as pool:
-                futures = {pool.submit(_execute, jobs[i], cache, cmd): i for i in todo}
+                futures = {
+                    pool.submit(_execute, jobs[i], cache, cmd, targets[jobs[i].experiment]): i
+                    for i in todo
+                }
                 for future in cf.as_completed(futures):
                     records[futures[future]] = future.result()
                     bar.update()
         else:
-            records = _run_ray(jobs, todo, records, cache, cmd, max_workers, bar)
+            records = _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets)
     finally:
         bar.close()
     for record in records:
@@ -279,7 +308,7 @@ def run_sweep(
     return [r for r in records if r is not None]
 
 
-def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar):
+def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets):
     try:
         import ray
     except ImportError as err:
@@ -290,7 +319,7 @@ def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar):
         started = True
     try:
         remote = ray.remote(num_cpus=1)(_execute)
-        refs = {remote.remote(jobs[i], cache, cmd): i for i in todo}
+        refs = {remote.remote(jobs[i], cache, cmd, targets[jobs[i].experiment]): i for i in todo}
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)

@@ -1,0 +1,27 @@
+"""A model saved by gdc 0.1.0 (before the package was regrouped) loads and resumes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+
+import gdc_envs  # noqa: F401
+from gdc_wrappers.sb3 import GDCReplayBuffer, load_agdc_sac
+
+DATA = Path(__file__).resolve().parent / "data"
+
+
+def test_a_0_1_0_zip_loads_with_its_controller_and_trains_on():
+    saved = json.loads((DATA / "agdc_sac_0.1.0.json").read_text())
+    model = load_agdc_sac(DATA / "agdc_sac_0.1.0.zip", env=gym.make("GDC/OptimalTrap-v0"))
+    assert isinstance(model.replay_buffer, GDCReplayBuffer)
+    assert model.num_timesteps == saved["num_timesteps"]
+    state = model.gdc_state.controller.state_dict()
+    for key in ("kappa0", "kappa_max", "cost_ema", "n_updates", "n_kappa_seen"):
+        assert state[key] == saved["controller"][key], key
+    assert model.gdc_state.config.to_dict() == saved["config"]
+    before = model.gdc_state.controller.n_updates
+    model.learn(60, reset_num_timesteps=False)
+    assert model.gdc_state.controller.n_updates > before  # the buffer is attached and shaping
