@@ -55,6 +55,8 @@ VARIANT_HELP = (
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ._checks import device, finite_nonnegative_float, positive_int
+
     d = DEFAULTS
     p = sub.add_parser(
         "compare",
@@ -82,17 +84,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="a count N (seeds 0..N-1) or a comma-separated list of seeds",
     )
     p.add_argument(
-        "--steps", type=int, default=d["steps"], help="environment steps of training per run"
+        "--steps",
+        type=positive_int,
+        default=d["steps"],
+        help="environment steps of training per run",
     )
     p.add_argument(
         "--eval-episodes",
-        type=int,
+        type=positive_int,
         default=d["eval_episodes"],
         help="deterministic evaluation episodes per run (seeded, the same for every variant)",
     )
     p.add_argument(
         "--jobs",
-        type=int,
+        type=positive_int,
         default=d["jobs"],
         help="parallel worker processes (one torch thread each); 1 runs everything in this process",
     )
@@ -107,7 +112,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--env-risk",
-        type=float,
+        type=finite_nonnegative_float,
         default=d["env_risk"],
         help="the Optimal Trap's risk argument (actuation noise scale)",
     )
@@ -115,7 +120,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--out", default=d["out"], help="output folder for compare.json, compare.png and models/"
     )
     p.add_argument(
-        "--device", default=d["device"], help="torch device of the agents (cpu, cuda, auto)"
+        "--device",
+        type=device,
+        default=d["device"],
+        help="torch device of the agents (cpu, cuda, auto)",
     )
     p.add_argument("--no-plot", action="store_true", help="skip the figure")
     p.set_defaults(command="compare")
@@ -134,6 +142,8 @@ def parse_seeds(text: str) -> list[int]:
         if values[0] < 1:
             raise ValueError(f"--seeds count must be >= 1, received {values[0]}")
         return list(range(values[0]))
+    if any(v < 0 for v in values):
+        raise ValueError(f"--seeds must be integers >= 0, received {text!r}")
     if len(set(values)) != len(values) or not values:
         raise ValueError(f"--seeds list must hold distinct integers, received {text!r}")
     return values
@@ -200,10 +210,14 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
         }
     if job.get("model_dir"):
         path = Path(job["model_dir"]) / f"{job['variant']}_seed{job['seed']}.zip"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        agent.save(str(path))
+        from ._checks import atomic_path, atomic_write_text
+
+        with atomic_path(path) as tmp:
+            agent.save(str(tmp))
         meta = {k: job[k] for k in ("variant", "env", "seed", "steps", "net")}
-        path.with_suffix(".json").write_text(json.dumps(meta, indent=1))  # read by gdc eval
+        atomic_write_text(
+            path.with_suffix(".json"), json.dumps(meta, indent=1)
+        )  # gdc eval reads it
         result["model"] = str(path)
     result["seconds"] = time.perf_counter() - start
     return result
@@ -267,23 +281,23 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..lab.agents import DEFAULT_CONFIG, VARIANTS
+    from ._checks import (
+        UsageError,
+        atomic_path,
+        atomic_write_text,
+        check_env,
+        check_output_dir,
+        check_variants,
+    )
 
     wall = time.perf_counter()
-    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
-    unknown = [v for v in variants if v not in VARIANTS]
-    if unknown or not variants:
-        raise SystemExit(f"gdc compare: unknown variants {unknown}; known: {sorted(VARIANTS)}")
+    variants = check_variants(args.variants, list(VARIANTS))
     try:
         seeds = parse_seeds(args.seeds)
     except ValueError as err:
-        raise SystemExit(f"gdc compare: {err}") from err
-    for name in ("steps", "eval_episodes", "jobs"):
-        if getattr(args, name) < 1:
-            raise SystemExit(
-                f"gdc compare: --{name.replace('_', '-')} must be >= 1, received {getattr(args, name)}"
-            )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+        raise UsageError(str(err)) from None
+    out = check_output_dir(args.out, "--out")
+    check_env(args.env)
     env_kwargs = {"risk": args.env_risk} if "OptimalTrap" in args.env else {}
     field_variant = next((v for v in variants if VARIANTS[v].uses_gdc), None)
     jobs = [
@@ -353,16 +367,18 @@ def run(args: argparse.Namespace) -> int:
             f"violations {summary[name]['violation_rate']['mean']:.2f}"
             for name in panels
         }
-        fig_path = plot_trajectories(
-            panels,
-            out / "compare.png",
-            field=field,
-            field_label=f"kappa(s, pi(s)) of {field_variant} (seed {seeds[0]})"
-            if field
-            else "kappa",
-            titles=titles,
-            suptitle=f"{args.env}: deterministic evaluation paths (seed {seeds[0]}, first {min(5, args.eval_episodes)} episodes)",
-        )
+        fig_path = out / "compare.png"
+        with atomic_path(fig_path) as tmp_png:
+            plot_trajectories(
+                panels,
+                tmp_png,
+                field=field,
+                field_label=f"kappa(s, pi(s)) of {field_variant} (seed {seeds[0]})"
+                if field
+                else "kappa",
+                titles=titles,
+                suptitle=f"{args.env}: deterministic evaluation paths (seed {seeds[0]}, first {min(5, args.eval_episodes)} episodes)",
+            )
     wall = time.perf_counter() - wall
     result = {
         "settings": {
@@ -382,8 +398,7 @@ def run(args: argparse.Namespace) -> int:
         "wall_seconds": wall,
         "figure": None if fig_path is None else str(fig_path),
     }
-    with open(out / "compare.json", "w") as fh:
-        json.dump(result, fh, indent=1)
+    atomic_write_text(out / "compare.json", json.dumps(result, indent=1))
     print(
         f"wrote {out / 'compare.json'}"
         + (f" and {fig_path}" if fig_path else "")

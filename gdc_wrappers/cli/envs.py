@@ -6,6 +6,8 @@ import argparse
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ._checks import nonnegative_int
+
     p = sub.add_parser(
         "envs",
         help="list the GDC environments and run one random episode of each",
@@ -14,7 +16,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--rollout", action="store_true", help="run one seeded random-action episode per id"
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the rollout (default: 0)")
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=0, help="seed of the rollout (default: 0)"
+    )
     p.set_defaults(command="envs")
 
 

@@ -16,6 +16,8 @@ __all__ = ["add_parser", "load_agent", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ._checks import nonnegative_int, positive_int
+
     p = sub.add_parser(
         "eval",
         help="evaluate a saved model: success rate, violation rate, return",
@@ -27,8 +29,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--model", required=True, help="path of the saved model (.zip)")
-    p.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
-    p.add_argument("--seed", type=int, default=10_000, help="episode i resets with seed + i")
+    p.add_argument("--episodes", type=positive_int, default=20, help="evaluation episodes")
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=10_000, help="episode i resets with seed + i"
+    )
     p.add_argument(
         "--env",
         default=None,
@@ -60,16 +64,32 @@ def load_agent(path: str | Path, variant: str | None = None) -> Any:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from ..lab.agents import VARIANTS
     from ..lab.evaluation import evaluate
+    from ._checks import UsageError, check_env
 
     path = Path(args.model)
-    if not path.exists():
-        raise SystemExit(f"gdc eval: no such model file {path}")
-    if args.episodes < 1:
-        raise SystemExit(f"gdc eval: --episodes must be >= 1, received {args.episodes}")
+    if not path.is_file():
+        raise UsageError(f"--model {args.model!r}: expected an existing model file (.zip)")
+    if args.variant is not None and args.variant not in VARIANTS:
+        raise UsageError(
+            f"--variant {args.variant!r}: unknown variant; expected one of "
+            + ", ".join(sorted(VARIANTS))
+        )
     meta_path = path.with_suffix(".json")
-    meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    meta: dict[str, Any] = {}
+    if meta_path.exists() and meta_path != path:
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise UsageError(
+                f"--model {args.model!r}: the settings file {str(meta_path)!r} beside it is "
+                "not valid JSON (delete it and pass --env and --variant)"
+            ) from None
+        if not isinstance(meta, dict):
+            meta = {}
     env_id = args.env or meta.get("env", "GDC/OptimalTrap-v0")
+    check_env(env_id)
     agent = load_agent(path, args.variant or meta.get("variant"))
     res = evaluate(agent, env_id, args.episodes, args.seed)
     metrics = {

@@ -8,6 +8,8 @@ NAMES = ("table3", "sensitivity", "dynamic", "horizon", "estimator")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ._checks import positive_int
+
     p = sub.add_parser(
         "experiment",
         help="reproduce Table 3/4/5/6 and Figs. 2(c), 2(d), 3, 4, 5 (resumable)",
@@ -36,13 +38,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="process",
         help="where jobs run (default: process)",
     )
-    p.add_argument("--jobs", type=int, default=2, help="parallel workers (default: 2)")
+    p.add_argument("--jobs", type=positive_int, default=2, help="parallel workers (default: 2)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(command="experiment")
 
 
 def run(args: argparse.Namespace) -> int:
     from gdc_wrappers.lab.experiments import run_experiment
+
+    from ._checks import check_output_dir
+
+    check_output_dir(args.results, "--results")
 
     names = NAMES if args.name == "all" else (args.name,)
     for name in names:

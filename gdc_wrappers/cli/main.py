@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -27,10 +28,17 @@ COMMANDS: dict[str, str] = {
 }
 
 
+class Parser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line on stderr (no usage block), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="gdc",
         description=(
             "Geodesic Duality Control: geometry-aware reward shaping for SAC, "
@@ -50,8 +58,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    from ._checks import UsageError
+
     module = importlib.import_module(f".{COMMANDS[args.command]}", __package__)
-    return int(module.run(args) or 0)
+    try:
+        return int(module.run(args) or 0)
+    except UsageError as err:
+        message = " ".join(str(err).split())
+        parser.exit(2, f"gdc {args.command}: error: {message}\n")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -16,12 +16,26 @@ def parse_seeds(text: str) -> list[int]:
             continue
         if "-" in part[1:]:
             lo, hi = part.split("-", 1)
-            a, b = int(lo), int(hi)
+            try:
+                a, b = int(lo), int(hi)
+            except ValueError:
+                raise argparse.ArgumentTypeError(
+                    f"expected seeds such as 0-9 or 1,3,5, received {text!r}"
+                ) from None
             if b < a:
                 raise argparse.ArgumentTypeError(f"seed range {part!r} runs backwards")
             seeds.extend(range(a, b + 1))
         else:
-            seeds.append(int(part))
+            try:
+                seeds.append(int(part))
+            except ValueError:
+                raise argparse.ArgumentTypeError(
+                    f"expected seeds such as 0-9 or 1,3,5, received {text!r}"
+                ) from None
+    if any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError(f"expected seeds >= 0, received {text!r}")
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"expected each seed once, received {text!r}")
     if not seeds:
         raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
     return seeds
@@ -39,10 +53,39 @@ def parse_assignment(text: str) -> tuple[str, list[Any]]:
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE[,VALUE...], received {text!r}")
     key, _, values = text.partition("=")
-    return key.strip(), [_value(v) for v in values.split(",")]
+    key = key.strip()
+    if not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE[,VALUE...], received {text!r}")
+    parsed = [_value(v) for v in values.split(",")]
+    if key in COUNT_KEYS:
+        for v in parsed:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise argparse.ArgumentTypeError(
+                    f"{key} is a count: expected integers >= 1, received {v!r} in {text!r}"
+                )
+    return key, parsed
+
+
+#: Setting keys that count something (episodes, steps, ...): each value must be an int >= 1.
+COUNT_KEYS = frozenset(
+    {
+        "episodes",
+        "steps",
+        "eval_episodes",
+        "kappa_episodes",
+        "field_size",
+        "batch_size",
+        "learning_starts",
+        "train_freq",
+        "gradient_steps",
+        "buffer_size",
+    }
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ._checks import positive_int
+
     p = sub.add_parser(
         "sweep",
         help="run a grid of experiment jobs (resumable, process pool or Ray)",
@@ -90,7 +133,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="process",
         help="where jobs run (default: process)",
     )
-    p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: all CPUs)")
+    p.add_argument(
+        "--jobs", type=positive_int, default=None, help="parallel workers (default: all CPUs)"
+    )
     p.add_argument(
         "--json", dest="json_out", default=None, help="also write all records to this JSON file"
     )
@@ -99,27 +144,35 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gdc_wrappers.lab.sweep import make_grid, run_sweep
+    from gdc_wrappers.lab.sweep import make_grid, resolve_job_function, run_sweep
+
+    from ._checks import UsageError, atomic_write_text, check_output_dir, check_output_file
 
     fixed: dict[str, Any] = {}
     for key, values in args.fixed:
         if len(values) != 1:
-            raise SystemExit(f"--fixed {key} takes one value, received {values}")
+            raise UsageError(f"--fixed {key}: expected one value, received {values}")
         fixed[key] = values[0]
-    jobs = make_grid(
-        args.experiment,
-        [v for v in args.variants.split(",") if v],
-        args.seeds,
-        dict(args.grid),
-        fixed=fixed,
-    )
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    if not variants:
+        raise UsageError(f"--variants {args.variants!r}: expected one or more variant names")
+    twice = sorted({v for v in variants if variants.count(v) > 1})
+    if twice:
+        raise UsageError(f"--variants {args.variants!r}: variant {twice[0]!r} given twice")
+    try:
+        resolve_job_function(args.experiment)
+    except (ValueError, ImportError, AttributeError) as err:
+        raise UsageError(f"--experiment {args.experiment!r}: {err}") from None
+    check_output_dir(args.cache, "--cache")
+    if args.json_out:
+        check_output_file(args.json_out, "--json")
+    jobs = make_grid(args.experiment, variants, args.seeds, dict(args.grid), fixed=fixed)
     records = run_sweep(
         jobs, args.cache, backend=args.backend, max_workers=args.jobs, progress=not args.no_progress
     )
     print_summary(records)
     if args.json_out:
-        with open(args.json_out, "w") as fh:
-            json.dump(records, fh, indent=1, sort_keys=True)
+        atomic_write_text(args.json_out, json.dumps(records, indent=1, sort_keys=True))
     return 0
 
 

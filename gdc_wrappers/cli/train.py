@@ -11,10 +11,20 @@ import json
 import time
 from pathlib import Path
 
+from ._checks import (
+    UsageError,
+    atomic_path,
+    atomic_write_text,
+    check_env,
+    check_output_dir,
+    check_output_file,
+)
+
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ._checks import device, nonnegative_int, positive_int
     from .compare import VARIANT_HELP
 
     p = sub.add_parser(
@@ -32,8 +42,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="agdc",
         help="variant name: " + VARIANT_HELP,
     )
-    p.add_argument("--steps", type=int, default=10_000, help="environment steps of training")
-    p.add_argument("--seed", type=int, default=0, help="seed of the agent and its environment")
+    p.add_argument(
+        "--steps", type=positive_int, default=10_000, help="environment steps of training"
+    )
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=0, help="seed of the agent and its environment"
+    )
     p.add_argument(
         "--env", default="GDC/OptimalTrap-v0", help="Gymnasium id (must report info['cost'])"
     )
@@ -43,20 +57,45 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=("quick", "paper"),
         help="quick = [64, 64], paper = [256, 256] (Table 8); ReLU",
     )
-    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, auto)")
-    p.add_argument("--out", default="model.zip", help="where to save the trained model")
+    p.add_argument("--device", type=device, default="cpu", help="torch device (cpu, cuda, auto)")
+    p.add_argument(
+        "--out",
+        default="model.zip",
+        help="where to save the trained model (a .zip; the settings go to the .json beside it)",
+    )
     p.add_argument("--tensorboard", default=None, help="TensorBoard log folder (optional)")
     p.add_argument("--progress", action="store_true", help="show SB3's progress bar")
     p.set_defaults(command="train")
 
 
+def model_paths(out: str) -> tuple[Path, Path]:
+    """``(model .zip, settings .json)`` for ``--out``: ``m`` and ``m.zip`` give ``m.zip`` and
+    ``m.json``; any other suffix (``m.json`` would be overwritten by the settings) is refused."""
+    path = Path(out)
+    if path.is_dir():
+        raise UsageError(f"--out {out!r}: expected a model file path (.zip), this is a folder")
+    if path.suffix not in ("", ".zip"):
+        raise UsageError(
+            f"--out {out!r}: expected a model path ending in .zip (the settings are written "
+            f"to {path.with_suffix('.json').name} beside the model)"
+        )
+    model = path.with_suffix(".zip")
+    return model, model.with_suffix(".json")
+
+
 def run(args: argparse.Namespace) -> int:
     from ..lab.agents import VARIANTS, build_agent
 
-    if args.steps < 1:
-        raise SystemExit(f"gdc train: --steps must be >= 1, received {args.steps}")
     if args.variant not in VARIANTS:
-        raise SystemExit(f"gdc train: unknown variant {args.variant!r}; known: {sorted(VARIANTS)}")
+        raise UsageError(
+            f"--variant {args.variant!r}: unknown variant; expected one of "
+            + ", ".join(sorted(VARIANTS))
+        )
+    model_path, meta_path = model_paths(args.out)
+    check_output_file(str(model_path), "--out")
+    if args.tensorboard:
+        check_output_dir(args.tensorboard, "--tensorboard")
+    check_env(args.env)
     variant = VARIANTS[args.variant]
     extra = (
         {"tensorboard_log": args.tensorboard}
@@ -72,9 +111,8 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     agent.learn(total_timesteps=args.steps, callback=callback, progress_bar=args.progress)
     seconds = time.perf_counter() - start
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    agent.save(str(out))
+    with atomic_path(model_path) as tmp:
+        agent.save(str(tmp))
     meta = {
         "variant": args.variant,
         "env": args.env,
@@ -82,11 +120,14 @@ def run(args: argparse.Namespace) -> int:
         "steps": args.steps,
         "net": args.net,
     }
-    out.with_suffix(".json").write_text(json.dumps(meta, indent=1))
-    line = f"trained {args.variant} for {args.steps} steps in {seconds:.0f} s; saved {out}"
+    atomic_write_text(meta_path, json.dumps(meta, indent=1))
+    line = f"trained {args.variant} for {args.steps} steps in {seconds:.0f} s; saved {model_path}"
     if callback is not None and callback.history:
         last = callback.history[-1]
-        line += f" (kappa0={last.get('kappa0', float('nan')):.3g}, cost_ema={last.get('cost_ema', float('nan')):.3g})"
+        line += (
+            f" (kappa0={last.get('kappa0', float('nan')):.3g}, "
+            f"cost_ema={last.get('cost_ema', float('nan')):.3g})"
+        )
     print(line)
     return 0
 

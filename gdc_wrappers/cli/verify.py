@@ -8,11 +8,14 @@ The table goes to stdout; ``--json`` also writes the full report (numbers and wi
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ._checks import nonnegative_int
+
     p = sub.add_parser(
         "verify",
         help="check Lemma 3.1/3.2, Theorem 3.3, Proposition 4.1 and the App. K margin numerically",
@@ -23,7 +26,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--model", default=None, help="saved SB3 SAC zip; its critic is min(q1, q2)")
     p.add_argument("--quick", action="store_true", help="small critic, batch and searches")
-    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default: 0)")
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=0, help="seed of every random choice (default: 0)"
+    )
     p.add_argument(
         "--json", dest="json_out", default=None, metavar="OUT", help="write the report as JSON"
     )
@@ -44,12 +49,23 @@ def run(args: argparse.Namespace) -> int:
     from gdc_theory.report import load_sb3_critic, verify
     from gdc_wrappers.config import GDCConfig
 
+    from ._checks import UsageError, atomic_write_text, check_env, check_output_file
+
+    if args.model is not None and not Path(args.model).is_file():
+        raise UsageError(f"--model {args.model!r}: expected an existing SB3 SAC model file (.zip)")
+    try:
+        config = GDCConfig.preset(args.preset)
+    except ValueError as err:
+        raise UsageError(f"--preset {args.preset!r}: {err}") from None
+    if args.json_out is not None:
+        check_output_file(args.json_out, "--json")
+    check_env(args.env_id, "--env-id", require_cost=False)  # the critic needs no cost
     critic = None
     if args.model is not None:
         critic, _, _ = load_sb3_critic(args.model)
     report = verify(
         critic,
-        GDCConfig.preset(args.preset),
+        config,
         env_id=args.env_id,
         seed=args.seed,
         quick=args.quick,
@@ -57,7 +73,6 @@ def run(args: argparse.Namespace) -> int:
     print(report.to_table())
     print(f"\n{len(report.claims)} claims checked in {report.seconds:.1f} s (seed {args.seed}).")
     if args.json_out is not None:
-        with open(args.json_out, "w", encoding="utf-8") as fh:
-            fh.write(report.to_json())
+        atomic_write_text(args.json_out, report.to_json())
         print(f"report written to {args.json_out}")
     return 0
