@@ -28,11 +28,13 @@ import hashlib
 import importlib
 import itertools
 import json
+import math
 import multiprocessing as mp
 import os
 import platform
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -220,17 +222,151 @@ def _worker_init() -> None:
         pass
 
 
+def _cache_path(job: Job, cache_dir: str) -> Path:
+    return Path(cache_dir) / job.experiment / f"{job.key}.json"
+
+
+def _bad_record(record: Any, job: Job) -> str | None:
+    """Why ``record`` (a parsed cache file) cannot stand for ``job``'s result, or ``None``."""
+    if not isinstance(record, dict):
+        return f"not a JSON object but {type(record).__name__}"
+    if record.get("job") != job.to_dict():
+        return "it records a different job"
+    result = record.get("result")
+    if not isinstance(result, dict):
+        return "no 'result' object"
+    for key, value in result.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"result[{key!r}] is {value}"
+    return None
+
+
+def _move_aside(path: Path, why: str) -> None:
+    """Rename an unusable cache file to ``<name>.bad-<timestamp>`` and warn once about it."""
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    target = path.with_name(f"{path.name}.bad-{stamp}")
+    n = 1
+    while target.exists():
+        target = path.with_name(f"{path.name}.bad-{stamp}-{n}")
+        n += 1
+    try:
+        path.replace(target)
+    except FileNotFoundError:
+        return  # another sweep moved it first (and warned)
+    warnings.warn(
+        f"sweep cache file {path} is unusable ({why}); moved to {target.name}, the job runs again",
+        stacklevel=3,
+    )
+
+
 def _cached(job: Job, cache_dir: str | None) -> dict[str, Any] | None:
+    """The cached record of ``job``, or ``None``; an unusable file is moved aside."""
     if cache_dir is None:
         return None
-    path = Path(cache_dir) / job.experiment / f"{job.key}.json"
+    path = _cache_path(job, cache_dir)
     if not path.is_file():
         return None
     try:
-        record = json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return None  # a torn file from a killed run: run the job again
-    return record if record.get("job") == job.to_dict() else None
+        record = json.loads(path.read_text(encoding="utf-8"), parse_constant=_nonfinite)
+    except UnicodeDecodeError:
+        _move_aside(path, "not UTF-8")
+        return None
+    except json.JSONDecodeError as err:
+        _move_aside(path, f"not JSON: {err.msg} at line {err.lineno}")
+        return None
+    except OSError as err:
+        _move_aside(path, f"unreadable: {err.strerror or err}")
+        return None
+    why = _bad_record(record, job)
+    if why is not None:
+        _move_aside(path, why)
+        return None
+    return record
+
+
+def _nonfinite(name: str) -> float:
+    # json accepts NaN / Infinity; they are read, then refused by _bad_record.
+    return float(name)
+
+
+# --- claims: two sweeps on one cache directory split the jobs -----------------------------
+
+
+def _claim_path(job: Job, cache_dir: str) -> Path:
+    return Path(cache_dir) / job.experiment / f"{job.key}.claim"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # exists, owned by someone else
+    return True
+
+
+def _claim_owner(path: Path) -> int | None:
+    try:
+        return int(path.read_text(encoding="utf-8").split()[0])
+    except (OSError, ValueError, IndexError, UnicodeDecodeError):
+        return None
+
+
+def _claim(job: Job, cache_dir: str | None) -> bool:
+    """Claim ``job`` for this process (``True``), or ``False`` while a live process holds it.
+
+    The claim file is created with ``O_CREAT | O_EXCL`` and holds the owner's pid; a claim
+    whose pid is dead (a killed sweep) is taken over.
+    """
+    if cache_dir is None:
+        return True
+    path = _claim_path(job, cache_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            owner = _claim_owner(path)
+            if owner == os.getpid():
+                return True
+            if owner is not None and _pid_alive(owner):
+                return False
+            if owner is None:
+                # Being written right now, or torn: give a writer a moment before taking over.
+                try:
+                    age = time.time() - path.stat().st_mtime
+                except FileNotFoundError:
+                    continue
+                if age < 5.0:
+                    return False
+            try:
+                path.unlink()  # stale: its owner is dead
+            except FileNotFoundError:
+                pass
+            continue
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(f"{os.getpid()}\n")
+        return True
+    return False
+
+
+def _release(job: Job, cache_dir: str | None) -> None:
+    if cache_dir is None:
+        return
+    path = _claim_path(job, cache_dir)
+    if _claim_owner(path) == os.getpid():
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            pass
+
+
+def _claimed_by_other(job: Job, cache_dir: str) -> bool:
+    owner = _claim_owner(_claim_path(job, cache_dir))
+    return owner is not None and owner != os.getpid() and _pid_alive(owner)
 
 
 def run_sweep(
@@ -241,6 +377,8 @@ def run_sweep(
     max_workers: int | None = None,
     progress: bool = True,
     command: str | None = None,
+    wait_timeout: float | None = None,
+    poll_interval: float = 0.5,
 ) -> list[dict[str, Any]]:
     """Run ``jobs`` (skipping those already cached) and return their records in job order.
 
@@ -253,8 +391,19 @@ def run_sweep(
         max_workers: pool size (default: the number of CPUs).
         progress: show a tqdm progress bar.
         command: the command line recorded in each result (default: ``sys.argv``).
+        wait_timeout: seconds to wait for jobs another live sweep has claimed
+            (default: no limit); :class:`TimeoutError` after that.
+        poll_interval: seconds between looks at jobs another sweep runs.
 
     Each record has ``cached: True`` when it was read from disk rather than run.
+
+    A cache file that cannot be used (not UTF-8, not JSON, not an object, another job,
+    no ``result`` object, a NaN or infinite number in ``result``) is renamed to
+    ``<name>.bad-<timestamp>`` with a warning, and the job runs again. Before running a
+    job the sweep claims it (``<key>.claim``, created exclusively, holding the pid), so
+    that two sweeps on one cache directory split the jobs: a job claimed by a live
+    process is not run again here, its result is read when it lands; the claim of a dead
+    process is taken over.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, received {backend!r}")
@@ -276,36 +425,114 @@ def run_sweep(
     from tqdm.auto import tqdm
 
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), disable=not progress, desc="sweep")
+    mine: list[int] = []
     try:
-        if backend == "serial" or not todo:
+        theirs: list[int] = []
+        seen: set[str] = set()
+        if backend == "serial":
+            # Claimed one at a time, just before each runs: a second sweep started meanwhile
+            # takes the jobs not yet claimed.
             for i in todo:
-                records[i] = _execute(jobs[i], cache, cmd, targets[jobs[i].experiment])
-                bar.update()
-        elif backend == "process":
-            ctx = mp.get_context("spawn")
-            # A fresh process per job: no state leaks between jobs, and each job's
-            # peak resident memory (ru_maxrss) is its own.
-            with cf.ProcessPoolExecutor(
-                max_workers=max_workers,
-                mp_context=ctx,
-                initializer=_worker_init,
-                max_tasks_per_child=1,
-            ) as pool:
-                futures = {
-                    pool.submit(_execute, jobs[i], cache, cmd, targets[jobs[i].experiment]): i
-                    for i in todo
-                }
-                for future in cf.as_completed(futures):
-                    records[futures[future]] = future.result()
+                if cache is not None and jobs[i].key in seen:  # listed twice: run it once
+                    theirs.append(i)
+                    continue
+                seen.add(jobs[i].key)
+                found = _cached(jobs[i], cache)  # another sweep may have finished it
+                if found is not None:
+                    found["cached"] = True
+                    records[i] = found
                     bar.update()
+                elif _claim(jobs[i], cache):
+                    mine.append(i)
+                    _run_jobs(jobs, [i], records, cache, cmd, backend, max_workers, bar, targets)
+                else:
+                    theirs.append(i)
         else:
-            records = _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets)
+            # A pool takes every job at once, so every job is claimed up front.
+            for i in todo:
+                if cache is not None and jobs[i].key in seen:
+                    theirs.append(i)
+                    continue
+                seen.add(jobs[i].key)
+                (mine if _claim(jobs[i], cache) else theirs).append(i)
+            _run_jobs(jobs, mine, records, cache, cmd, backend, max_workers, bar, targets)
+        _wait_for_others(
+            jobs, theirs, records, cache, cmd, bar, targets, wait_timeout, poll_interval
+        )
     finally:
+        for i in mine:
+            _release(jobs[i], cache)
         bar.close()
     for record in records:
         if record is not None:
             record.setdefault("cached", False)
     return [r for r in records if r is not None]
+
+
+def _run_jobs(jobs, todo, records, cache, cmd, backend, max_workers, bar, targets) -> None:
+    """Run the jobs ``todo`` (indices into ``jobs``) on ``backend``, filling ``records``."""
+    if not todo:
+        return
+    if backend == "serial":
+        for i in todo:
+            records[i] = _execute(jobs[i], cache, cmd, targets[jobs[i].experiment])
+            _release(jobs[i], cache)
+            bar.update()
+    elif backend == "process":
+        ctx = mp.get_context("spawn")
+        # A fresh process per job: no state leaks between jobs, and each job's
+        # peak resident memory (ru_maxrss) is its own.
+        with cf.ProcessPoolExecutor(
+            max_workers=max_workers,
+            mp_context=ctx,
+            initializer=_worker_init,
+            max_tasks_per_child=1,
+        ) as pool:
+            futures = {
+                pool.submit(_execute, jobs[i], cache, cmd, targets[jobs[i].experiment]): i
+                for i in todo
+            }
+            for future in cf.as_completed(futures):
+                i = futures[future]
+                records[i] = future.result()
+                _release(jobs[i], cache)
+                bar.update()
+    else:
+        _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets)
+
+
+def _wait_for_others(jobs, waiting, records, cache, cmd, bar, targets, timeout, interval) -> None:
+    """Read the results of jobs another sweep claimed as they land; run those it left."""
+    deadline = None if timeout is None else time.monotonic() + timeout
+    waiting = list(waiting)
+    while waiting:
+        left = []
+        for i in waiting:
+            job = jobs[i]
+            found = _cached(job, cache)
+            if found is not None:
+                found["cached"] = True
+                records[i] = found
+                bar.update()
+            elif not _claimed_by_other(job, cache) and _claim(job, cache):
+                try:  # its owner died or gave up: run it here
+                    records[i] = _execute(job, cache, cmd, targets[job.experiment])
+                finally:
+                    _release(job, cache)
+                bar.update()
+            else:
+                left.append(i)
+        waiting = left
+        if not waiting:
+            break
+        if deadline is not None and time.monotonic() > deadline:
+            keys = ", ".join(jobs[i].key for i in waiting[:3])
+            raise TimeoutError(
+                f"{len(waiting)} job(s) claimed by another sweep did not finish within "
+                f"{timeout} s ({keys}{', ...' if len(waiting) > 3 else ''})"
+            )
+        bar.set_postfix_str(f"waiting for {len(waiting)} job(s) of another sweep")
+        time.sleep(interval)
 
 
 def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets):
@@ -325,6 +552,7 @@ def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets):
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
                 records[refs[ref]] = ray.get(ref)
+                _release(jobs[refs[ref]], cache)
                 bar.update()
     finally:
         if started:
@@ -335,7 +563,17 @@ def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets):
 def load_results(cache_dir: str | os.PathLike[str], experiment: str) -> list[dict[str, Any]]:
     """Every cached record of ``experiment``, sorted by variant, setting and seed."""
     folder = Path(cache_dir) / experiment
-    records = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    records = []
+    for p in sorted(folder.glob("*.json")):
+        try:
+            record = json.loads(p.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            warnings.warn(f"skipping unreadable sweep cache file {p} ({err})", stacklevel=2)
+            continue
+        if isinstance(record, dict) and isinstance(record.get("job"), dict):
+            records.append(record)
+        else:
+            warnings.warn(f"skipping sweep cache file {p}: not a job record", stacklevel=2)
     return sorted(
         records,
         key=lambda r: (

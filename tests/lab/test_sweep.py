@@ -37,10 +37,12 @@ def test_sweep_caches_every_job_and_resumes_after_a_lost_result(tmp_path):
     second = run_sweep(jobs, tmp_path, backend="serial", progress=False)
     assert [r["cached"] for r in second] == [i != 3 for i in range(len(jobs))]
     assert second[3]["result"] == first[3]["result"]
-    # A torn (half-written) file is treated as missing.
+    # A torn (half-written) file is moved aside, reported, and the job runs again.
     lost.write_text("{ not json")
-    third = run_sweep(jobs, tmp_path, backend="serial", progress=False)
+    with pytest.warns(UserWarning, match=lost.name):
+        third = run_sweep(jobs, tmp_path, backend="serial", progress=False)
     assert not third[3]["cached"]
+    assert len(list(lost.parent.glob(f"{lost.name}.bad-*"))) == 1
     assert len(load_results(tmp_path, "scripted")) == len(jobs)
 
 
