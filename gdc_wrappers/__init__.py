@@ -58,6 +58,7 @@ _LAZY: dict[str, str] = {
     "bootstrap_ci": ".core.metrics",
     "summarize_episodes": ".core.metrics",
     # adapters: Stable-Baselines3
+    "AGDCSAC": ".sb3",
     "GDCState": ".sb3",
     "GDCReplayBuffer": ".sb3",
     "GDCCallback": ".sb3",

@@ -107,3 +107,12 @@ def test_environments_and_theory_use_only_public_names():
 def test_the_checker_sees_a_violation():
     """The graph is real: the SB3 adapter imports the core (an allowed edge)."""
     assert any(_room(i) == "core" for i in GRAPH["gdc_wrappers.sb3.buffers"])
+
+
+def test_builtin_job_references_are_the_registered_job_functions():
+    """What workers import by reference is what the experiments register under that name."""
+    import gdc_wrappers.lab.experiments  # noqa: F401  (registers the jobs)
+    from gdc_wrappers.lab.sweep import BUILTIN_JOBS, JOB_FUNCTIONS, resolve_job_function
+
+    for name, reference in BUILTIN_JOBS.items():
+        assert resolve_job_function(reference) is JOB_FUNCTIONS[name], name

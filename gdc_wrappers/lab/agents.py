@@ -23,9 +23,10 @@ Table 9's learning rate is ``3e-4``; the quick default uses ``1e-3`` to fit
 the same short budgets (pass ``learning_rate=3e-4`` for the paper's value).
 
 Critics are ReLU networks, so their exact action-Hessian is zero almost
-everywhere (ERRATA.md, item 3): :data:`DEFAULT_CONFIG` uses the Gaussian
-mollifier (first-order Stein estimator), without which the curvature term of
-every GDC variant would be identically zero.
+everywhere (ERRATA.md, item 3): :data:`DEFAULT_CONFIG` smooths them with the
+deterministic softplus surrogate (the measured comparison with the Stein estimator is
+the ``estimator`` experiment, RESULTS.md); the Stein estimator stays available as an
+ablation (the experiments' ``estimator="stein-n4"`` setting).
 """
 
 from __future__ import annotations
@@ -53,16 +54,17 @@ __all__ = [
 QUICK_NET: list[int] = [64, 64]
 PAPER_NET: list[int] = [256, 256]
 
-#: GDC settings of the GDC variants: the "relu" preset (Table 10 numerics with a
-#: Gaussian-mollified ReLU critic) with a few Stein pairs and a short warm-up that
-#: fit the quick budgets; Table 9's cost target 0.01.
+#: GDC settings of the GDC variants: the "softplus" preset (Table 10 numerics, the
+#: deterministic softplus surrogate of the ReLU critic at eps = 0.05) with a short
+#: warm-up that fits the quick budgets; Table 9's cost target 0.01. ``n_samples=4`` is
+#: what the Stein ablation (``mollifier="gaussian"``) uses.
 DEFAULT_CONFIG: GDCConfig = GDCConfig.preset(
-    "relu",
+    "softplus",
     n_samples=4,
     warmup_steps=500,
     eta=0.05,
     cost_target=0.01,
-    source="agents.DEFAULT_CONFIG: 'relu' preset, n_samples=4, warmup_steps=500",
+    source="agents.DEFAULT_CONFIG: 'softplus' preset, warmup_steps=500",
 )
 
 Builder = Callable[..., Any]

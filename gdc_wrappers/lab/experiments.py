@@ -127,10 +127,25 @@ def scripted_job(job: Job) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- trap
+#: Curvature estimators (GDC config overrides), chosen per job by the ``estimator``
+#: setting. Every experiment's jobs name theirs, so cached results of one estimator are
+#: never reused for another. ``softplus`` is the default (the ``estimator`` experiment
+#: compares them); ``stein-n4`` is the Monte-Carlo ablation.
+ESTIMATORS: dict[str, dict[str, Any]] = {
+    "softplus": {"mollifier": "softplus"},
+    "stein-n4": {"mollifier": "gaussian", "n_samples": 4},
+}
+DEFAULT_ESTIMATOR = "softplus"
+
+
 def _config_for(setting: dict[str, Any]) -> Any:
     from .agents import DEFAULT_CONFIG
 
-    overrides = dict(setting.get("config", {}))
+    estimator = setting.get("estimator")
+    if estimator is not None and estimator not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {estimator!r}; known: {sorted(ESTIMATORS)}")
+    overrides = dict(ESTIMATORS.get(estimator, {})) if estimator else {}
+    overrides.update(setting.get("config", {}))
     if "warmup_steps" in setting:
         overrides.setdefault("warmup_steps", int(setting["warmup_steps"]))
     return DEFAULT_CONFIG.replace(**overrides) if overrides else DEFAULT_CONFIG
@@ -235,7 +250,6 @@ def _callbacks(setting: dict[str, Any], gdc: Any) -> tuple[Any, Any]:
     return (sync if gdc is None else CallbackList([gdc, sync])), sync
 
 
-@register_job("trap")
 def _peak_rss_mb() -> float | None:
     """This process's peak resident memory in MB (``None`` where ``resource`` is missing)."""
     try:
@@ -245,6 +259,7 @@ def _peak_rss_mb() -> float | None:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+@register_job("trap")
 def trap_job(job: Job) -> dict[str, Any]:
     """Train ``job.variant`` for ``setting["steps"]`` and evaluate it.
 
@@ -416,6 +431,7 @@ def _trap_setting(b: Budget, **extra: Any) -> dict[str, Any]:
         "warmup_steps": b.warmup_steps,
         "net": b.net,
         "env_kwargs": {"risk": 1.0},
+        "estimator": DEFAULT_ESTIMATOR,
     }
     setting.update(extra)
     return setting
@@ -521,13 +537,6 @@ def _horizon_jobs(b: Budget) -> list[Job]:
     return jobs
 
 
-#: Curvature estimators compared by the ``estimator`` experiment (GDC config overrides).
-ESTIMATORS: dict[str, dict[str, Any]] = {
-    "softplus": {"mollifier": "softplus"},
-    "stein-n4": {"mollifier": "gaussian", "n_samples": 4},
-}
-
-
 def _estimator_jobs(b: Budget) -> list[Job]:
     """A-GDC with each curvature estimator, same seeds and budget (issue: which estimator).
 
@@ -535,14 +544,15 @@ def _estimator_jobs(b: Budget) -> list[Job]:
     risk field and trajectories (Fig. 3).
     """
     jobs = []
-    for label, overrides in ESTIMATORS.items():
+    for label in ESTIMATORS:
         setting = _trap_setting(
             b,
             label=label,
-            config=dict(overrides),
+            config=dict(ESTIMATORS[label]),  # explicit per job, whatever the default is
             eval_risks=list(EVAL_RISKS),
             kappa_episodes=b.kappa_episodes,
         )
+        del setting["estimator"]
         for seed in range(b.sensitivity_seeds):
             extra = {"field_size": b.field_size, "keep_paths": 5} if seed == 0 else {}
             jobs.append(Job("trap", "agdc", seed, {**setting, **extra}))

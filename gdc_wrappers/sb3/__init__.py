@@ -3,6 +3,7 @@
 Modules:
     * :mod:`~gdc_wrappers.sb3.buffers` - :class:`GDCReplayBuffer` (stores costs, relabels rewards).
     * :mod:`~gdc_wrappers.sb3.state` - :class:`GDCState` (controller and sampler, saved with the model).
+    * :mod:`~gdc_wrappers.sb3.algorithm` - :class:`AGDCSAC`, the SB3 algorithm class.
     * :mod:`~gdc_wrappers.sb3.sac` - :func:`make_agdc_sac`, :func:`attach_gdc`, :func:`load_agdc_sac`.
     * :mod:`~gdc_wrappers.sb3.callbacks` - :class:`GDCCallback`, :class:`HardTargetSync`.
 
@@ -12,12 +13,14 @@ The names below are this package's public API for good: saved SB3 zips refer to
 
 from __future__ import annotations
 
+from .algorithm import AGDCSAC
 from .buffers import GDCReplayBuffer, sample_arrays
 from .callbacks import GDCCallback, HardTargetSync
 from .sac import attach_gdc, load_agdc_sac, make_agdc_sac
 from .state import GDCState
 
 __all__ = [
+    "AGDCSAC",
     "GDCCallback",
     "GDCReplayBuffer",
     "GDCState",
@@ -29,5 +32,6 @@ __all__ = [
 ]
 
 # Pickles (SB3's saved zips) name these classes by the stable package path.
+AGDCSAC.__module__ = __name__
 GDCReplayBuffer.__module__ = __name__
 GDCState.__module__ = __name__

@@ -1,9 +1,9 @@
 """Build, attach and load A-GDC-SAC models (thin helpers around SB3's ``SAC``).
 
 Functions:
-    * :func:`make_agdc_sac` - an SB3 ``SAC`` that trains A-GDC-SAC.
+    * :func:`make_agdc_sac` - an :class:`~gdc_wrappers.sb3.algorithm.AGDCSAC` (an SB3 ``SAC``).
     * :func:`attach_gdc` - (re)connect a model's buffer with its critic target, actor and state.
-    * :func:`load_agdc_sac` - ``SAC.load`` plus :func:`attach_gdc`.
+    * :func:`load_agdc_sac` - ``AGDCSAC.load`` (its buffer is attached on load).
 """
 
 from __future__ import annotations
@@ -95,11 +95,11 @@ def make_agdc_sac(
     policy: str | type = "MlpPolicy",
     **sac_kwargs: Any,
 ) -> SAC:
-    """An SB3 ``SAC`` that trains A-GDC-SAC (GDC-shaped targets, adaptive threshold).
+    """An :class:`~gdc_wrappers.sb3.algorithm.AGDCSAC` (SB3 ``SAC`` with GDC-shaped targets).
 
-    The returned model is a plain ``SAC`` whose replay buffer is a
-    :class:`GDCReplayBuffer`, already attached, so ``model.learn(n)`` trains with GDC;
-    pass ``callback=GDCCallback()`` to also log the ``gdc/...`` values.
+    A thin helper: ``AGDCSAC(policy, env, gdc_config=config, seed=seed, ...)``. Its replay
+    buffer is a :class:`GDCReplayBuffer`, already attached, so ``model.learn(n)`` trains
+    with GDC; pass ``callback=GDCCallback()`` to also log the ``gdc/...`` values.
 
     Args:
         env: a Gymnasium env, a ``VecEnv`` (Dummy/Subproc, ``VecNormalize``), or an env id.
@@ -110,25 +110,22 @@ def make_agdc_sac(
         policy: SB3 policy (``"MlpPolicy"``).
         **sac_kwargs: anything else ``SAC`` takes (``policy_kwargs``, ``learning_rate``, ...).
     """
-    config = _as_config(config)
-    _refuse_unsupported(env, sac_kwargs)
-    rb_kwargs = dict(sac_kwargs.pop("replay_buffer_kwargs", None) or {})
-    rb_kwargs.update(config=config, adaptive=adaptive, next_action=next_action)
-    sac_kwargs.pop("replay_buffer_class", None)
-    model = SAC(
+    from .algorithm import AGDCSAC
+
+    return AGDCSAC(
         policy,
         env,
+        gdc_config=_as_config(config),
+        adaptive=adaptive,
+        next_action=next_action,
         seed=seed,
-        replay_buffer_class=GDCReplayBuffer,
-        replay_buffer_kwargs=rb_kwargs,
         **sac_kwargs,
     )
-    attach_gdc(model)
-    return model
 
 
 def load_agdc_sac(path: Any, env: Any = None, **kwargs: Any) -> SAC:
-    """``SAC.load(path, env)`` followed by :func:`attach_gdc` (the controller resumes exactly)."""
-    model = SAC.load(path, env=env, **kwargs)
-    attach_gdc(model)
-    return model
+    """``AGDCSAC.load(path, env)``: the buffer is attached on load and the controller resumes
+    exactly (also for zips saved by 0.1.0, whose class was a plain ``SAC``)."""
+    from .algorithm import AGDCSAC
+
+    return AGDCSAC.load(path, env=env, **kwargs)
