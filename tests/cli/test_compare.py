@@ -99,16 +99,19 @@ def test_train_then_eval_round_trip(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert loaded.gdc_state.config.c == 0.0  # gradient-only variant, saved with the model
 
 
-def test_parse_seeds_and_bad_options() -> None:
+def test_parse_seeds_and_bad_options(capsys: pytest.CaptureFixture[str]) -> None:
     assert parse_seeds("3") == [0, 1, 2]
     assert parse_seeds("4,7") == [4, 7]
     for bad in ("0", "a", "1,1"):
         with pytest.raises(ValueError, match="--seeds"):
             parse_seeds(bad)
-    with pytest.raises(SystemExit, match="unknown variants"):
+    # Bad options: one stderr line naming the value, exit status 2 (argparse's convention).
+    with pytest.raises(SystemExit) as err:
         main(["compare", "--variants", "sac,nope"])
-    with pytest.raises(SystemExit, match="--steps"):
+    assert err.value.code == 2 and "unknown variant 'nope'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as err:
         main(["compare", "--steps", "0"])
+    assert err.value.code == 2 and "--steps" in capsys.readouterr().err
 
 
 def test_registry_builds_every_sac_variant_with_the_same_networks() -> None:
