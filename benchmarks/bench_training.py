@@ -48,7 +48,7 @@ CONFIGS: dict[str, GDCConfig] = {
     "Stein zero-order, 4 pairs": GDCConfig.preset(
         "relu", mollifier="gaussian_zero_order", n_samples=4, warmup_steps=10
     ),
-    "Stein first-order, 4 pairs (agents default)": GDCConfig.preset(
+    "Stein first-order, 4 pairs (the experiments' ablation)": GDCConfig.preset(
         "relu", n_samples=4, warmup_steps=10
     ),
     "Stein first-order, 16 pairs ('relu' preset)": GDCConfig.preset("relu", warmup_steps=10),
