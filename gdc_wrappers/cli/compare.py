@@ -103,9 +103,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--net",
-        default=d["net"],
+        default=None,
         choices=("quick", "paper"),
-        help="hidden layers of actor and critics: quick = [64, 64], paper = [256, 256] (Table 8); ReLU",
+        help="hidden layers of actor and critics: quick = [64, 64], paper = [256, 256] (Table 8); "
+        "ReLU (default: paper on the Safety-Gymnasium tasks, quick otherwise)",
     )
     p.add_argument(
         "--env", default=d["env"], help="Gymnasium id (2-D positional observations for the figure)"
@@ -280,7 +281,10 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from ..lab.agents import DEFAULT_CONFIG, VARIANTS
+    from ..lab.agents import DEFAULT_CONFIG, VARIANTS, default_net
+
+    if args.net is None:
+        args.net = default_net(args.env)
     from ._checks import (
         UsageError,
         atomic_path,

@@ -53,9 +53,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--net",
-        default="quick",
+        default=None,
         choices=("quick", "paper"),
-        help="quick = [64, 64], paper = [256, 256] (Table 8); ReLU",
+        help="quick = [64, 64], paper = [256, 256] (Table 8); ReLU (default: paper on the "
+        "Safety-Gymnasium tasks, quick otherwise)",
     )
     p.add_argument("--device", type=device, default="cpu", help="torch device (cpu, cuda, auto)")
     p.add_argument(
@@ -84,7 +85,10 @@ def model_paths(out: str) -> tuple[Path, Path]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..lab.agents import VARIANTS, build_agent
+    from ..lab.agents import VARIANTS, build_agent, default_net
+
+    if args.net is None:
+        args.net = default_net(args.env)
 
     if args.variant not in VARIANTS:
         raise UsageError(

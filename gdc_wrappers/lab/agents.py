@@ -48,6 +48,7 @@ __all__ = [
     "VARIANTS",
     "Variant",
     "build_agent",
+    "default_net",
     "sac_kwargs",
 ]
 
@@ -88,6 +89,17 @@ class Variant:
     description: str
     builder: Builder
     uses_gdc: bool = False
+
+
+def default_net(env_id: str) -> str:
+    """``"paper"`` (Table 8's ``[256, 256]``) on the source's Safety-Gymnasium benchmark tasks,
+    ``"quick"`` (``[64, 64]``) on the small Optimal Trap tasks.
+
+    Example:
+        >>> default_net("SafetyHumanoidVelocity-v1"), default_net("GDC/OptimalTrap-v0")
+        ('paper', 'quick')
+    """
+    return "paper" if str(env_id).split("/")[-1].startswith("Safety") else "quick"
 
 
 def sac_kwargs(net: str | list[int] = "quick", **overrides: Any) -> dict[str, Any]:
@@ -226,10 +238,19 @@ def _register_baselines() -> None:
             config: GDCConfig | None,
             device: str,
             _f: Any = factory,
+            _name: str = name,
             **kw: Any,
         ) -> Any:
-            for key in ("net", "next_action", "env_kwargs"):
-                kw.pop(key, None)
+            # The same networks and env arguments as the SAC rows (and, for the
+            # SAC-based baseline, the same SAC settings), so every row of a table trains
+            # under the same conditions; next_action is a GDC-only setting.
+            kw.pop("next_action", None)
+            net = kw.pop("net", "quick")
+            shared = sac_kwargs(net)
+            kw["net"] = shared["policy_kwargs"]["net_arch"]
+            if _name == "sac-lag":
+                for key in ("learning_rate", "batch_size", "gamma", "tau", "learning_starts"):
+                    kw.setdefault(key, shared[key])
             return _f(env_id, seed, device=device, **kw)
 
         VARIANTS[name] = Variant(

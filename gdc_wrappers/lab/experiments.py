@@ -26,6 +26,7 @@ take about two hours on two CPU cores, ``horizon`` under an hour more) and
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -259,8 +260,29 @@ def _peak_rss_mb() -> float | None:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+@contextlib.contextmanager
+def _one_torch_thread() -> Any:
+    """One torch intra-op thread while a job runs (the records are bit-reproducible at one
+    thread), restored afterwards: a job run in the caller's process (serial backend)
+    leaves its thread setting as it was."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 @register_job("trap")
 def trap_job(job: Job) -> dict[str, Any]:
+    """Train ``job.variant`` and evaluate it (see :func:`_trap_job`), on one torch thread."""
+    with _one_torch_thread():
+        return _trap_job(job)
+
+
+def _trap_job(job: Job) -> dict[str, Any]:
     """Train ``job.variant`` for ``setting["steps"]`` and evaluate it.
 
     Setting keys: ``steps``, ``eval_episodes``, ``eval_risks`` (list), ``env_id``,
@@ -270,11 +292,8 @@ def trap_job(job: Job) -> dict[str, Any]:
     :class:`~gdc_wrappers.sb3.HardTargetSync`, with ``tau = 0``), ``kappa_episodes``, ``field_size``,
     ``keep_paths``, ``predictor`` (GDC-Dynamic: predictor settings).
     """
-    import torch
-
     from .agents import VARIANTS, build_agent
 
-    torch.set_num_threads(1)
     setting = dict(job.setting)
     env_id = setting.get("env_id", "GDC/OptimalTrap-v0")
     env_kwargs = dict(setting.get("env_kwargs", {}))

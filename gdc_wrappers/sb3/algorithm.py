@@ -43,6 +43,7 @@ class AGDCSAC(SAC):
     Example:
         >>> import gymnasium as gym
         >>> import gdc_envs
+        >>> from gdc_wrappers.config import GDCConfig
         >>> model = AGDCSAC("MlpPolicy", gym.make("GDC/OptimalTrap-v0"),
         ...                 gdc_config=GDCConfig(c=0.0, warmup_steps=5), seed=0,
         ...                 learning_starts=50, policy_kwargs={"net_arch": [16, 16]})
