@@ -22,6 +22,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 __all__ = [
@@ -85,10 +86,11 @@ def _version_key(path: str) -> tuple[int, ...]:
 def _python_version(python: str) -> tuple[int, int] | None:
     try:
         out = subprocess.run(
-            [python, "-c", "import sys; print(sys.version_info[0], sys.version_info[1])"],
+            [python, "-I", "-c", "import sys; print(sys.version_info[0], sys.version_info[1])"],
             capture_output=True,
             text=True,
             timeout=30,
+            cwd=tempfile.gettempdir(),
         )
     except (OSError, subprocess.TimeoutExpired):
         return None
@@ -101,10 +103,14 @@ def _python_version(python: str) -> tuple[int, int] | None:
 def _has_safety_gymnasium(python: str) -> bool:
     try:
         out = subprocess.run(
-            [python, "-c", "import safety_gymnasium; print(safety_gymnasium.__version__)"],
+            # -I and a neutral cwd: a project checkout in the cwd (its *.egg-info names
+            # this project's gymnasium.envs entry point) must not reach gymnasium 0.28's
+            # plugin loader in the worker interpreter.
+            [python, "-I", "-c", "import safety_gymnasium; print(safety_gymnasium.__version__)"],
             capture_output=True,
             text=True,
             timeout=120,
+            cwd=tempfile.gettempdir(),
         )
     except (OSError, subprocess.TimeoutExpired):
         return False
