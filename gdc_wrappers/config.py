@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -143,6 +144,14 @@ class GDCConfig:
         _choice(self, "evaluate_at", ("next", "current"))
         _choice(self, "controller_direction", ("cautious", "paper"))
         _choice(self, "kappa_max_mode", ("warmup", "running"))
+        for name in ("use_gradient", "horizontal"):
+            value = getattr(self, name)
+            if not isinstance(value, bool):
+                raise TypeError(f"GDCConfig.{name} must be True or False, received {value!r}")
+        seed = self.seed
+        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+            raise ValueError(f"GDCConfig.seed must be an integer >= 0, received {seed!r}")
+        object.__setattr__(self, "seed", int(seed))  # a numpy integer stays JSON-serialisable
         if not self.use_gradient and self.c == 0.0:
             raise ValueError("GDCConfig with use_gradient=False and c=0 has no risk term at all")
 
