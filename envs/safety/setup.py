@@ -83,38 +83,37 @@ def _version_key(path: str) -> tuple[int, ...]:
     return tuple(int(p) if p.isdigit() else -1 for p in name.split("."))
 
 
-def _python_version(python: str) -> tuple[int, int] | None:
+def _probe(python: str, code: str, timeout: float) -> str | None:
+    """Stdout of ``python -I -c code``, or ``None`` if it cannot run, fails or times out.
+
+    ``-I`` and a neutral cwd: a project checkout in the cwd (its ``*.egg-info`` names this
+    project's ``gymnasium.envs`` entry point) must not reach gymnasium 0.28's plugin
+    loader in the worker interpreter.
+    """
     try:
         out = subprocess.run(
-            [python, "-I", "-c", "import sys; print(sys.version_info[0], sys.version_info[1])"],
+            [python, "-I", "-c", code],
             capture_output=True,
             text=True,
-            timeout=30,
+            timeout=timeout,
             cwd=tempfile.gettempdir(),
         )
     except (OSError, subprocess.TimeoutExpired):
         return None
-    parts = out.stdout.split()
-    if out.returncode != 0 or len(parts) != 2:
+    return out.stdout if out.returncode == 0 else None
+
+
+def _python_version(python: str) -> tuple[int, int] | None:
+    out = _probe(python, "import sys; print(sys.version_info[0], sys.version_info[1])", 30)
+    parts = (out or "").split()
+    if len(parts) != 2:
         return None
     return int(parts[0]), int(parts[1])
 
 
 def _has_safety_gymnasium(python: str) -> bool:
-    try:
-        out = subprocess.run(
-            # -I and a neutral cwd: a project checkout in the cwd (its *.egg-info names
-            # this project's gymnasium.envs entry point) must not reach gymnasium 0.28's
-            # plugin loader in the worker interpreter.
-            [python, "-I", "-c", "import safety_gymnasium; print(safety_gymnasium.__version__)"],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            cwd=tempfile.gettempdir(),
-        )
-    except (OSError, subprocess.TimeoutExpired):
-        return False
-    return out.returncode == 0 and out.stdout.strip().endswith("1.0.0")
+    out = _probe(python, "import safety_gymnasium; print(safety_gymnasium.__version__)", 120)
+    return out is not None and out.strip().endswith("1.0.0")
 
 
 def resolve_python(python: str | os.PathLike[str] | None = None) -> str:

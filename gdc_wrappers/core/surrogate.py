@@ -113,6 +113,12 @@ class UnsupportedCritic(TypeError):
     """The critic uses an operation the softplus surrogate cannot smooth."""
 
 
+_NO_RELU = (
+    "mollifier='softplus' needs a critic with ReLU units; this critic makes no ReLU "
+    "call (for a smooth critic use mollifier='none': its autodiff Hessian is exact)"
+)
+
+
 def _leaky_slope(args: tuple[Any, ...], kwargs: dict[str, Any]) -> float:
     if len(args) > 1:
         return float(args[1])
@@ -120,14 +126,15 @@ def _leaky_slope(args: tuple[Any, ...], kwargs: dict[str, Any]) -> float:
 
 
 class _SiteMode(TorchFunctionMode):
-    """Base: count ReLU call sites, refuse unsmoothable operations."""
+    """Count ReLU call sites and refuse unsmoothable operations; the units stay plain ReLUs
+    unless a subclass's :meth:`unit` replaces them."""
 
     def __init__(self) -> None:
         super().__init__()
         self.site = 0
 
-    def unit(self, x: torch.Tensor, site: int) -> torch.Tensor:  # pragma: no cover - abstract
-        raise NotImplementedError
+    def unit(self, x: torch.Tensor, site: int) -> torch.Tensor:
+        return torch.relu(x)
 
     def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
         kwargs = kwargs or {}
@@ -148,11 +155,6 @@ class _SiteMode(TorchFunctionMode):
                 f"calls {name}, which it cannot smooth (use mollifier='gaussian' for it)"
             )
         return func(*args, **kwargs)
-
-
-class _Count(_SiteMode):
-    def unit(self, x: torch.Tensor, site: int) -> torch.Tensor:
-        return torch.relu(x)
 
 
 class _Probe(_SiteMode):
@@ -198,10 +200,6 @@ class _Record(_SiteMode):
     def __init__(self) -> None:
         super().__init__()
         self.calls: list[tuple[Any, tuple[Any, ...], dict[str, Any], Any, Any]] = []
-        self._tag: Any = None
-
-    def unit(self, x: torch.Tensor, site: int) -> torch.Tensor:
-        return torch.relu(x)
 
     def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
         kwargs = kwargs or {}
@@ -359,10 +357,7 @@ def chain_derivatives(
     except _NotAChain:
         return None
     if len(layers) < 2:  # no unit at all
-        raise UnsupportedCritic(
-            "mollifier='softplus' needs a critic with ReLU units; this critic makes no ReLU "
-            "call (for a smooth critic use mollifier='none': its autodiff Hessian is exact)"
-        )
+        raise UnsupportedCritic(_NO_RELU)
     batch, d = actions.shape
     with torch.no_grad():
         x0 = x0.detach()
@@ -444,7 +439,7 @@ def relu_sites(critic: Critic, obs: torch.Tensor, actions: torch.Tensor) -> int:
         >>> relu_sites(lambda s, a: net(torch.cat([s, a], 1)), torch.zeros(1, 1), torch.zeros(1, 2))
         1
     """
-    mode = _Count()
+    mode = _SiteMode()
     with torch.no_grad(), mode:
         critic(obs[:1], actions[:1])
     return mode.site
@@ -504,10 +499,7 @@ def softplus_surrogate(
     sigma = torch.as_tensor(sigma, dtype=actions.dtype, device=actions.device)
     scales = _site_scales(critic, obs, actions, sigma)
     if not scales:
-        raise UnsupportedCritic(
-            "mollifier='softplus' needs a critic with ReLU units; this critic makes no ReLU "
-            "call (for a smooth critic use mollifier='none': its autodiff Hessian is exact)"
-        )
+        raise UnsupportedCritic(_NO_RELU)
     betas = _betas(scales, match)
 
     def smoothed(o: torch.Tensor, a: torch.Tensor) -> Any:
