@@ -8,7 +8,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["MissingCostError", "check_nonneg", "cost_from_info", "nonneg_number"]
+__all__ = [
+    "MissingCostError",
+    "check_nonneg",
+    "cost_from_info",
+    "costs_from_infos",
+    "nonneg_number",
+]
 
 
 def nonneg_number(name: str, value: Any) -> float:
@@ -74,3 +80,23 @@ def cost_from_info(
     if not (math.isfinite(value) and value >= 0.0):
         raise ValueError(f"{where} info[{key!r}] must be a finite number >= 0, received {value!r}")
     return value
+
+
+def costs_from_infos(
+    infos: Any, n_envs: int, *, key: str = "cost", default: float | None = None
+) -> np.ndarray:
+    """:func:`cost_from_info` of each of SB3's per-env info dicts, as a float array ``(n_envs,)``.
+
+    Example:
+        >>> costs_from_infos([{"cost": 1}, {}], 2, default=0.0).tolist()
+        [1.0, 0.0]
+    """
+    if len(infos) != n_envs:
+        raise ValueError(f"expected {n_envs} infos (one per env), received {len(infos)}")
+    return np.array(
+        [
+            cost_from_info(info, key=key, default=default, where=f"env {i}")
+            for i, info in enumerate(infos)
+        ],
+        dtype=np.float64,
+    )

@@ -45,7 +45,7 @@ from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.utils import polyak_update
 from torch import nn
 
-from .._checks import cost_from_info
+from .._checks import costs_from_infos
 
 __all__ = [
     "CostReplayBuffer",
@@ -119,14 +119,7 @@ class CostReplayBuffer(ReplayBuffer):
         done: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
-        if len(infos) != self.n_envs:
-            raise ValueError(f"expected {self.n_envs} info dicts, received {len(infos)}")
-        cost = np.array(
-            [
-                cost_from_info(info, default=self.cost_default, where=f"env {i}")
-                for i, info in enumerate(infos)
-            ]
-        )
+        cost = costs_from_infos(infos, self.n_envs, default=self.cost_default)
         self.costs[self.pos] = cost
         self._running_cost += cost
         for i in np.flatnonzero(np.asarray(done, dtype=bool).reshape(self.n_envs)):

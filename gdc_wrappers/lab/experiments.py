@@ -571,6 +571,8 @@ def _estimator_jobs(b: Budget) -> list[Job]:
             eval_risks=list(EVAL_RISKS),
             kappa_episodes=b.kappa_episodes,
         )
+        # The estimator is named by the explicit config above; no "estimator" key, so the
+        # jobs keep the cache keys of the recorded comparison (results/cache/small/estimator).
         del setting["estimator"]
         for seed in range(b.sensitivity_seeds):
             extra = {"field_size": b.field_size, "keep_paths": 5} if seed == 0 else {}

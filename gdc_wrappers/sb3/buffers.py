@@ -70,7 +70,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-from .._checks import cost_from_info
+from .._checks import costs_from_infos
 from ..config import GDCConfig
 from ..core.hook import ShapedBatch, gdc_shaped_rewards
 from .state import GDCState
@@ -247,14 +247,9 @@ class GDCReplayBuffer(ReplayBuffer):
         done: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
-        if len(infos) != self.n_envs:
-            raise ValueError(f"expected {self.n_envs} infos (one per env), received {len(infos)}")
-        costs = np.empty(self.n_envs, dtype=np.float32)
-        for i, info in enumerate(infos):
-            costs[i] = cost_from_info(
-                info, key=self.cost_key, default=self.cost_default, where=f"env {i}"
-            )
-        self.costs[self.pos] = costs
+        self.costs[self.pos] = costs_from_infos(
+            infos, self.n_envs, key=self.cost_key, default=self.cost_default
+        )
         super().add(obs, next_obs, action, reward, done, infos)
 
     # ---------------------------------------------------------------- sample
