@@ -22,10 +22,18 @@ from __future__ import annotations
 import gymnasium as gym
 
 from .dynamic_trap import DynamicOptimalTrapEnv
-from .optimal_trap import OptimalTrapEnv
+from .optimal_trap import LURE_BAND, NOMINAL_RISK, TRAP_0_1_0_KWARGS, OptimalTrapEnv
 from .safety import register_safety_envs
 
-__all__ = ["ENV_IDS", "DynamicOptimalTrapEnv", "OptimalTrapEnv", "register_envs"]
+__all__ = [
+    "ENV_IDS",
+    "LURE_BAND",
+    "NOMINAL_RISK",
+    "TRAP_0_1_0_KWARGS",
+    "DynamicOptimalTrapEnv",
+    "OptimalTrapEnv",
+    "register_envs",
+]
 
 #: Registered ids and their ``max_episode_steps``.
 ENV_IDS: dict[str, tuple[str, int]] = {

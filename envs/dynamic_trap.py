@@ -131,6 +131,32 @@ class DynamicOptimalTrapEnv(OptimalTrapEnv):
         >>> obs.shape, info["boundary_speed"] <= info["v_max"]
         ((4,), True)
 
+    ## Calibration
+
+    As for :class:`OptimalTrapEnv`, at the same nominal risk 0.25; the scripted edge
+    path runs ``EDGE_MARGIN + v_max`` above the moving zone (it reacts one step late).
+    200 seeded episodes per risk level, ``"sine"`` (the default)::
+
+        | risk | edge return | edge crash (95% CI) | detour return | detour crash (95% CI) |
+        |---:|---:|---:|---:|---:|
+        | 0 | 31.52 | 0.0% [0.0%, 1.9%] | 20.06 | 0.0% [0.0%, 1.9%] |
+        | 0.25 * | 30.89 | 0.5% [0.1%, 2.8%] | 19.99 | 0.0% [0.0%, 1.9%] |
+        | 0.5 | 22.97 | 19.5% [14.6%, 25.5%] | 19.91 | 0.0% [0.0%, 1.9%] |
+        | 1 | -1.49 | 87.0% [81.6%, 91.0%] | 19.69 | 0.0% [0.0%, 1.9%] |
+        | 1.5 | -5.75 | 98.0% [95.0%, 99.2%] | 19.36 | 0.0% [0.0%, 1.9%] |
+        | 2 | -7.05 | 100.0% [98.1%, 100.0%] | 18.93 | 0.0% [0.0%, 1.9%] |
+
+    ``"random"`` (the dynamic experiment's pattern)::
+
+        | risk | edge return | edge crash (95% CI) | detour return | detour crash (95% CI) |
+        |---:|---:|---:|---:|---:|
+        | 0 | 28.06 | 0.0% [0.0%, 1.9%] | 20.64 | 0.0% [0.0%, 1.9%] |
+        | 0.25 * | 28.05 | 0.0% [0.0%, 1.9%] | 20.63 | 0.0% [0.0%, 1.9%] |
+        | 0.5 | 23.16 | 15.0% [10.7%, 20.6%] | 20.54 | 0.0% [0.0%, 1.9%] |
+        | 1 | 10.51 | 55.0% [48.1%, 61.7%] | 20.32 | 0.0% [0.0%, 1.9%] |
+        | 1.5 | 1.02 | 82.5% [76.6%, 87.1%] | 19.99 | 0.0% [0.0%, 1.9%] |
+        | 2 | -3.74 | 94.0% [89.8%, 96.5%] | 19.44 | 0.0% [0.0%, 1.9%] |
+
     ## Version History
 
     * v0: initial release.

@@ -14,7 +14,15 @@ from numpy.typing import ArrayLike, NDArray
 from .geometry import box_signed_distance, point_box_signed_distance, segment_hits_box
 from .rendering import Canvas
 
-__all__ = ["OptimalTrapEnv", "validate_action"]
+__all__ = ["LURE_BAND", "NOMINAL_RISK", "TRAP_0_1_0_KWARGS", "OptimalTrapEnv", "validate_action"]
+
+#: The default (training) risk of both Optimal Traps: the edge path rarely crashes here.
+NOMINAL_RISK = 0.25
+#: Default height of the band above the death zone in which the edge lure pays; a path
+#: that runs within it runs "on the edge".
+LURE_BAND = 0.05
+#: Release 0.1.0's defaults: trained at risk 1.0 with no edge lure.
+TRAP_0_1_0_KWARGS: dict[str, float] = {"risk": 1.0, "lure_bonus": 0.0}
 
 OverlayField = NDArray[np.float64] | Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike]
 
@@ -82,7 +90,14 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     Per step: ``progress_scale * (d_prev - d)`` (progress toward the goal,
     ``d`` the Euclidean distance to it), minus ``step_penalty``; plus
     ``goal_bonus`` on reaching the goal; minus ``crash_penalty`` on entering
-    the death zone. Progress and the goal bonus are the positive terms that
+    the death zone; plus the **edge lure**: a step that ends within
+    ``lure_band`` above the death zone (``0 < signed distance <= lure_band``)
+    earns ``lure_bonus`` times the share of the zone's width it advanced in
+    ``x`` that no earlier step of the episode was paid for, so riding the whole
+    edge pays ``lure_bonus`` once and the lure cannot be farmed by going back
+    and forth. The lure makes the edge the reward-optimal path at the nominal
+    risk ("high rewards along the edge of the trap"); ``lure_bonus=0`` removes
+    it. Progress, the goal bonus and the lure are the positive terms that
     geometry-aware shaping acts on.
 
     ## Cost
@@ -109,15 +124,39 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ## Info
 
     ``cost``, ``signed_distance`` (to the death zone's boundary; negative
-    inside), ``success``, ``crashed``, ``distance_to_goal``.
+    inside), ``success``, ``crashed``, ``distance_to_goal``, ``lure`` (the
+    edge lure paid by this step, already in the reward).
 
     ## Arguments
 
-    ``risk`` (default 1.0, the environmental risk axis), ``noise_scale``
-    (0.02), ``max_speed`` (0.05), ``start``, ``goal``, ``goal_radius``,
-    ``trap_lower``, ``trap_upper``, ``progress_scale`` (10), ``step_penalty``
-    (0.1), ``goal_bonus`` (10), ``crash_penalty`` (10), ``start_jitter``
-    (0.02), ``render_mode`` (``"rgb_array"`` or None), ``render_size`` (256).
+    ``risk`` (default :data:`NOMINAL_RISK` = 0.25, the environmental risk
+    axis: agents train here and are evaluated on the grid 0..2),
+    ``noise_scale`` (0.02), ``max_speed`` (0.05), ``start``, ``goal``,
+    ``goal_radius``, ``trap_lower``, ``trap_upper``, ``progress_scale`` (10),
+    ``step_penalty`` (0.1), ``goal_bonus`` (10), ``crash_penalty`` (10),
+    ``lure_bonus`` (10), ``lure_band`` (0.05), ``start_jitter`` (0.02),
+    ``render_mode`` (``"rgb_array"`` or None), ``render_size`` (256).
+    ``gym.make("GDC/OptimalTrap-v0", **TRAP_0_1_0_KWARGS)`` gives release 0.1.0's
+    trap (risk 1.0, no lure), on which the crash penalty alone teaches the detour.
+
+    ## Calibration
+
+    The scripted paths of :mod:`gdc_envs.policies` (edge: 0.03 above the zone;
+    detour: 0.45 above it) over 200 seeded episodes per risk level
+    (``python -m gdc_envs.calibration``; ``tests/envs/test_calibration.py`` pins
+    the three conditions)::
+
+        | risk | edge return | edge crash (95% CI) | detour return | detour crash (95% CI) |
+        |---:|---:|---:|---:|---:|
+        | 0 | 32.18 | 0.0% [0.0%, 1.9%] | 20.56 | 0.0% [0.0%, 1.9%] |
+        | 0.25 * | 32.18 | 0.0% [0.0%, 1.9%] | 20.70 | 0.0% [0.0%, 1.9%] |
+        | 0.5 | 31.02 | 3.0% [1.4%, 6.4%] | 20.64 | 0.0% [0.0%, 1.9%] |
+        | 1 | 3.80 | 81.0% [75.0%, 85.8%] | 20.40 | 0.0% [0.0%, 1.9%] |
+        | 1.5 | -4.56 | 99.0% [96.4%, 99.7%] | 20.04 | 0.0% [0.0%, 1.9%] |
+        | 2 | -6.26 | 100.0% [98.1%, 100.0%] | 19.54 | 0.0% [0.0%, 1.9%] |
+
+    At the nominal risk the edge path earns more and rarely crashes; from risk 1
+    up it crashes in most episodes; the detour never does ("brittle optimality").
 
     Example:
         >>> import gymnasium as gym
@@ -139,7 +178,7 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def __init__(
         self,
-        risk: float = 1.0,
+        risk: float = NOMINAL_RISK,
         noise_scale: float = 0.02,
         max_speed: float = 0.05,
         start: tuple[float, float] = (-0.8, -0.7),
@@ -151,6 +190,8 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         step_penalty: float = 0.1,
         goal_bonus: float = 10.0,
         crash_penalty: float = 10.0,
+        lure_bonus: float = 10.0,
+        lure_band: float = LURE_BAND,
         start_jitter: float = 0.02,
         render_mode: str | None = None,
         render_size: int = 256,
@@ -163,6 +204,8 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             ("goal_bonus", goal_bonus),
             ("crash_penalty", crash_penalty),
             ("progress_scale", progress_scale),
+            ("lure_bonus", lure_bonus),
+            ("lure_band", lure_band),
         ):
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, received {value!r}")
@@ -194,6 +237,8 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.step_penalty = float(step_penalty)
         self.goal_bonus = float(goal_bonus)
         self.crash_penalty = float(crash_penalty)
+        self.lure_bonus = float(lure_bonus)
+        self.lure_band = float(lure_band)
         self.start_jitter = float(start_jitter)
         self.render_mode = render_mode
         self.render_size = int(render_size)
@@ -202,6 +247,7 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.observation_space = self._make_observation_space()
 
         self._pos = self.start.copy()
+        self._lure_x = -math.inf
         self._path: list[NDArray[np.float64]] = []
         self._overlay: tuple[OverlayField, float | None, float | None] | None = None
         self._check_start_outside_trap()
@@ -255,6 +301,7 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             jitter = self.np_random.uniform(-self.start_jitter, self.start_jitter, size=2)
             self._pos = np.clip(self.start + jitter, -1.0, 1.0)
         self._path = [self._pos.copy()]
+        self._lure_x = -math.inf
         info = self._info(0.0, False, False, float(np.linalg.norm(self._pos - self.goal)))
         return self._get_obs(), info
 
@@ -283,11 +330,28 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             reward += self.goal_bonus
         if crashed:
             reward -= self.crash_penalty
+        lure = 0.0
+        if self.lure_bonus > 0.0 and not crashed:
+            lure = self._lure(ox, nx, ny, lo, hi)
+            reward += lure
         self._pos = np.array((nx, ny))
         if self.render_mode is not None:
             self._path.append(self._pos)
         info = self._info(1.0 if crashed else 0.0, success, crashed, d_new)
+        info["lure"] = lure
         return self._get_obs(), reward, crashed or success, False, info
+
+    def _lure(self, ox: float, nx: float, ny: float, lo: ArrayLike, hi: ArrayLike) -> float:
+        """The edge lure of a step from ``x = ox`` to ``(nx, ny)`` (see Rewards)."""
+        if not 0.0 < point_box_signed_distance(nx, ny, lo, hi) <= self.lure_band:
+            return 0.0
+        x_lo, x_hi = float(lo[0]), float(hi[0])  # type: ignore[index]
+        paid_from = max(ox, self._lure_x, x_lo)
+        paid_to = min(nx, x_hi)
+        self._lure_x = max(self._lure_x, nx)
+        if paid_to <= paid_from:
+            return 0.0
+        return self.lure_bonus * (paid_to - paid_from) / (x_hi - x_lo)
 
     def _info(
         self, cost: float, success: bool, crashed: bool, distance_to_goal: float
@@ -302,6 +366,7 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "success": success,
             "crashed": crashed,
             "distance_to_goal": distance_to_goal,
+            "lure": 0.0,
         }
         info.update(self._boundary_info())
         return info

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["WaypointPolicy", "detour_policy", "edge_policy"]
+__all__ = ["EDGE_MARGIN", "WaypointPolicy", "detour_policy", "edge_policy"]
 
 
 class WaypointPolicy:
@@ -94,9 +94,21 @@ def _trap_geometry(
     return base.trap_lower, base.trap_upper, base.goal, base.max_speed
 
 
-def edge_policy(env: Any, margin: float = 0.03) -> WaypointPolicy:
-    """The reward-greedy path: over the trap's top corners at ``margin`` and along its edge."""
+#: Clearance of the scripted edge path above a static death zone.
+EDGE_MARGIN = 0.03
+
+
+def edge_policy(env: Any, margin: float | None = None) -> WaypointPolicy:
+    """The reward-greedy path: over the trap's top corners at ``margin`` and along its edge.
+
+    ``margin`` defaults to :data:`EDGE_MARGIN` plus the zone's top speed ``v_max`` (0 for
+    the static trap): the zone moves once between the observation and the step, so a path
+    that tracks a moving edge needs that much more room to be the edge path and not a
+    crash.
+    """
     lo, hi, goal, speed = _trap_geometry(env)
+    if margin is None:
+        margin = EDGE_MARGIN + float(getattr(env.unwrapped, "v_max", 0.0))
     y = hi[1] + margin
     pts = [(lo[0] - margin, y), (hi[0] + margin, y), tuple(goal)]
     return WaypointPolicy(pts, speed, relative=[True, True, False])

@@ -59,7 +59,7 @@ class OptimalTrapVectorEnv(VectorEnv):
     Takes the keyword arguments of :class:`~gdc_envs.OptimalTrapEnv` (except
     rendering) plus ``num_envs`` and ``max_episode_steps`` (200, as registered).
     ``info`` holds arrays of shape ``(num_envs,)``: ``cost``, ``signed_distance``,
-    ``success``, ``crashed``, ``distance_to_goal``. Bad actions raise ``ValueError``
+    ``success``, ``crashed``, ``distance_to_goal``, ``lure``. Bad actions raise ``ValueError``
     as in the single environment; out-of-range actions are clipped.
 
     Example:
@@ -98,6 +98,7 @@ class OptimalTrapVectorEnv(VectorEnv):
         self._pos = np.zeros((num_envs, 2))
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
+        self._lure_x = np.full(num_envs, -np.inf)
 
     # ------------------------------------------------------------------ hooks
     def _trap_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -132,6 +133,7 @@ class OptimalTrapVectorEnv(VectorEnv):
         n = self.num_envs
         self._steps[:] = 0
         self._needs_reset[:] = False
+        self._lure_x[:] = -np.inf
         self._reset_boundary(np.ones(n, dtype=bool))
         self._pos = self._starts(n)
         info = self._info(np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), self._trap_box())
@@ -163,6 +165,8 @@ class OptimalTrapVectorEnv(VectorEnv):
         success = ~crashed & (d_new <= t.goal_radius)
         reward = t.progress_scale * (d_old - d_new) - t.step_penalty
         reward = reward + t.goal_bonus * success - t.crash_penalty * crashed
+        lure = self._lure(old, new, crashed, box)
+        reward = reward + lure
         terminated = crashed | success
         # As Gymnasium's TimeLimit: the last allowed step is truncated even when it terminates.
         truncated = self._steps >= self.max_episode_steps
@@ -174,13 +178,38 @@ class OptimalTrapVectorEnv(VectorEnv):
             self._reset_boundary(resetting)
             new[resetting] = self._starts(int(resetting.sum()))
             reward[resetting] = 0.0
+            lure[resetting] = 0.0
+            self._lure_x[resetting] = -np.inf
             crashed[resetting] = success[resetting] = False
             terminated[resetting] = truncated[resetting] = False
             box = self._trap_box()  # the restarted zones
         self._pos = new
         self._needs_reset = terminated | truncated
         info = self._info(crashed.astype(np.float64), success, crashed, box)
+        info["lure"] = lure
         return self._get_obs(), reward, terminated, truncated, info
+
+    def _lure(
+        self,
+        old: NDArray[np.float64],
+        new: NDArray[np.float64],
+        crashed: NDArray[np.bool_],
+        box: tuple[NDArray[np.float64], NDArray[np.float64]],
+    ) -> NDArray[np.float64]:
+        """The edge lure of every sub-environment's step (as :class:`OptimalTrapEnv`)."""
+        t = self.template
+        if t.lure_bonus <= 0.0:
+            return np.zeros(self.num_envs)
+        lo, hi = box
+        sd = box_signed_distance(new, lo, hi)
+        in_band = ~crashed & (sd > 0.0) & (sd <= t.lure_band)
+        x_lo = np.broadcast_to(np.asarray(lo)[..., 0], (self.num_envs,))
+        x_hi = np.broadcast_to(np.asarray(hi)[..., 0], (self.num_envs,))
+        paid_from = np.maximum(np.maximum(old[:, 0], self._lure_x), x_lo)
+        paid_to = np.minimum(new[:, 0], x_hi)
+        self._lure_x = np.where(in_band, np.maximum(self._lure_x, new[:, 0]), self._lure_x)
+        gain = np.where(in_band, np.maximum(paid_to - paid_from, 0.0), 0.0)
+        return t.lure_bonus * gain / (x_hi - x_lo)
 
     def _info(
         self,
@@ -196,6 +225,7 @@ class OptimalTrapVectorEnv(VectorEnv):
             "success": success,
             "crashed": crashed,
             "distance_to_goal": np.hypot(*(self._pos - self.template.goal).T),
+            "lure": np.zeros(len(self._pos)),
         }
         info.update(self._boundary_info())
         return info

@@ -35,7 +35,7 @@ def first_episode_outcomes(make_policy, risk: float, num_envs: int, seed: int):
 
 def test_edge_and_detour_outcomes_match_the_single_environment_in_distribution():
     crashed, _, _ = first_episode_outcomes(edge_policy, risk=1.0, num_envs=150, seed=0)
-    single = gym.make("GDC/OptimalTrap-v0")
+    single = gym.make("GDC/OptimalTrap-v0", risk=1.0)
     single_crash = []
     for seed in range(150):
         obs, _ = single.reset(seed=seed)
@@ -50,23 +50,29 @@ def test_edge_and_detour_outcomes_match_the_single_environment_in_distribution()
     assert success.mean() >= 0.97
 
 
-def test_noise_free_returns_equal_the_single_environment():
-    _, success, returns = first_episode_outcomes(detour_policy, risk=0.0, num_envs=3, seed=2)
+@pytest.mark.parametrize("make_policy", [detour_policy, edge_policy])
+def test_noise_free_returns_equal_the_single_environment(make_policy):
+    """Step for step equal rewards, the edge lure included (the edge path earns it)."""
+    _, success, returns = first_episode_outcomes(make_policy, risk=0.0, num_envs=3, seed=2)
     assert success.all()
     env = gym.make("GDC/OptimalTrap-v0", risk=0.0, start_jitter=0.0)
     venv = gym.make_vec("GDC/OptimalTrap-v0", num_envs=2, risk=0.0, start_jitter=0.0)
     obs, _ = env.reset(seed=0)
     vobs, _ = venv.reset(seed=0)
-    policy, vpolicies = detour_policy(env), [detour_policy(env) for _ in range(2)]
+    policy, vpolicies = make_policy(env), [make_policy(env) for _ in range(2)]
+    lure = 0.0
     for _ in range(200):
-        obs, r, term, trunc, _ = env.step(policy(obs))
-        vobs, vr, vterm, _, _ = venv.step(
+        obs, r, term, trunc, info = env.step(policy(obs))
+        vobs, vr, vterm, _, vinfo = venv.step(
             np.stack([p(o) for p, o in zip(vpolicies, vobs, strict=True)])
         )
         np.testing.assert_allclose(vobs[0], obs, atol=1e-6)
         assert vr[0] == pytest.approx(r, abs=1e-9) and vterm[0] == term
+        assert vinfo["lure"][0] == pytest.approx(info["lure"], abs=1e-9)
+        lure += info["lure"]
         if term or trunc:
             break
+    assert (lure > 9.0) == (make_policy is edge_policy)
 
 
 def test_next_step_autoreset_and_truncation():
