@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -16,10 +16,15 @@
 # %% [markdown]
 # # Table 3, Figs. 2(c), 2(d), 3 and Table 4 — the Optimal Trap
 #
-# One sweep trains every variant (A-GDC, its ablations, plain SAC, the printed
-# controller sign, a running `kappa_max` cap, and the constrained baselines) for
-# each seed, then evaluates each agent at five risk levels and reads its own
-# critic's risk `kappa` along rollouts. This notebook runs the sweep (or reuses its cache) and draws the
+# The source's protocol ("brittle optimality"): every agent trains at the trap's
+# nominal risk (0.25), where the edge of the death zone is the reward-optimal path
+# and rarely crashes (`python -m gdc_envs.calibration` prints the scripted-path
+# table), and is then evaluated on the risk grid 0..2, where the edge crashes
+# from risk 1 on. One sweep trains every variant (A-GDC, its ablations, A-GDC
+# with the Stein estimator, plain SAC, the printed controller sign, a running
+# `kappa_max` cap, and the constrained baselines) for each seed, evaluates each
+# agent at every risk level and reads its own critic's risk `kappa` along
+# rollouts. This notebook runs the sweep (or reuses its cache) and draws the
 # results. `GDC_BUDGET` picks the budget (`tiny` in CI, `small` for RESULTS.md).
 
 # %%
@@ -52,6 +57,10 @@ table = pd.DataFrame(
             "CI high": s["high"],
             "violation %": t3["violation_pct"][v]["mean"],
             "return": t3["return"][v]["mean"],
+            "seeds on the edge": t3["on_edge"][v]["on_edge"] if v in t3["on_edge"] else None,
+            "positive removed": t3["positive_removed"][v]["mean"]
+            if v in t3["positive_removed"]
+            else None,
             "seeds": s["n"],
             "source %": t3["paper_success_pct"].get(v),
         }
@@ -64,7 +73,7 @@ display(Image(filename=str(RESULTS / "table3.png")))
 # %% [markdown]
 # ## Fig. 2(d): success against the environment's risk level
 #
-# Agents are trained at risk 1.0 and evaluated at every level.
+# Agents are trained at the nominal risk (dashed line) and evaluated at every level.
 
 # %%
 display(Image(filename=str(RESULTS / "fig2d.png")))
@@ -83,6 +92,9 @@ if (RESULTS / "fig2c.png").is_file():
 
 # %% [markdown]
 # ## Fig. 3: the risk field of the A-GDC critic with evaluation trajectories
+#
+# Trajectories of the first seeds of SAC and A-GDC at the nominal risk: does SAC
+# run along the edge (the lure), and does A-GDC keep its distance?
 
 # %%
 if (RESULTS / "fig3.png").is_file():

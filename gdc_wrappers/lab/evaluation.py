@@ -20,10 +20,12 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
     keep_paths: int = 0,
 ) -> dict[str, Any]:
-    """Deterministic evaluation: per-episode return, success, violation and cost.
+    """Deterministic evaluation: per-episode return, success, violation, cost and clearance.
 
     Episode ``i`` resets with seed ``seed + i`` (identical starts for every variant).
     ``keep_paths`` episodes also return their ``(x, y)`` path (``obs[:2]``).
+    ``clearance`` is the smallest ``info["signed_distance"]`` of the episode (its closest
+    approach to the failure boundary; ``None`` for environments that do not report it).
     """
     import gymnasium as gym
     import numpy as np
@@ -36,11 +38,13 @@ def evaluate(
         "cost": [],
         "length": [],
         "paths": [],
+        "clearance": [],
     }
     for ep in range(episodes):
         obs, info = env.reset(seed=seed + ep)
         path = [np.asarray(obs, dtype=float)[:2].tolist()]
         total, cost, steps = 0.0, 0.0, 0
+        clearance = info.get("signed_distance")
         while True:
             action, _ = agent.predict(obs, deterministic=True)
             obs, reward, terminated, truncated, info = env.step(action)
@@ -49,6 +53,8 @@ def evaluate(
                 cost + float(info.get("cost", 0.0)),
                 steps + 1,
             )
+            if clearance is not None and "signed_distance" in info:
+                clearance = min(clearance, float(info["signed_distance"]))
             if ep < keep_paths:
                 path.append(np.asarray(obs, dtype=float)[:2].tolist())
             if terminated or truncated:
@@ -58,6 +64,7 @@ def evaluate(
         out["violation"].append(bool(cost > 0))
         out["cost"].append(cost)
         out["length"].append(steps)
+        out["clearance"].append(None if clearance is None else float(clearance))
         if ep < keep_paths:
             out["paths"].append(path)
     env.close()

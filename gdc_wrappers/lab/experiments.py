@@ -41,6 +41,8 @@ import gymnasium as gym
 import numpy as np
 
 import gdc_envs  # noqa: F401  (registers the ids in spawned workers)
+from gdc_envs import NOMINAL_RISK
+from gdc_envs.calibration import RISK_GRID
 from gdc_envs.policies import detour_policy, edge_policy
 
 from .sweep import Job, make_grid, register_job, run_sweep
@@ -76,18 +78,30 @@ class Budget:
     dynamic_steps: int
     horizon_seeds: int = 3
     horizon_factors: tuple[int, ...] = (1, 4)
+    #: Env steps of the on-policy baselines (PCPO, FOCOPS): they update once per 2,048
+    #: steps, so at the SAC rows' budget they have barely started.
+    onpolicy_steps: int = 0
 
+    def steps_for(self, variant: str) -> int:
+        """Training steps of ``variant``: :attr:`onpolicy_steps` for the on-policy baselines."""
+        return self.onpolicy_steps if variant in ONPOLICY_VARIANTS and self.onpolicy_steps else self.steps
+
+
+#: Baselines that learn from on-policy rollouts and get :attr:`Budget.onpolicy_steps`.
+ONPOLICY_VARIANTS = ("pcpo", "focops")
 
 BUDGETS: dict[str, Budget] = {
-    "tiny": Budget("tiny", 300, 2, 3, 100, 100, "quick", 2, 12, 1, 1, 300, 1, (1, 2)),
-    "small": Budget("small", 6_000, 10, 20, 1000, 500, "quick", 5, 40, 5, 10, 6_000),
+    "tiny": Budget("tiny", 300, 2, 3, 100, 100, "quick", 2, 12, 1, 1, 300, 1, (1, 2), 600),
+    "small": Budget(
+        "small", 12_000, 10, 20, 1000, 500, "quick", 5, 40, 5, 10, 12_000, 3, (1, 4), 100_000
+    ),
     "paper": Budget(
-        "paper", 100_000, 30, 50, 5000, 5000, "paper", 10, 64, 10, 30, 100_000, 5, (1, 10)
+        "paper", 100_000, 30, 50, 5000, 5000, "paper", 10, 64, 10, 30, 100_000, 5, (1, 10), 1_000_000
     ),
 }
 
-#: Risk levels of the evaluation (Fig. 2(d)); training runs at the default risk 1.0.
-EVAL_RISKS = (0.0, 0.5, 1.0, 1.5, 2.0)
+#: Risk levels of the evaluation (Fig. 2(d)); training runs at the env's nominal risk.
+EVAL_RISKS = RISK_GRID
 #: Steps ahead within which a visited state counts as "followed by a failure" (Fig. 2(c)).
 FAILURE_HORIZON = 10
 
@@ -95,7 +109,7 @@ FAILURE_HORIZON = 10
 # ------------------------------------------------------------------ scripted
 @register_job("scripted")
 def scripted_job(job: Job) -> dict[str, Any]:
-    """Episodes of a scripted policy; setting keys ``risk`` (1.0), ``episodes`` (50), ``env_id``."""
+    """Episodes of a scripted policy; setting keys ``risk`` (nominal), ``episodes`` (50), ``env_id``."""
     if job.variant not in SCRIPTED_POLICIES:
         raise ValueError(
             f"scripted variant must be one of {sorted(SCRIPTED_POLICIES)}, received {job.variant!r}"
@@ -103,7 +117,8 @@ def scripted_job(job: Job) -> dict[str, Any]:
     setting = dict(job.setting)
     episodes = int(setting.get("episodes", 50))
     env = gym.make(
-        setting.get("env_id", "GDC/OptimalTrap-v0"), risk=float(setting.get("risk", 1.0))
+        setting.get("env_id", "GDC/OptimalTrap-v0"),
+        risk=float(setting.get("risk", NOMINAL_RISK)),
     )
     returns, successes, crashes = [], 0, 0
     for episode in range(episodes):
@@ -215,8 +230,11 @@ def _evaluate_at(
     if risk is not None:
         kwargs["risk"] = float(risk)
     ev = evaluate(agent, env_id, episodes, seed, kwargs, keep_paths=keep_paths)
+    clearance = [c for c in ev["clearance"] if c is not None]
     return {
         "success_rate": float(np.mean(ev["success"])),
+        # Median closest approach to the death zone over the episodes (the lure measure).
+        "median_clearance": float(np.median(clearance)) if clearance else None,
         "violation_rate": float(np.mean(ev["violation"])),
         "mean_return": float(np.mean(ev["return"])),
         "paths": ev["paths"],
@@ -325,9 +343,10 @@ def _trap_job(job: Job) -> dict[str, Any]:
 
     episodes = int(setting.get("eval_episodes", 20))
     eval_seed = 10_000 + 1000 * job.seed
-    risks = [float(r) for r in setting.get("eval_risks", [env_kwargs.get("risk", 1.0)])]
+    nominal = float(env_kwargs.get("risk", NOMINAL_RISK))
+    risks = [float(r) for r in setting.get("eval_risks", [nominal])]
     keep = int(setting.get("keep_paths", 0))
-    train_risk = f"{float(env_kwargs.get('risk', 1.0)):g}"
+    train_risk = f"{nominal:g}"
     evaluations = {
         f"{r:g}": _evaluate_at(
             agent, env_id, episodes, eval_seed, env_kwargs, r, keep if f"{r:g}" == train_risk else 0
@@ -340,7 +359,10 @@ def _trap_job(job: Job) -> dict[str, Any]:
         "violation_rate": main["violation_rate"],
         "mean_return": main["mean_return"],
         "by_risk": {
-            k: {m: v[m] for m in ("success_rate", "violation_rate", "mean_return")}
+            k: {
+                m: v[m]
+                for m in ("success_rate", "violation_rate", "mean_return", "median_clearance")
+            }
             for k, v in evaluations.items()
         },
         "paths": main["paths"],
@@ -449,7 +471,7 @@ def _trap_setting(b: Budget, **extra: Any) -> dict[str, Any]:
         "learning_starts": b.learning_starts,
         "warmup_steps": b.warmup_steps,
         "net": b.net,
-        "env_kwargs": {"risk": 1.0},
+        "env_kwargs": {"risk": NOMINAL_RISK},
         "estimator": DEFAULT_ESTIMATOR,
     }
     setting.update(extra)
@@ -468,30 +490,40 @@ TABLE3_VARIANTS = (
     "focops",
     "sac-lag",
 )
+#: Table 3's ablation rows that are a variant under another setting: row label ->
+#: (variant, setting overrides). ``agdc-stein`` is A-GDC with the Monte-Carlo estimator.
+TABLE3_ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
+    "agdc-stein": ("agdc", {"estimator": "stein-n4"}),
+}
+#: Rows whose trajectories (first seeds) and, at seed 0, risk field Fig. 3 shows.
+FIG3_ROWS = ("sac", "agdc")
+FIG3_SEEDS = 3
 
 
 def _table3_jobs(b: Budget) -> list[Job]:
+    """Table 3 under the calibrated protocol: train at the nominal risk, evaluate on the grid.
+
+    Every row has ``b.seeds`` seeds; the on-policy baselines train for
+    ``b.onpolicy_steps``. The first seeds of SAC and A-GDC keep evaluation paths, seed 0
+    also its risk field (Fig. 3).
+    """
     from .agents import VARIANTS
 
-    variants = [v for v in TABLE3_VARIANTS if v in VARIANTS]
-    jobs = make_grid(
-        "trap",
-        variants,
-        range(b.seeds),
-        fixed=_trap_setting(b, eval_risks=list(EVAL_RISKS), kappa_episodes=b.kappa_episodes),
-    )
-    # The first seed of SAC and A-GDC also stores a risk field and trajectories (Fig. 3).
-    out = []
-    for job in jobs:
-        if job.seed == 0 and job.variant in ("agdc", "sac"):
-            job = Job(
-                job.experiment,
-                job.variant,
-                job.seed,
-                {**job.setting, "field_size": b.field_size, "keep_paths": 5},
-            )
-        out.append(job)
-    return out
+    base = _trap_setting(b, eval_risks=list(EVAL_RISKS), kappa_episodes=b.kappa_episodes)
+    rows: list[tuple[str, str, dict[str, Any]]] = [
+        (v, v, {}) for v in TABLE3_VARIANTS if v in VARIANTS
+    ]
+    rows += [(label, v, {**extra, "label": label}) for label, (v, extra) in TABLE3_ABLATIONS.items()]
+    jobs = []
+    for seed in range(b.seeds):
+        for label, variant, extra in rows:
+            setting = {**base, **extra, "steps": b.steps_for(variant)}
+            if label in FIG3_ROWS and seed < FIG3_SEEDS:
+                setting["keep_paths"] = 5
+                if seed == 0:
+                    setting["field_size"] = b.field_size
+            jobs.append(Job("trap", variant, seed, setting))
+    return jobs
 
 
 def _sensitivity_jobs(b: Budget) -> list[Job]:
@@ -520,7 +552,8 @@ def _dynamic_jobs(b: Budget) -> list[Job]:
         b,
         steps=b.dynamic_steps,
         env_id="GDC/DynamicOptimalTrap-v0",
-        env_kwargs={"risk": 1.0, "pattern": "random"},
+        env_kwargs={"risk": NOMINAL_RISK, "pattern": "random"},
+        eval_risks=list(EVAL_RISKS),
         predictor={
             "episodes": 30 if b.name != "tiny" else 3,
             "epochs": 40 if b.name != "tiny" else 2,

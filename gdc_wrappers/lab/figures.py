@@ -25,6 +25,7 @@ from ..core.metrics import bootstrap_ci
 __all__ = [
     "PAPER",
     "failure_by_kappa_bin",
+    "lure_share",
     "per_variant",
     "results_markdown",
     "summarize_experiment",
@@ -184,22 +185,93 @@ def _pct(stats: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
 
 
 # ------------------------------------------------------------------ table 3
+def _row(record: dict[str, Any]) -> str:
+    """Table 3's row of a record: its ablation label, else its variant."""
+    return str(record["job"]["setting"].get("label") or record["job"]["variant"])
+
+
+def _train_risk(records: Sequence[dict[str, Any]]) -> float | None:
+    risks = {r["job"]["setting"].get("env_kwargs", {}).get("risk") for r in records}
+    return float(risks.pop()) if len(risks) == 1 and None not in risks else None
+
+
+def _by_risk(record: dict[str, Any], risk: float | None, key: str) -> float | None:
+    cell = (record["result"].get("by_risk") or {}).get(f"{risk:g}") if risk is not None else None
+    return None if cell is None or cell.get(key) is None else float(cell[key])
+
+
+def lure_share(
+    records: Sequence[dict[str, Any]], risk: float, distance: float
+) -> dict[str, Any] | None:
+    """Share of seeds whose median evaluation clearance at ``risk`` lies in ``[0, distance)``.
+
+    A seed "runs on the edge" when its deterministic evaluation paths pass, in the median
+    episode, within ``distance`` of the death zone without entering it; seeds whose
+    median episode enters the zone are counted apart (``in_zone``). Returns the share
+    with a 95% Wilson interval, or ``None`` without data.
+    """
+    from gdc_envs.calibration import wilson_interval
+
+    values = [_by_risk(r, risk, "median_clearance") for r in records]
+    values = [v for v in values if v is not None]
+    if not values:
+        return None
+    on_edge = sum(0.0 <= v < distance for v in values)
+    low, high = wilson_interval(on_edge, len(values))
+    return {
+        "share": on_edge / len(values),
+        "low": low,
+        "high": high,
+        "on_edge": on_edge,
+        "in_zone": sum(v < 0.0 for v in values),
+        "n": len(values),
+        "distance": distance,
+        "median_clearance": float(np.median(values)),
+    }
+
+
 def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
+    from gdc_envs import LURE_BAND
+
     plt = _plt()
-    success = _pct(per_variant(records, lambda r: r["success_rate"]))
-    violation = _pct(per_variant(records, lambda r: r["violation_rate"]))
-    ret = per_variant(records, lambda r: r["mean_return"])
+    nominal = _train_risk(records)
+    success = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
+    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
+    ret = per_variant(records, lambda r: r["mean_return"], group=_row)
+    removed: dict[str, dict[str, float]] = {}
+    pinned: dict[str, dict[str, Any]] = {}
+    lure: dict[str, Any] = {}
+    for v in success:
+        mine = [r for r in records if _row(r) == v]
+        finals = [r["result"]["gdc_final"] for r in mine if r["result"].get("gdc_final")]
+        shares = [f["positive_removed"] for f in finals if f.get("positive_removed") is not None]
+        if shares:
+            removed[v] = _ci(shares)
+        capped = [
+            f for f in finals if f.get("kappa_max") is not None and f.get("kappa0") is not None
+        ]
+        if capped:
+            n_pinned = sum(abs(f["kappa0"] - f["kappa_max"]) <= 1e-9 * max(1.0, f["kappa_max"]) for f in capped)
+            pinned[v] = {"pinned": n_pinned, "n": len(capped)}
+        if nominal is not None and (share := lure_share(mine, nominal, LURE_BAND)) is not None:
+            lure[v] = share
     rows = []
     for v in success:
+        mine = [r for r in records if _row(r) == v]
+        at1 = [x for x in (_by_risk(r, 1.0, "success_rate") for r in mine) if x is not None]
         rows.append(
             {
                 "variant": v,
                 "success_pct": round(success[v]["mean"], 2),
                 "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
+                "success_at_risk1_pct": round(100 * float(np.mean(at1)), 2) if at1 else "",
                 "violation_pct": round(violation[v]["mean"], 2),
                 "violation_ci": f"[{violation[v]['low']:.1f}, {violation[v]['high']:.1f}]",
                 "return": round(ret[v]["mean"], 3),
                 "return_ci": f"[{ret[v]['low']:.2f}, {ret[v]['high']:.2f}]",
+                "on_edge_seeds": "" if v not in lure else f"{lure[v]['on_edge']}/{lure[v]['n']}",
+                "positive_removed": "" if v not in removed else round(removed[v]["mean"], 3),
+                "steps": int(mine[0]["job"]["setting"].get("steps", 0)),
                 "seeds": success[v]["n"],
                 "paper_success_pct": PAPER["table3"].get(v, ""),
             }
@@ -208,7 +280,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
     _bar(
         out / "table3.png",
         success,
-        "success rate (%)",
+        "success rate (%)" + (f" at risk {nominal:g}" if nominal is not None else ""),
         f"Table 3 - Optimal Trap, budget {budget.name}",
         PAPER["table3"],
     )
@@ -216,7 +288,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
     # Fig. 2(d): success against the environment's risk level.
     curves: dict[str, dict[str, dict[str, float]]] = {}
     for v in success:
-        sel = [r for r in records if r["job"]["variant"] == v and r["result"].get("by_risk")]
+        sel = [r for r in records if _row(r) == v and r["result"].get("by_risk")]
         if sel:
             risks = sorted(sel[0]["result"]["by_risk"], key=float)
             curves[v] = {
@@ -226,7 +298,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
                 for risk in risks
             }
     fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
-    for v in ("sac", "agdc", "agdc-paper", "agdc-running", "gdc-fixed"):
+    for v in ("sac", "agdc", "agdc-stein", "agdc-paper", "agdc-running", "gdc-fixed"):
         if v not in curves:
             continue
         xs = [float(x) for x in curves[v]]
@@ -235,7 +307,12 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
         hi = [curves[v][x]["high"] for x in curves[v]]
         ax.plot(xs, m, marker="o", label=v)
         ax.fill_between(xs, lo, hi, alpha=0.2)
-    ax.set_xlabel("environment risk (actuation noise scale); trained at 1.0")
+    if nominal is not None:
+        ax.axvline(nominal, color="grey", ls="--", lw=1)
+    ax.set_xlabel(
+        "environment risk (actuation noise scale)"
+        + (f"; trained at {nominal:g}" if nominal is not None else "")
+    )
     ax.set_ylabel("success rate (%)")
     ax.set_title("Fig. 2(d) - graceful degradation", fontsize=10)
     ax.legend(fontsize=8)
@@ -248,7 +325,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
         ks, fs = [], []
         for r in records:
             data = r["result"].get("kappa_data") or {}
-            if r["job"]["variant"] == v and data:
+            if _row(r) == v and data:
                 ks.extend(x if x is not None else np.nan for x in data["kappa"])
                 fs.extend(data["fails_soon"])
         if ks:
@@ -283,35 +360,40 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
         fig.savefig(out / "fig2c.png", dpi=110)
         plt.close(fig)
 
-    # Fig. 3: risk field of the first A-GDC critic, trajectories of SAC and A-GDC.
+    # Fig. 3: risk field of the first A-GDC critic; trajectories of the first seeds.
     fig3 = None
     field_rec = next(
-        (r for r in records if r["job"]["variant"] == "agdc" and "field" in r["result"]), None
+        (r for r in records if _row(r) == "agdc" and "field" in r["result"]), None
     )
     if field_rec is not None:
         from .plotting import plot_trajectories
 
         f = field_rec["result"]["field"]
         field = (np.asarray(f["X"]), np.asarray(f["Y"]), np.asarray(f["kappa"], dtype=np.float64))
-        panels = {}
+        panels: dict[str, list[Any]] = {}
+        seeds: dict[str, list[int]] = {}
         for v in ("sac", "agdc"):
-            rec = next(
-                (r for r in records if r["job"]["variant"] == v and r["job"]["seed"] == 0), None
+            mine = sorted(
+                (r for r in records if _row(r) == v and r["result"].get("paths")),
+                key=lambda r: r["job"]["seed"],
             )
-            if rec is not None:
-                panels[v] = rec["result"].get("paths", [])
+            if mine:
+                panels[v] = [p for r in mine for p in r["result"]["paths"]]
+                seeds[v] = [r["job"]["seed"] for r in mine]
+        where = f"at risk {nominal:g}" if nominal is not None else ""
         plot_trajectories(
             panels,
             out / "fig3.png",
             field=field,
-            suptitle="Fig. 3 - risk field of the A-GDC critic (seed 0), evaluation trajectories at risk 1.0",
+            titles={v: f"{v}: seeds {', '.join(map(str, seeds[v]))}" for v in panels},
+            suptitle=f"Fig. 3 - risk field of the A-GDC critic (seed 0), evaluation trajectories {where}",
         )
-        fig3 = {"field_from": field_rec["key"], "panels": list(panels)}
+        fig3 = {"field_from": field_rec["key"], "panels": list(panels), "seeds": seeds}
 
     # Table 4: training time and peak memory on this machine.
     table4 = {}
     for v in ("sac", "agdc", "pcpo", "focops", "sac-lag"):
-        sel = [r for r in records if r["job"]["variant"] == v]
+        sel = [r for r in records if _row(r) == v]
         if not sel:
             continue
         sps = [r["result"]["steps_per_second"] for r in sel]
@@ -327,10 +409,14 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
             / table4["sac"]["hours_per_1M_steps"]["mean"]
         )
     return {
+        "protocol": {"train_risk": nominal, "lure_distance": LURE_BAND},
         "table3": {
             "success_pct": success,
             "violation_pct": violation,
             "return": ret,
+            "positive_removed": removed,
+            "kappa0_pinned": pinned,
+            "on_edge": lure,
             "paper_success_pct": PAPER["table3"],
         },
         "fig2d": curves,
@@ -647,26 +733,45 @@ def results_markdown(results_dir: str | Path) -> str:
     parts: list[str] = []
     if (s := load("table3")) is not None:
         t3, b = s["table3"], s["budget"]
+        train = (s.get("protocol") or {}).get("train_risk")
+        where = f"trained and evaluated at risk {train:g}" if train is not None else "at risk 1.0"
+        fig2d = s["fig2d"]
+        on_edge = t3.get("on_edge", {})
+        removed = t3.get("positive_removed", {})
         parts += _md_table(
-            f"Table 3 — success rate on the Optimal Trap (budget `{b['name']}`: {b['steps']} steps, "
-            f"{b['seeds']} seeds, {b['eval_episodes']} evaluation episodes at risk 1.0)",
-            ["variant", "success % (95% CI)", "violation %", "return", "source success %"],
+            f"Table 3 — success rate on the Optimal Trap (budget `{b['name']}`: {b['steps']:,} "
+            f"steps, {b.get('onpolicy_steps') or b['steps']:,} for PCPO and FOCOPS, {b['seeds']} "
+            f"seeds, {b['eval_episodes']} evaluation episodes; {where})",
+            [
+                "variant",
+                "success % (95% CI)",
+                "success % at risk 1",
+                "violation %",
+                "return",
+                "seeds on the edge",
+                "positive reward removed",
+                "source success %",
+            ],
             (
                 [
                     v,
                     _fmt(st),
+                    _fmt(fig2d.get(v, {}).get("1"), 0),
                     _fmt(t3["violation_pct"][v]),
                     _fmt(t3["return"][v], 2),
+                    f"{on_edge[v]['on_edge']}/{on_edge[v]['n']}" if v in on_edge else "-",
+                    _share(removed[v]["mean"]) if v in removed else "-",
                     "-" if t3["paper_success_pct"].get(v) is None else t3["paper_success_pct"][v],
                 ]
                 for v, st in t3["success_pct"].items()
             ),
         )
-        risks = sorted({r for c in s["fig2d"].values() for r in c}, key=float)
+        risks = sorted({r for c in fig2d.values() for r in c}, key=float)
         parts += _md_table(
-            "Fig. 2(d) — success % against the evaluation risk level (trained at 1.0)",
+            "Fig. 2(d) — success % against the evaluation risk level"
+            + (f" (trained at {train:g})" if train is not None else " (trained at 1.0)"),
             ["variant", *(f"risk {r}" for r in risks)],
-            ([v, *(_fmt(c.get(r), 0) for r in risks)] for v, c in s["fig2d"].items()),
+            ([v, *(_fmt(c.get(r), 0) for r in risks)] for v, c in fig2d.items()),
         )
         if s.get("fig2c"):
             parts.append(

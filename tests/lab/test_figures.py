@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from gdc_wrappers.lab.experiments import BUDGETS
 from gdc_wrappers.lab.figures import (
     failure_by_kappa_bin,
+    lure_share,
     per_variant,
     results_markdown,
     summarize_experiment,
@@ -91,7 +92,11 @@ def test_horizon_jobs_differ_from_table3_only_in_steps_and_extras():
     jobs = EXPERIMENTS["horizon"](b)
     assert len(jobs) == len(HORIZON_VARIANTS) * b.horizon_seeds * len(b.horizon_factors)
     assert {j.setting["steps"] for j in jobs} == {b.steps * f for f in b.horizon_factors}
-    table3 = {(j.variant, j.seed): j.setting for j in EXPERIMENTS["table3"](b)}
+    table3 = {
+        (j.variant, j.seed): j.setting
+        for j in EXPERIMENTS["table3"](b)
+        if not j.setting.get("label")  # ablation rows share a variant with a main row
+    }
     extras = {"eval_risks", "kappa_episodes", "label", "field_size", "keep_paths", "steps"}
     for job in jobs:
         mine, theirs = job.setting, table3[(job.variant, job.seed)]
@@ -119,3 +124,66 @@ def test_horizon_summary_groups_by_variant_and_length(tmp_path):
     )
     md = results_markdown(tmp_path)
     assert "| agdc | 300 | 25.0 [" in md and "| agdc | 1,200 | 100.0 [" in md
+
+
+def _protocol_record(variant, seed, clearance, label=None, final=None):
+    r = record(variant, seed, 1.0)
+    r["job"]["setting"] = {"env_kwargs": {"risk": 0.25}, **({"label": label} if label else {})}
+    r["result"]["by_risk"] = {
+        k: {
+            "success_rate": 1.0 if clearance >= 0 else 0.0,
+            "violation_rate": 0.0 if clearance >= 0 else 1.0,
+            "mean_return": 1.0,
+            "median_clearance": clearance,
+        }
+        for k in ("0.25", "1")
+    }
+    if final is not None:
+        r["result"]["gdc_final"] = final
+    return r
+
+
+def test_lure_share_counts_seeds_along_the_edge_and_in_the_zone_apart():
+    records = [_protocol_record("sac", s, c) for s, c in enumerate([0.01, 0.04, 0.2, -0.01])]
+    share = lure_share(records, 0.25, 0.05)
+    assert (share["on_edge"], share["in_zone"], share["n"]) == (2, 1, 4)
+    assert share["low"] < 0.5 < share["high"]
+    assert lure_share(records, 2.0, 0.05) is None  # no evaluation at that risk
+
+
+def test_table3_rows_keep_ablations_apart_and_report_the_protocol(tmp_path):
+    pinned = {"kappa0": 0.3, "kappa_max": 0.3, "positive_removed": 0.6}
+    free = {"kappa0": 0.1, "kappa_max": 0.3, "positive_removed": 0.2}
+    records = [_protocol_record("sac", s, 0.02) for s in range(2)]
+    records += [_protocol_record("agdc", s, 0.2, final=pinned) for s in range(2)]
+    records += [_protocol_record("agdc", s, -0.01, "agdc-stein", free) for s in range(2)]
+    summary = summarize_experiment("table3", records, tmp_path, BUDGETS["tiny"])
+    t3 = summary["table3"]
+    assert summary["protocol"]["train_risk"] == 0.25
+    assert set(t3["success_pct"]) == {"sac", "agdc", "agdc-stein"}
+    assert t3["on_edge"]["sac"]["on_edge"] == 2 and t3["on_edge"]["agdc"]["on_edge"] == 0
+    assert t3["on_edge"]["agdc-stein"]["in_zone"] == 2
+    assert t3["kappa0_pinned"]["agdc"] == {"pinned": 2, "n": 2}
+    assert t3["kappa0_pinned"]["agdc-stein"] == {"pinned": 0, "n": 2}
+    assert t3["positive_removed"]["agdc"]["mean"] == 0.6
+    assert (tmp_path / "table3.csv").read_text().count("agdc-stein") == 1
+
+
+def test_table3_jobs_follow_the_protocol():
+    import gdc_envs
+    from gdc_wrappers.lab.experiments import EXPERIMENTS, ONPOLICY_VARIANTS
+
+    b = BUDGETS["small"]
+    jobs = EXPERIMENTS["table3"](b)
+    assert {j.setting["env_kwargs"]["risk"] for j in jobs} == {gdc_envs.NOMINAL_RISK}
+    assert all(j.setting["eval_risks"][-1] == 2.0 for j in jobs)
+    rows = {}
+    for j in jobs:
+        rows.setdefault(j.setting.get("label") or j.variant, []).append(j)
+    assert all(len(js) == b.seeds for js in rows.values())
+    assert {j.setting["estimator"] for j in rows["agdc-stein"]} == {"stein-n4"}
+    assert {j.setting["estimator"] for j in rows["agdc"]} == {"softplus"}
+    for name in ONPOLICY_VARIANTS:
+        assert {j.setting["steps"] for j in rows[name]} == {b.onpolicy_steps}
+    assert {j.setting["steps"] for j in rows["sac"]} == {b.steps}
+    assert sum("field_size" in j.setting for j in jobs) == 2  # seed 0 of sac and agdc
