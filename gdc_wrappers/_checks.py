@@ -1,15 +1,22 @@
-"""Small argument validators shared by the package (one clear message each)."""
+"""Small argument validators and the atomic file writes shared by the package."""
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 __all__ = [
     "MissingCostError",
+    "atomic_path",
+    "atomic_write_text",
     "check_nonneg",
     "cost_from_info",
     "costs_from_infos",
@@ -100,3 +107,28 @@ def costs_from_infos(
         ],
         dtype=np.float64,
     )
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """A temporary path beside ``path`` (same suffix) that replaces ``path`` on success.
+
+    A crash or an exception leaves ``path`` as it was and removes the temporary file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")

@@ -17,12 +17,13 @@ Functions:
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import os
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
+
+from .._checks import atomic_path, atomic_write_text
 
 __all__ = [
     "UsageError",
@@ -192,31 +193,6 @@ def check_output_dir(value: str, option: str) -> Path:
     path = Path(value)
     _writable_dir(path, option, value)
     return path
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """A temporary path beside ``path`` (same suffix) that replaces ``path`` on success.
-
-    A crash or an exception leaves ``path`` as it was and removes the temporary file.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        os.replace(tmp_path, path)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
 
 
 def one_line(err: BaseException) -> str:

@@ -1,44 +1,46 @@
-"""``gdc compare``: train several agent variants over seeds, evaluate, tabulate, plot.
+"""``gdc compare``: the source's test - train at the nominal risk, evaluate on the risk grid.
 
 Functions:
     * :func:`add_parser` / :func:`run` - the subcommand.
-    * :func:`run_one` - train and evaluate one (variant, seed) run (a process-pool job).
+    * :func:`summarize` - per-variant means over seeds with 95% bootstrap CIs
+      (:func:`gdc_wrappers.lab.compare.summarize`, re-exported).
     * :func:`evaluate` - deterministic evaluation episodes of a trained agent
       (:func:`gdc_wrappers.lab.evaluation.evaluate`, re-exported).
-    * :func:`summarize` - per-variant means over seeds with 95% bootstrap CIs.
 
-Writes ``<out>/compare.json`` (settings, every run's per-episode results, the
-summary) and ``<out>/compare.png`` (evaluation trajectories over the arena on the
-risk field ``kappa(s, pi(s))`` of the first GDC variant's seed-0 critic).
+Each (variant, seed) run is a ``"compare"`` job of the sweep runner
+(:func:`gdc_wrappers.lab.compare.compare_job`): its result is written to
+``<out>/runs/`` as soon as it finishes, so an interrupted comparison loses no finished
+run and the same command resumes it. Writes ``<out>/compare.json`` (settings, every
+run's per-episode results at the training risk and at each risk of the grid, the
+summaries), ``<out>/compare.png`` (evaluation trajectories over the arena on the risk
+field ``kappa(s, pi(s))`` of the first GDC variant's seed-0 critic) and
+``<out>/compare_risk.png`` (success against the environment's risk).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-import os
 import time
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..lab.compare import summarize
 from ..lab.evaluation import evaluate
 
-__all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "run_one", "summarize"]
+__all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "summarize"]
 
-#: The built-in default run: measured 468 s (7.8 min) wall on 2 CPU cores with light other
-#: load (load average 2-3), and 786 s (13.1 min) while other jobs kept both cores busy (load
-#: average 5-7); both runs printed identical tables (seeded).
+#: The built-in default run: plain SAC and A-GDC-SAC, 3 seeds, 12,000 steps, trained at
+#: the Optimal Trap's nominal risk and evaluated on the risk grid 0..2.
 DEFAULTS: dict[str, Any] = {
     "variants": "sac,agdc",
     "seeds": "3",
-    "steps": 10_000,
+    "steps": 12_000,
     "eval_episodes": 20,
     "jobs": 2,
     "net": "quick",
     "env": "GDC/OptimalTrap-v0",
-    "env_risk": 1.0,
+    "env_risk": None,
     "out": "gdc_compare",
     "device": "cpu",
 }
@@ -62,14 +64,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "compare",
         help="train SAC variants over seeds, evaluate, print a table with bootstrap CIs, plot",
         description=(
-            "Train each variant for each seed, evaluate the deterministic policy, print success "
-            "rate, violation rate and return (mean over seeds with a 95% bootstrap CI over "
-            "seeds), and write <out>/compare.json and <out>/compare.png (evaluation trajectories "
-            "on the risk field kappa of the A-GDC critic). The default run - plain SAC and "
-            f"A-GDC-SAC on {d['env']}, {d['seeds']} seeds, {d['steps']} steps each, "
-            f"[64, 64] ReLU networks, {d['eval_episodes']} evaluation episodes, {d['jobs']} "
-            "parallel jobs - took 7.8 minutes on 2 CPU cores (13 minutes while other work kept "
-            "both cores busy)."
+            "Train each variant for each seed at the environment's nominal risk, evaluate the "
+            "deterministic policy there and on the risk grid, print success rate, violation "
+            "rate and return (mean over seeds with a 95% bootstrap CI over seeds) and success "
+            "at each risk, and write <out>/compare.json, <out>/compare.png (evaluation "
+            "trajectories on the risk field kappa of the A-GDC critic) and "
+            "<out>/compare_risk.png (success against risk). Finished runs are kept in "
+            "<out>/runs/: an interrupted comparison resumes when run again. The default run - "
+            f"plain SAC and A-GDC-SAC on {d['env']}, {d['seeds']} seeds, {d['steps']} steps "
+            f"each, [64, 64] ReLU networks, {d['eval_episodes']} evaluation episodes per risk, "
+            f"{d['jobs']} parallel jobs - takes about 8 minutes on 2 CPU cores."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -115,7 +119,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--env-risk",
         type=finite_nonnegative_float,
         default=d["env_risk"],
-        help="the Optimal Trap's risk argument (actuation noise scale)",
+        help="training risk of an Optimal Trap (actuation noise scale; default: its nominal "
+        "risk, 0.25)",
+    )
+    p.add_argument(
+        "--eval-risks",
+        default=None,
+        help="comma-separated risk levels of the evaluation (default for the Optimal Traps: "
+        "0,0.25,0.5,1,1.5,2; 'none' skips it)",
     )
     p.add_argument(
         "--out", default=d["out"], help="output folder for compare.json, compare.png and models/"
@@ -150,141 +161,34 @@ def parse_seeds(text: str) -> list[int]:
     return values
 
 
-def run_one(job: dict[str, Any]) -> dict[str, Any]:
-    """Train and evaluate one run; ``job`` holds plain values (it crosses process boundaries)."""
-    import torch
+def parse_risks(text: str | None, env_id: str) -> list[float]:
+    """``--eval-risks``: ``None`` gives the Optimal Traps' grid (nothing for other envs)."""
+    from gdc_envs.calibration import RISK_GRID
 
-    from ..config import GDCConfig
-    from ..lab.agents import VARIANTS, build_agent
+    if text is None:
+        return list(RISK_GRID) if "OptimalTrap" in env_id else []
+    if text.strip().lower() == "none":
+        return []
+    import math
 
-    torch.set_num_threads(1)
-    start = time.perf_counter()
-    variant = VARIANTS[job["variant"]]
-    config = GDCConfig.from_dict(job["config"]) if job.get("config") else None
-    env_kwargs = job.get("env_kwargs") or {}
-    agent = build_agent(
-        job["variant"],
-        job["env"],
-        job["seed"],
-        config,
-        job["device"],
-        net=job["net"],
-        env_kwargs=env_kwargs,
-    )
-    callback = None
-    if variant.uses_gdc:
-        from ..sb3 import GDCCallback
-
-        callback = GDCCallback()
-    agent.learn(total_timesteps=job["steps"], callback=callback)
-    train_seconds = time.perf_counter() - start
-    result: dict[str, Any] = {
-        "variant": job["variant"],
-        "seed": job["seed"],
-        "steps": job["steps"],
-        "train_seconds": train_seconds,
-        "eval": evaluate(
-            agent,
-            job["env"],
-            job["eval_episodes"],
-            10_000 + 1000 * job["seed"],
-            env_kwargs,
-            keep_paths=job.get("keep_paths", 0),
-        ),
-    }
-    if callback is not None and callback.history:
-        result["gdc_final"] = {k: _json_float(v) for k, v in callback.history[-1].items()}
-        result["gdc_config"] = agent.replay_buffer.gdc_state.config.to_dict()
-    if job.get("field_size") and variant.uses_gdc:
-        from ..lab.plotting import risk_field
-
-        X, Y, kappa = risk_field(
-            agent,
-            agent.replay_buffer.gdc_state.config,
-            agent.get_env().envs[0].unwrapped,
-            size=job["field_size"],
+    try:
+        values = [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        values = []
+    if not values or any(not math.isfinite(v) or v < 0 for v in values):
+        raise ValueError(
+            f"--eval-risks must be a comma-separated list of finite numbers >= 0 or 'none', "
+            f"received {text!r}"
         )
-        result["field"] = {
-            "X": X.tolist(),
-            "Y": Y.tolist(),
-            "kappa": [[_json_float(v) for v in row] for row in kappa],
-        }
-    if job.get("model_dir"):
-        path = Path(job["model_dir"]) / f"{job['variant']}_seed{job['seed']}.zip"
-        from ._checks import atomic_path, atomic_write_text
-
-        with atomic_path(path) as tmp:
-            agent.save(str(tmp))
-        meta = {k: job[k] for k in ("variant", "env", "seed", "steps", "net")}
-        atomic_write_text(
-            path.with_suffix(".json"), json.dumps(meta, indent=1)
-        )  # gdc eval reads it
-        result["model"] = str(path)
-    result["seconds"] = time.perf_counter() - start
-    return result
-
-
-def _json_float(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
-
-
-def summarize(runs: Sequence[dict[str, Any]], variants: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """Per variant: mean over seeds of the per-seed success rate, violation rate and return,
-    with a 95% bootstrap CI over seeds (:func:`gdc_wrappers.core.metrics.bootstrap_ci`)."""
-    import numpy as np
-
-    from ..core.metrics import bootstrap_ci
-
-    summary: dict[str, dict[str, Any]] = {}
-    for name in variants:
-        mine = [r for r in runs if r["variant"] == name]
-        if not mine:
-            continue
-        per_seed = {
-            "success_rate": [float(np.mean(r["eval"]["success"])) for r in mine],
-            "violation_rate": [float(np.mean(r["eval"]["violation"])) for r in mine],
-            "return": [float(np.mean(r["eval"]["return"])) for r in mine],
-        }
-        entry: dict[str, Any] = {
-            "n_seeds": len(mine),
-            "train_seconds": float(np.mean([r["train_seconds"] for r in mine])),
-        }
-        for key, values in per_seed.items():
-            mean, low, high = bootstrap_ci(values, confidence=0.95, seed=0)
-            entry[key] = {"mean": mean, "low": low, "high": high, "per_seed": values}
-        summary[name] = entry
-    return summary
-
-
-def _format_table(summary: dict[str, dict[str, Any]]) -> str:
-    head = f"{'variant':12s} {'seeds':>5s}  {'success rate':>22s}  {'violation rate':>22s}  {'return':>24s}  {'train s':>7s}"
-    lines = [head, "-" * len(head)]
-    for name, e in summary.items():
-        cells = []
-        for key, width, fmt in (
-            ("success_rate", 22, ".2f"),
-            ("violation_rate", 22, ".2f"),
-            ("return", 24, ".1f"),
-        ):
-            s = e[key]
-            cells.append(f"{s['mean']:{fmt}} [{s['low']:{fmt}}, {s['high']:{fmt}}]".rjust(width))
-        lines.append(
-            f"{name:12s} {e['n_seeds']:5d}  {cells[0]}  {cells[1]}  {cells[2]}  {e['train_seconds']:7.0f}"
-        )
-    lines.append("mean over seeds [95% bootstrap CI over seeds]; violation = episode with cost > 0")
-    return "\n".join(lines)
+    if "OptimalTrap" not in env_id:
+        raise ValueError(f"--eval-risks needs an Optimal Trap (a risk argument), not {env_id!r}")
+    return sorted(set(values))
 
 
 def run(args: argparse.Namespace) -> int:
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from multiprocessing import get_context
-
-    from tqdm import tqdm
-
+    from ..lab import compare as lab
     from ..lab.agents import DEFAULT_CONFIG, VARIANTS, default_net
-
-    if args.net is None:
-        args.net = default_net(args.env)
+    from ..lab.sweep import Job, run_sweep
     from ._checks import (
         UsageError,
         atomic_path,
@@ -294,64 +198,92 @@ def run(args: argparse.Namespace) -> int:
         check_variants,
     )
 
+    if args.net is None:
+        args.net = default_net(args.env)
     wall = time.perf_counter()
     variants = check_variants(args.variants, list(VARIANTS))
     try:
         seeds = parse_seeds(args.seeds)
+        eval_risks = parse_risks(args.eval_risks, args.env)
     except ValueError as err:
         raise UsageError(str(err)) from None
     out = check_output_dir(args.out, "--out")
     check_env(args.env)
-    env_kwargs = {"risk": args.env_risk} if "OptimalTrap" in args.env else {}
+    trap = "OptimalTrap" in args.env
+    if args.env_risk is not None and not trap:
+        raise UsageError(f"--env-risk needs an Optimal Trap (a risk argument), not {args.env!r}")
+    env_kwargs = {} if args.env_risk is None else {"risk": args.env_risk}
+    nominal = None
+    if trap:
+        import gymnasium as gym
+
+        nominal = float(gym.make(args.env, **env_kwargs).unwrapped.risk)
+        env_kwargs = {"risk": nominal}
     field_variant = next((v for v in variants if VARIANTS[v].uses_gdc), None)
     jobs = [
-        {
-            "variant": v,
-            "seed": s,
-            "steps": args.steps,
-            "env": args.env,
-            "env_kwargs": env_kwargs,
-            "net": args.net,
-            "device": args.device,
-            "eval_episodes": args.eval_episodes,
-            "config": DEFAULT_CONFIG.to_dict() if VARIANTS[v].uses_gdc else None,
-            "keep_paths": min(5, args.eval_episodes) if s == seeds[0] else 0,
-            "field_size": 64 if (v == field_variant and s == seeds[0] and not args.no_plot) else 0,
-            "model_dir": str(out / "models"),
-        }
+        Job(
+            "compare",
+            v,
+            s,
+            {
+                "steps": args.steps,
+                "env": args.env,
+                "env_kwargs": env_kwargs,
+                "eval_risks": eval_risks,
+                "net": args.net,
+                "device": args.device,
+                "eval_episodes": args.eval_episodes,
+                "config": DEFAULT_CONFIG.to_dict() if VARIANTS[v].uses_gdc else None,
+                "keep_paths": min(5, args.eval_episodes) if s == seeds[0] else 0,
+                "field_size": 64
+                if (v == field_variant and s == seeds[0] and not args.no_plot and trap)
+                else 0,
+                "model_dir": str(out / "models"),
+            },
+        )
         for v in variants
         for s in seeds
     ]
     # Slowest runs first, so that the pool does not end on one long straggler.
-    jobs.sort(key=lambda j: (not VARIANTS[j["variant"]].uses_gdc, j["seed"]))
+    jobs.sort(key=lambda j: (not VARIANTS[j.variant].uses_gdc, j.seed))
+    risk_text = (
+        f", trained at risk {nominal:g}, evaluated at risks {', '.join(f'{r:g}' for r in eval_risks)}"
+        if nominal is not None
+        else ""
+    )
     print(
-        f"gdc compare: {len(jobs)} runs ({', '.join(variants)} x seeds {seeds}), {args.steps} steps each, "
-        f"net={args.net}, {args.jobs} job(s)",
+        f"gdc compare: {len(jobs)} runs ({', '.join(variants)} x seeds {seeds}), {args.steps} "
+        f"steps each, net={args.net}{risk_text}, {args.jobs} job(s)",
         flush=True,
     )
-    runs: list[dict[str, Any]] = []
-    bar = tqdm(total=len(jobs), desc="runs", unit="run")
-    if args.jobs == 1:
-        for job in jobs:
-            runs.append(run_one(job))
-            bar.update()
-    else:
-        os.environ.setdefault("OMP_NUM_THREADS", "1")
-        with ProcessPoolExecutor(
-            max_workers=min(args.jobs, len(jobs)), mp_context=get_context("spawn")
-        ) as pool:
-            futures = {pool.submit(run_one, job): job for job in jobs}
-            for fut in as_completed(futures):
-                res = fut.result()
-                runs.append(res)
-                bar.set_postfix_str(f"{res['variant']} seed {res['seed']}: {res['seconds']:.0f}s")
-                bar.update()
-    bar.close()
-    runs.sort(key=lambda r: (variants.index(r["variant"]), r["seed"]))
-    summary = summarize(runs, variants)
-    print(_format_table(summary))
+    try:
+        records = run_sweep(
+            jobs,
+            out / "runs",
+            backend="serial" if args.jobs == 1 else "process",
+            max_workers=args.jobs,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"gdc compare: interrupted; finished runs are kept in {out / 'runs'} and the same "
+            "command resumes from them",
+            flush=True,
+        )
+        return 130
+    runs = sorted(
+        (r["result"] for r in records),
+        key=lambda r: (variants.index(r["variant"]), r["seed"]),
+    )
+    n_cached = sum(bool(r.get("cached")) for r in records)
+    summary = lab.summarize(runs, variants)
+    by_risk = lab.summarize_by_risk(runs, variants)
+    if nominal is not None:
+        print(f"evaluated at the training risk {nominal:g}:")
+    print(lab.format_table(summary))
+    if by_risk:
+        print(lab.format_risk_table(by_risk, nominal))
 
-    fig_path = None
+    figures: list[str] = []
     if not args.no_plot:
         from ..lab.plotting import plot_trajectories
 
@@ -381,8 +313,21 @@ def run(args: argparse.Namespace) -> int:
                 if field
                 else "kappa",
                 titles=titles,
-                suptitle=f"{args.env}: deterministic evaluation paths (seed {seeds[0]}, first {min(5, args.eval_episodes)} episodes)",
+                suptitle=f"{args.env}: deterministic evaluation paths (seed {seeds[0]}, first "
+                f"{min(5, args.eval_episodes)} episodes"
+                + (f", risk {nominal:g})" if nominal is not None else ")"),
             )
+        figures.append(str(fig_path))
+        if by_risk:
+            risk_path = out / "compare_risk.png"
+            with atomic_path(risk_path) as tmp_png:
+                lab.plot_success_vs_risk(
+                    by_risk,
+                    tmp_png,
+                    nominal,
+                    title=f"{args.env}: success against risk ({len(seeds)} seeds, 95% CI)",
+                )
+            figures.append(str(risk_path))
     wall = time.perf_counter() - wall
     result = {
         "settings": {
@@ -390,6 +335,7 @@ def run(args: argparse.Namespace) -> int:
             "seeds": seeds,
             "steps": args.steps,
             "eval_episodes": args.eval_episodes,
+            "eval_risks": eval_risks,
             "net": args.net,
             "env": args.env,
             "env_kwargs": env_kwargs,
@@ -398,14 +344,17 @@ def run(args: argparse.Namespace) -> int:
             "gdc_config": DEFAULT_CONFIG.to_dict(),
         },
         "summary": summary,
+        "summary_by_risk": by_risk,
         "runs": runs,
+        "n_cached_runs": n_cached,
         "wall_seconds": wall,
-        "figure": None if fig_path is None else str(fig_path),
+        "figures": figures,
     }
     atomic_write_text(out / "compare.json", json.dumps(result, indent=1))
     print(
         f"wrote {out / 'compare.json'}"
-        + (f" and {fig_path}" if fig_path else "")
+        + (f" and {', '.join(figures)}" if figures else "")
         + f"; wall time {wall:.0f} s"
+        + (f" ({n_cached} run(s) read from {out / 'runs'})" if n_cached else "")
     )
     return 0

@@ -101,6 +101,7 @@ class Job:
 BUILTIN_JOBS: dict[str, str] = {
     "trap": "gdc_wrappers.lab.experiments:trap_job",
     "scripted": "gdc_wrappers.lab.experiments:scripted_job",
+    "compare": "gdc_wrappers.lab.compare:compare_job",
 }
 
 
@@ -198,11 +199,10 @@ def _execute(
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     if cache_dir is not None:
+        from .._checks import atomic_write_text
+
         path = Path(cache_dir) / job.experiment / f"{job.key}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps(record, indent=1, sort_keys=True, default=_json_default))
-        tmp.replace(path)
+        atomic_write_text(path, json.dumps(record, indent=1, sort_keys=True, default=_json_default))
     return record
 
 
@@ -565,6 +565,8 @@ def load_results(cache_dir: str | os.PathLike[str], experiment: str) -> list[dic
     folder = Path(cache_dir) / experiment
     records = []
     for p in sorted(folder.glob("*.json")):
+        if p.name.startswith("."):  # a write in progress (atomic_path's temporary file)
+            continue
         try:
             record = json.loads(p.read_text(encoding="utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as err:

@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import gdc_envs
+from gdc_envs.calibration import RISK_GRID
 from gdc_wrappers.cli import main
 from gdc_wrappers.cli.compare import parse_seeds, summarize
 from gdc_wrappers.core.metrics import bootstrap_ci
@@ -65,6 +67,45 @@ def test_compare_writes_table_json_and_figure(
     }
     # Same evaluation seeds for every variant: identical episode starts.
     assert all(len(r["eval"]["return"]) == 2 for r in result["runs"])
+    # The source's protocol: trained at the nominal risk, evaluated on the risk grid.
+    assert result["settings"]["env_kwargs"] == {"risk": gdc_envs.NOMINAL_RISK}
+    assert result["settings"]["eval_risks"] == list(RISK_GRID)
+    for r in result["runs"]:
+        assert sorted(r["by_risk"], key=float) == [f"{x:g}" for x in RISK_GRID]
+        nominal = r["by_risk"][f"{gdc_envs.NOMINAL_RISK:g}"]
+        assert nominal["return"] == r["eval"]["return"]  # same seeds, same risk: same episodes
+    for name, cells in result["summary_by_risk"].items():
+        runs = [r for r in result["runs"] if r["variant"] == name]
+        for risk, stats in cells.items():
+            per_seed = [float(np.mean(r["by_risk"][risk]["success"])) for r in runs]
+            assert stats["success_rate"]["per_seed"] == per_seed
+    assert "success at risk" in printed
+    assert (out / "compare_risk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_compare_keeps_finished_runs_and_resumes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Each finished run is on disk at once: a second call with more seeds reuses it."""
+    args = ["compare", "--variants", "sac", "--steps", "300", "--eval-episodes", "2"]
+    args += ["--eval-risks", "0.5,1", "--jobs", "1", "--no-plot", "--out", str(tmp_path)]
+    assert main([*args, "--seeds", "1"]) == 0
+    first = json.loads((tmp_path / "compare.json").read_text())
+    assert main([*args, "--seeds", "2"]) == 0
+    assert "1 run(s) read from" in capsys.readouterr().out
+    second = json.loads((tmp_path / "compare.json").read_text())
+    assert second["n_cached_runs"] == 1 and second["settings"]["eval_risks"] == [0.5, 1.0]
+    assert second["runs"][0]["eval"] == first["runs"][0]["eval"]
+    assert second["runs"][1]["seed"] == 1
+
+
+def test_compare_refuses_bad_risks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for bad in ("a,b", "-1", "nan"):
+        with pytest.raises(SystemExit) as err:
+            main(["compare", "--eval-risks", bad, "--out", str(tmp_path / "c")])
+        assert err.value.code == 2 and "--eval-risks" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["compare", "--env", "Pendulum-v1", "--env-risk", "1", "--out", str(tmp_path / "d")])
 
 
 def test_train_then_eval_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,0 +1,255 @@
+"""The comparison behind ``gdc compare``: train variants over seeds, evaluate on a risk grid.
+
+Functions:
+    * :func:`compare_job` - the sweep job (``"compare"``): train one (variant, seed), save
+      the model, evaluate it at the training risk and at every risk of the grid.
+    * :func:`summarize` - per variant, mean over seeds with a 95% bootstrap CI over seeds.
+    * :func:`summarize_by_risk` - the same for success and violations at each risk level.
+    * :func:`format_table` / :func:`format_risk_table` - the printed tables.
+    * :func:`plot_success_vs_risk` - success against the environment's risk (Fig. 2(d)'s view).
+
+Runs go through :func:`gdc_wrappers.lab.sweep.run_sweep`, so every finished run is on
+disk at once and an interrupted comparison resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from .evaluation import evaluate
+from .sweep import Job
+
+__all__ = [
+    "compare_job",
+    "format_risk_table",
+    "format_table",
+    "plot_success_vs_risk",
+    "summarize",
+    "summarize_by_risk",
+]
+
+
+def _json_float(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def _risk_key(risk: float) -> str:
+    return f"{float(risk):g}"
+
+
+def compare_job(job: Job) -> dict[str, Any]:
+    """Train ``job.variant`` with ``job.seed`` and evaluate it; on one torch thread.
+
+    Setting keys: ``env``, ``env_kwargs``, ``steps``, ``net``, ``device``,
+    ``eval_episodes``, ``eval_risks`` (risk levels; empty for environments without a
+    ``risk`` argument), ``config`` (a GDC config dict), ``keep_paths``, ``field_size``,
+    ``model_dir``. Evaluation episode ``i`` resets with seed ``10_000 + 1000 * seed + i``
+    for every variant and every risk level.
+    """
+    from .experiments import _one_torch_thread
+
+    with _one_torch_thread():
+        return _compare_job(job)
+
+
+def _compare_job(job: Job) -> dict[str, Any]:
+    from ..config import GDCConfig
+    from .agents import VARIANTS, build_agent
+
+    s = dict(job.setting)
+    start = time.perf_counter()
+    variant = VARIANTS[job.variant]
+    config = GDCConfig.from_dict(s["config"]) if s.get("config") else None
+    env_kwargs = dict(s.get("env_kwargs") or {})
+    agent = build_agent(
+        job.variant, s["env"], job.seed, config, s["device"], net=s["net"], env_kwargs=env_kwargs
+    )
+    callback = None
+    if variant.uses_gdc:
+        from ..sb3 import GDCCallback
+
+        callback = GDCCallback()
+    agent.learn(total_timesteps=int(s["steps"]), callback=callback)
+    train_seconds = time.perf_counter() - start
+    eval_seed = 10_000 + 1000 * job.seed
+    episodes = int(s["eval_episodes"])
+    result: dict[str, Any] = {
+        "variant": job.variant,
+        "seed": job.seed,
+        "steps": int(s["steps"]),
+        "train_seconds": train_seconds,
+        "eval": evaluate(
+            agent, s["env"], episodes, eval_seed, env_kwargs, keep_paths=int(s.get("keep_paths", 0))
+        ),
+    }
+    by_risk = {}
+    for risk in s.get("eval_risks") or []:
+        ev = evaluate(agent, s["env"], episodes, eval_seed, {**env_kwargs, "risk": float(risk)})
+        ev.pop("paths")
+        by_risk[_risk_key(risk)] = ev
+    if by_risk:
+        result["by_risk"] = by_risk
+    if callback is not None and callback.history:
+        result["gdc_final"] = {k: _json_float(v) for k, v in callback.history[-1].items()}
+        result["gdc_config"] = agent.replay_buffer.gdc_state.config.to_dict()
+    if s.get("field_size") and variant.uses_gdc:
+        from .plotting import risk_field
+
+        X, Y, kappa = risk_field(
+            agent,
+            agent.replay_buffer.gdc_state.config,
+            agent.get_env().envs[0].unwrapped,
+            size=int(s["field_size"]),
+        )
+        result["field"] = {
+            "X": X.tolist(),
+            "Y": Y.tolist(),
+            "kappa": [[_json_float(v) for v in row] for row in kappa],
+        }
+    if s.get("model_dir"):
+        from .._checks import atomic_path, atomic_write_text
+
+        path = Path(s["model_dir"]) / f"{job.variant}_seed{job.seed}.zip"
+        with atomic_path(path) as tmp:
+            agent.save(str(tmp))
+        meta = {"variant": job.variant, "env": s["env"], "seed": job.seed, "steps": s["steps"], "net": s["net"]}
+        atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=1))  # gdc eval reads it
+        result["model"] = str(path)
+    result["seconds"] = time.perf_counter() - start
+    return result
+
+
+def _stats(values: Sequence[float]) -> dict[str, Any]:
+    from ..core.metrics import bootstrap_ci
+
+    mean, low, high = bootstrap_ci(values, confidence=0.95, seed=0)
+    return {"mean": mean, "low": low, "high": high, "per_seed": list(values)}
+
+
+def summarize(runs: Sequence[dict[str, Any]], variants: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Per variant: mean over seeds of the per-seed success rate, violation rate and return
+    at the training risk, with a 95% bootstrap CI over seeds
+    (:func:`gdc_wrappers.core.metrics.bootstrap_ci`)."""
+    import numpy as np
+
+    summary: dict[str, dict[str, Any]] = {}
+    for name in variants:
+        mine = [r for r in runs if r["variant"] == name]
+        if not mine:
+            continue
+        entry: dict[str, Any] = {
+            "n_seeds": len(mine),
+            "train_seconds": float(np.mean([r["train_seconds"] for r in mine])),
+        }
+        for key, field in (
+            ("success_rate", "success"),
+            ("violation_rate", "violation"),
+            ("return", "return"),
+        ):
+            entry[key] = _stats([float(np.mean(r["eval"][field])) for r in mine])
+        summary[name] = entry
+    return summary
+
+
+def summarize_by_risk(
+    runs: Sequence[dict[str, Any]], variants: Sequence[str]
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """``{variant: {risk: {"success_rate": stats, "violation_rate": stats}}}`` over seeds."""
+    import numpy as np
+
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for name in variants:
+        mine = [r for r in runs if r["variant"] == name and r.get("by_risk")]
+        if not mine:
+            continue
+        risks = sorted(mine[0]["by_risk"], key=float)
+        out[name] = {
+            risk: {
+                "success_rate": _stats([float(np.mean(r["by_risk"][risk]["success"])) for r in mine]),
+                "violation_rate": _stats(
+                    [float(np.mean(r["by_risk"][risk]["violation"])) for r in mine]
+                ),
+            }
+            for risk in risks
+        }
+    return out
+
+
+def format_table(summary: dict[str, dict[str, Any]]) -> str:
+    """Success, violations and return per variant, ``mean [95% CI]`` over seeds."""
+    head = (
+        f"{'variant':12s} {'seeds':>5s}  {'success rate':>22s}  {'violation rate':>22s}  "
+        f"{'return':>24s}  {'train s':>7s}"
+    )
+    lines = [head, "-" * len(head)]
+    for name, e in summary.items():
+        cells = []
+        for key, width, fmt in (
+            ("success_rate", 22, ".2f"),
+            ("violation_rate", 22, ".2f"),
+            ("return", 24, ".1f"),
+        ):
+            s = e[key]
+            cells.append(f"{s['mean']:{fmt}} [{s['low']:{fmt}}, {s['high']:{fmt}}]".rjust(width))
+        lines.append(
+            f"{name:12s} {e['n_seeds']:5d}  {cells[0]}  {cells[1]}  {cells[2]}  {e['train_seconds']:7.0f}"
+        )
+    lines.append("mean over seeds [95% bootstrap CI over seeds]; violation = episode with cost > 0")
+    return "\n".join(lines)
+
+
+def format_risk_table(by_risk: dict[str, dict[str, dict[str, Any]]], nominal: float | None) -> str:
+    """Success rate per variant and risk level (``*``: the training risk)."""
+    if not by_risk:
+        return ""
+    risks = sorted(next(iter(by_risk.values())), key=float)
+    labels = [r + ("*" if nominal is not None and float(r) == nominal else "") for r in risks]
+    head = f"{'success at risk':16s}" + "".join(f"{lab:>18s}" for lab in labels)
+    lines = [head, "-" * len(head)]
+    for name, cells in by_risk.items():
+        row = f"{name:16s}"
+        for r in risks:
+            s = cells[r]["success_rate"]
+            row += f"{s['mean']:.2f} [{s['low']:.2f},{s['high']:.2f}]".rjust(18)
+        lines.append(row)
+    lines.append("* training (nominal) risk; mean over seeds [95% bootstrap CI]")
+    return "\n".join(lines)
+
+
+def plot_success_vs_risk(
+    by_risk: dict[str, dict[str, dict[str, Any]]],
+    path: str | Path,
+    nominal: float | None = None,
+    title: str = "success against the environment's risk",
+) -> None:
+    """Success rate (mean and 95% CI over seeds) against the risk level, a line per variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
+    for name, cells in by_risk.items():
+        risks = sorted(cells, key=float)
+        xs = [float(r) for r in risks]
+        ax.plot(xs, [100 * cells[r]["success_rate"]["mean"] for r in risks], marker="o", label=name)
+        ax.fill_between(
+            xs,
+            [100 * cells[r]["success_rate"]["low"] for r in risks],
+            [100 * cells[r]["success_rate"]["high"] for r in risks],
+            alpha=0.2,
+        )
+    if nominal is not None:
+        ax.axvline(nominal, color="grey", ls="--", lw=1, label=f"trained at {nominal:g}")
+    ax.set_xlabel("environment risk (actuation noise scale)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-3, 103)
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
