@@ -34,7 +34,7 @@ __all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "summarize"]
 #: the Optimal Trap's nominal risk and evaluated on the risk grid 0..2.
 DEFAULTS: dict[str, Any] = {
     "variants": "sac,agdc",
-    "seeds": "3",
+    "seeds": "0-2",
     "steps": 12_000,
     "eval_episodes": 20,
     "jobs": 2,
@@ -58,6 +58,7 @@ VARIANT_HELP = (
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from ._checks import device, finite_nonnegative_float, positive_int
+    from ._options import add_env, add_seeds
 
     d = DEFAULTS
     p = sub.add_parser(
@@ -71,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "trajectories on the risk field kappa of the A-GDC critic) and "
             "<out>/compare_risk.png (success against risk). Finished runs are kept in "
             "<out>/runs/: an interrupted comparison resumes when run again. The default run - "
-            f"plain SAC and A-GDC-SAC on {d['env']}, {d['seeds']} seeds, {d['steps']} steps "
+            f"plain SAC and A-GDC-SAC on {d['env']}, seeds {d['seeds']}, {d['steps']} steps "
             f"each, [64, 64] ReLU networks, {d['eval_episodes']} evaluation episodes per risk, "
             f"{d['jobs']} parallel jobs - takes about 8 minutes on 2 CPU cores."
         ),
@@ -82,11 +83,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=d["variants"],
         help="comma-separated variant names: " + VARIANT_HELP,
     )
-    p.add_argument(
-        "--seeds",
-        default=d["seeds"],
-        help="a count N (seeds 0..N-1) or a comma-separated list of seeds",
-    )
+    add_seeds(p, d["seeds"])
     p.add_argument(
         "--steps",
         type=positive_int,
@@ -112,9 +109,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="hidden layers of actor and critics: quick = [64, 64], paper = [256, 256] (Table 8); "
         "ReLU (default: paper on the Safety-Gymnasium tasks, quick otherwise)",
     )
-    p.add_argument(
-        "--env", default=d["env"], help="Gymnasium id (2-D positional observations for the figure)"
-    )
+    add_env(p, d["env"], "Gymnasium id (2-D positional observations for the figure)")
     p.add_argument(
         "--env-risk",
         type=finite_nonnegative_float,
@@ -137,28 +132,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=d["device"],
         help="torch device of the agents (cpu, cuda, auto)",
     )
-    p.add_argument("--no-plot", action="store_true", help="skip the figure")
+    p.add_argument(
+        "--plot",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="write the figures (default: yes; --no-plot skips them)",
+    )
     p.set_defaults(command="compare")
-
-
-def parse_seeds(text: str) -> list[int]:
-    """``"3"`` -> ``[0, 1, 2]``; ``"0,5,9"`` -> ``[0, 5, 9]``."""
-    parts = [t.strip() for t in str(text).split(",") if t.strip()]
-    try:
-        values = [int(t) for t in parts]
-    except ValueError as err:
-        raise ValueError(
-            f"--seeds must be a count or a comma-separated list of integers, received {text!r}"
-        ) from err
-    if len(values) == 1 and "," not in str(text):
-        if values[0] < 1:
-            raise ValueError(f"--seeds count must be >= 1, received {values[0]}")
-        return list(range(values[0]))
-    if any(v < 0 for v in values):
-        raise ValueError(f"--seeds must be integers >= 0, received {text!r}")
-    if len(set(values)) != len(values) or not values:
-        raise ValueError(f"--seeds list must hold distinct integers, received {text!r}")
-    return values
 
 
 def parse_risks(text: str | None, env_id: str) -> list[float]:
@@ -202,8 +182,8 @@ def run(args: argparse.Namespace) -> int:
         args.net = default_net(args.env)
     wall = time.perf_counter()
     variants = check_variants(args.variants, list(VARIANTS))
+    seeds = list(args.seeds)
     try:
-        seeds = parse_seeds(args.seeds)
         eval_risks = parse_risks(args.eval_risks, args.env)
     except ValueError as err:
         raise UsageError(str(err)) from None
@@ -236,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
                 "config": DEFAULT_CONFIG.to_dict() if VARIANTS[v].uses_gdc else None,
                 "keep_paths": min(5, args.eval_episodes) if s == seeds[0] else 0,
                 "field_size": 64
-                if (v == field_variant and s == seeds[0] and not args.no_plot and trap)
+                if (v == field_variant and s == seeds[0] and args.plot and trap)
                 else 0,
                 "model_dir": str(out / "models"),
             },
@@ -284,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
         print(lab.format_risk_table(by_risk, nominal))
 
     figures: list[str] = []
-    if not args.no_plot:
+    if args.plot:
         from ..lab.plotting import plot_trajectories
 
         field_run = next((r for r in runs if "field" in r), None)

@@ -9,6 +9,7 @@ NAMES = ("table3", "sensitivity", "dynamic", "horizon", "estimator")
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from ._checks import positive_int
+    from ._options import add_progress
 
     p = sub.add_parser(
         "experiment",
@@ -39,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="where jobs run (default: process)",
     )
     p.add_argument("--jobs", type=positive_int, default=2, help="parallel workers (default: 2)")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_progress(p, True)
     p.set_defaults(command="experiment")
 
 
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
             args.results,
             backend=args.backend,
             max_workers=args.jobs,
-            progress=not args.no_progress,
+            progress=args.progress,
         )
         print(
             f"== {name} (budget {args.budget}): {summary['n_jobs']} jobs, {summary['n_cached']} cached"

@@ -6,39 +6,9 @@ import argparse
 import json
 from typing import Any
 
+from ._options import add_json, add_progress, add_seeds, parse_seeds
 
-def parse_seeds(text: str) -> list[int]:
-    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"1,3,7"`` -> [1, 3, 7]; ranges and lists may mix."""
-    seeds: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        if "-" in part[1:]:
-            lo, hi = part.split("-", 1)
-            try:
-                a, b = int(lo), int(hi)
-            except ValueError:
-                raise argparse.ArgumentTypeError(
-                    f"expected seeds such as 0-9 or 1,3,5, received {text!r}"
-                ) from None
-            if b < a:
-                raise argparse.ArgumentTypeError(f"seed range {part!r} runs backwards")
-            seeds.extend(range(a, b + 1))
-        else:
-            try:
-                seeds.append(int(part))
-            except ValueError:
-                raise argparse.ArgumentTypeError(
-                    f"expected seeds such as 0-9 or 1,3,5, received {text!r}"
-                ) from None
-    if any(s < 0 for s in seeds):
-        raise argparse.ArgumentTypeError(f"expected seeds >= 0, received {text!r}")
-    if len(set(seeds)) != len(seeds):
-        raise argparse.ArgumentTypeError(f"expected each seed once, received {text!r}")
-    if not seeds:
-        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
-    return seeds
+__all__ = ["add_parser", "parse_assignment", "parse_seeds", "print_summary", "run"]
 
 
 def _value(text: str) -> Any:
@@ -103,12 +73,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--variants", default="edge,detour", help="comma-separated variants (default: edge,detour)"
     )
-    p.add_argument(
-        "--seeds",
-        type=parse_seeds,
-        default=[0, 1, 2],
-        help="seeds, e.g. 0-9 or 1,3,5 (default: 0-2)",
-    )
+    add_seeds(p, "0-2")
     p.add_argument(
         "--set",
         dest="grid",
@@ -136,10 +101,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--jobs", type=positive_int, default=None, help="parallel workers (default: all CPUs)"
     )
-    p.add_argument(
-        "--json", dest="json_out", default=None, help="also write all records to this JSON file"
-    )
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_json(p, "all records")
+    add_progress(p, True)
     p.set_defaults(command="sweep")
 
 
@@ -168,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         check_output_file(args.json_out, "--json")
     jobs = make_grid(args.experiment, variants, args.seeds, dict(args.grid), fixed=fixed)
     records = run_sweep(
-        jobs, args.cache, backend=args.backend, max_workers=args.jobs, progress=not args.no_progress
+        jobs, args.cache, backend=args.backend, max_workers=args.jobs, progress=args.progress
     )
     print_summary(records)
     if args.json_out:

@@ -25,6 +25,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from ._checks import device, nonnegative_int, positive_int
+    from ._options import add_env, add_progress
     from .compare import VARIANT_HELP
 
     p = sub.add_parser(
@@ -48,9 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--seed", type=nonnegative_int, default=0, help="seed of the agent and its environment"
     )
-    p.add_argument(
-        "--env", default="GDC/OptimalTrap-v0", help="Gymnasium id (must report info['cost'])"
-    )
+    add_env(p, "GDC/OptimalTrap-v0", "Gymnasium id (must report info['cost'])")
     p.add_argument(
         "--net",
         default=None,
@@ -65,7 +64,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="where to save the trained model (a .zip; the settings go to the .json beside it)",
     )
     p.add_argument("--tensorboard", default=None, help="TensorBoard log folder (optional)")
-    p.add_argument("--progress", action="store_true", help="show SB3's progress bar")
+    add_progress(p, False, "SB3's progress bar")
     p.set_defaults(command="train")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -11,7 +12,8 @@ import pytest
 import gdc_envs
 from gdc_envs.calibration import RISK_GRID
 from gdc_wrappers.cli import main
-from gdc_wrappers.cli.compare import parse_seeds, summarize
+from gdc_wrappers.cli._options import parse_seeds
+from gdc_wrappers.cli.compare import summarize
 from gdc_wrappers.core.metrics import bootstrap_ci
 from gdc_wrappers.lab.agents import VARIANTS, build_agent, sac_kwargs
 
@@ -26,7 +28,7 @@ def test_compare_writes_table_json_and_figure(
             "--steps",
             "1100",
             "--seeds",
-            "2",
+            "0-1",
             "--eval-episodes",
             "2",
             "--jobs",
@@ -89,9 +91,9 @@ def test_compare_keeps_finished_runs_and_resumes(
     """Each finished run is on disk at once: a second call with more seeds reuses it."""
     args = ["compare", "--variants", "sac", "--steps", "300", "--eval-episodes", "2"]
     args += ["--eval-risks", "0.5,1", "--jobs", "1", "--no-plot", "--out", str(tmp_path)]
-    assert main([*args, "--seeds", "1"]) == 0
+    assert main([*args, "--seeds", "0"]) == 0
     first = json.loads((tmp_path / "compare.json").read_text())
-    assert main([*args, "--seeds", "2"]) == 0
+    assert main([*args, "--seeds", "0-1"]) == 0
     assert "1 run(s) read from" in capsys.readouterr().out
     second = json.loads((tmp_path / "compare.json").read_text())
     assert second["n_cached_runs"] == 1 and second["settings"]["eval_risks"] == [0.5, 1.0]
@@ -141,11 +143,18 @@ def test_train_then_eval_round_trip(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 
 def test_parse_seeds_and_bad_options(capsys: pytest.CaptureFixture[str]) -> None:
-    assert parse_seeds("3") == [0, 1, 2]
-    assert parse_seeds("4,7") == [4, 7]
-    for bad in ("0", "a", "1,1"):
-        with pytest.raises(ValueError, match="--seeds"):
+    """compare and sweep share one seeds grammar: lists and inclusive ranges."""
+    assert parse_seeds("3") == [3]
+    assert parse_seeds("4,7") == [4, 7] and parse_seeds("0-2,9") == [0, 1, 2, 9]
+    for bad in ("a", "1,1", "3-1", "-2", ""):
+        with pytest.raises(argparse.ArgumentTypeError):
             parse_seeds(bad)
+    from gdc_wrappers.cli.main import build_parser
+
+    args = build_parser().parse_args(["compare", "--seeds", "0-3"])
+    assert args.seeds == [0, 1, 2, 3] and args.plot is True
+    assert build_parser().parse_args(["compare", "--no-plot"]).plot is False
+    assert build_parser().parse_args(["compare"]).seeds == [0, 1, 2]
     # Bad options: one stderr line naming the value, exit status 2 (argparse's convention).
     with pytest.raises(SystemExit) as err:
         main(["compare", "--variants", "sac,nope"])
