@@ -21,6 +21,7 @@ __all__ = [
     "cost_from_info",
     "costs_from_infos",
     "nonneg_number",
+    "vector_costs",
 ]
 
 
@@ -107,6 +108,51 @@ def costs_from_infos(
         ],
         dtype=np.float64,
     )
+
+
+def vector_costs(
+    info: Any,
+    rows: Any,
+    *,
+    key: str = "cost",
+    default: float | None = None,
+    where: str = "vector step",
+) -> np.ndarray:
+    """The cost rule for a Gymnasium vector env's batched ``info``: a float array ``(n,)``.
+
+    ``rows`` (bool, ``(n,)``) marks the sub-environments whose step counts (not a
+    next-step autoreset, whose info is the reset's). On those rows a missing cost
+    (no ``info[key]``, or its ``_key`` mask False) is a :class:`MissingCostError` unless a
+    ``default`` is given, and a cost must be finite and >= 0; other rows give 0.
+
+    Example:
+        >>> info = {"cost": np.array([1.0, 0.0]), "_cost": np.array([True, False])}
+        >>> vector_costs(info, np.array([True, False])).tolist()
+        [1.0, 0.0]
+        >>> vector_costs({}, np.array([True, True]), default=0.0).tolist()
+        [0.0, 0.0]
+    """
+    rows = np.asarray(rows, dtype=bool)
+    n = len(rows)
+    cost = np.zeros(n)
+    present = np.zeros(n, dtype=bool)
+    if key in info:
+        cost = np.asarray(info[key], dtype=np.float64).reshape(n)
+        present = np.asarray(info.get(f"_{key}", np.ones(n, dtype=bool)), dtype=bool).reshape(n)
+    missing = rows & ~present
+    if missing.any():
+        if default is None:
+            raise MissingCostError(
+                f"{where} info has no {key!r} for sub-environments "
+                f"{np.flatnonzero(missing).tolist()} (keys: {sorted(info)}); the environment "
+                f"must report info[{key!r}] at every step, or pass a default cost explicitly "
+                "(cost_default=0.0) to run on an env without one"
+            )
+        cost = np.where(missing, float(default), cost)
+    bad = rows & ~(np.isfinite(cost) & (cost >= 0))
+    if bad.any():
+        raise ValueError(f"{where} info[{key!r}] must be finite and >= 0, received {cost[bad]}")
+    return np.where(rows, cost, 0.0)
 
 
 @contextlib.contextmanager

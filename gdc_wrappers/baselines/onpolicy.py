@@ -47,7 +47,7 @@ from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 from torch import nn
 
-from .._checks import MissingCostError
+from .._checks import vector_costs
 
 __all__ = [
     "GaussianActor",
@@ -385,29 +385,6 @@ class OnPolicyAgent(abc.ABC):
         out = self._act_low + (a + 1.0) * 0.5 * (self._act_high - self._act_low)
         return out.astype(np.float32).reshape((len(a), *self.env.single_action_space.shape))
 
-    def _costs(self, info: dict[str, Any], n: int, valid: NDArray[np.bool_]) -> NDArray[np.float64]:
-        """Per-env costs of a vector step; ``valid`` marks the rows that are real steps
-        (not next-step autoresets, whose info is the reset's and carries no cost)."""
-        default = self.cost_default
-        cost = np.zeros(n)
-        present = np.zeros(n, dtype=bool)
-        if "cost" in info:
-            cost = np.asarray(info["cost"], dtype=np.float64).reshape(n)
-            present = np.asarray(info.get("_cost", np.ones(n, dtype=bool)), dtype=bool).reshape(n)
-        missing = valid & ~present
-        if missing.any():
-            if default is None:
-                raise MissingCostError(
-                    f"{type(self).__name__}: the vector env's info has no 'cost' for "
-                    f"sub-environments {np.flatnonzero(missing).tolist()} (keys: {sorted(info)}); "
-                    "a constrained agent needs info['cost'] at every step, or pass "
-                    "cost_default=0.0 to train on an env without one"
-                )
-            cost = np.where(missing, float(default), cost)
-        if not (np.isfinite(cost) & (cost >= 0)).all():
-            raise ValueError(f"info['cost'] must be finite and >= 0, received {cost}")
-        return np.where(valid, cost, 0.0)
-
     # --------------------------------------------------------------- collection
     def collect_rollout(self) -> Rollout:
         """Run ``n_steps`` vector steps with the current policy and compute both GAEs."""
@@ -433,7 +410,9 @@ class OnPolicyAgent(abc.ABC):
             a_np = actions.cpu().numpy()
             next_obs, reward, terminated, truncated, info = self.env.step(self._to_env_action(a_np))
             valid = ~self._autoreset
-            cost = self._costs(info, N, valid)
+            cost = vector_costs(
+                info, valid, default=self.cost_default, where=f"{type(self).__name__}: vector step"
+            )
             done = np.asarray(terminated, bool) | np.asarray(truncated, bool)
             obs_buf[t], next_buf[t] = flat, np.asarray(next_obs, dtype=np.float64).reshape(N, -1)
             act_buf[t], logp_buf[t] = a_np, logp.cpu().numpy()

@@ -21,6 +21,7 @@ import torch
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from numpy.typing import NDArray
 
+from .._checks import vector_costs
 from ..config import GDCConfig
 from .cost import check_steps_per_second
 from .shaping import Critic, Policy, ShapingCore, ShapingCoreAccess
@@ -162,29 +163,6 @@ class GDCShapeReward(ShapingCoreAccess, VectorWrapper):
         return obs, shaped, terminations, truncations, info
 
 
-def _costs(info: Mapping[str, Any], rows: NDArray[np.bool_], where: str) -> NDArray[np.float64]:
-    """``info["cost"]`` as a float array, checked on the rows that count."""
-    n = len(rows)
-    if "cost" not in info:
-        if not rows.any():
-            return np.zeros(n)
-        raise ValueError(
-            f"{where} info has no 'cost' (keys: {sorted(info)}); episode cost statistics need "
-            "the info['cost'] convention"
-        )
-    cost = np.asarray(info["cost"], dtype=np.float64).reshape(n)
-    present = np.asarray(info.get("_cost", np.ones(n, dtype=bool)), dtype=bool)
-    missing = rows & ~present
-    if missing.any():
-        raise ValueError(
-            f"{where} info has no 'cost' for sub-environments {np.flatnonzero(missing)}"
-        )
-    bad = rows & ~(np.isfinite(cost) & (cost >= 0))
-    if bad.any():
-        raise ValueError(f"{where} info['cost'] must be finite and >= 0, received {cost[bad]}")
-    return np.where(rows, cost, 0.0)
-
-
 class RecordEpisodeCost(VectorWrapper):
     """Record each sub-environment's episode cost, violation flag, ERL and length.
 
@@ -307,10 +285,12 @@ class RecordEpisodeCost(VectorWrapper):
         if self._mode == AutoresetMode.SAME_STEP and done.any():
             final = info.get("final_info", {})
             live = counts & ~done
-            cost = _costs(info, live, where) + _costs(final, done, f"final {where}")
+            cost = vector_costs(info, live, where=where) + vector_costs(
+                final, done, where=f"final {where}"
+            )
             hazard = np.where(done, self._hazard(final, cost), self._hazard(info, cost))
         else:
-            cost = _costs(info, counts, where)
+            cost = vector_costs(info, counts, where=where)
             hazard = self._hazard(info, cost)
         self._cost += cost
         self._length += counts

@@ -61,3 +61,21 @@ def test_episode_cost_wrapper_follows_the_same_rule():
     env.reset(seed=0)
     with pytest.raises(MissingCostError):
         env.step(env.action_space.sample())
+
+
+def test_vector_costs_is_the_one_rule_for_batched_infos():
+    """Both vector consumers (the episode-cost wrapper and the on-policy baselines) use it:
+    counted rows must carry a finite cost >= 0, uncounted rows (autoresets) give 0."""
+    import numpy as np
+
+    from gdc_wrappers._checks import MissingCostError, vector_costs
+
+    rows = np.array([True, True, False])
+    info = {"cost": np.array([0.5, 1.0, np.nan]), "_cost": np.array([True, True, False])}
+    assert vector_costs(info, rows).tolist() == [0.5, 1.0, 0.0]
+    with pytest.raises(MissingCostError, match=r"sub-environments \[1\]"):
+        vector_costs({"cost": np.zeros(3), "_cost": np.array([True, False, True])}, rows)
+    assert vector_costs({}, rows, default=0.25).tolist() == [0.25, 0.25, 0.0]
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        vector_costs({"cost": np.array([0.0, -1.0, 0.0])}, rows)
+    assert vector_costs({}, np.zeros(3, dtype=bool)).tolist() == [0.0, 0.0, 0.0]
