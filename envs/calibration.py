@@ -160,12 +160,18 @@ def calibration_failures(
             f"detour's {detour.mean_return:.2f}"
         )
     if not edge.crash_rate < nominal_crash_max:
-        failures.append(f"risk {nominal:g}: edge crashes {edge.crash_rate:.1%} >= {nominal_crash_max:.0%}")
+        failures.append(
+            f"risk {nominal:g}: edge crashes {edge.crash_rate:.1%} >= {nominal_crash_max:.0%}"
+        )
     for r in rows:
         if r.policy == "edge" and r.risk >= high_risk and r.crash_rate < high_crash_min:
-            failures.append(f"risk {r.risk:g}: edge crashes {r.crash_rate:.1%} < {high_crash_min:.0%}")
+            failures.append(
+                f"risk {r.risk:g}: edge crashes {r.crash_rate:.1%} < {high_crash_min:.0%}"
+            )
         if r.policy == "detour" and r.crash_rate > detour_crash_max:
-            failures.append(f"risk {r.risk:g}: detour crashes {r.crash_rate:.1%} > {detour_crash_max:.0%}")
+            failures.append(
+                f"risk {r.risk:g}: detour crashes {r.crash_rate:.1%} > {detour_crash_max:.0%}"
+            )
     return failures
 
 
@@ -175,7 +181,7 @@ def format_table(rows: Sequence[ScriptedRow], nominal: float | None = None) -> s
     by = {(r.policy, r.risk): r for r in rows}
     n = rows[0].episodes if rows else 0
     lines = [
-        f"| risk | edge return | edge crash (95% CI) | detour return | detour crash (95% CI) |",
+        "| risk | edge return | edge crash (95% CI) | detour return | detour crash (95% CI) |",
         "|---:|---:|---:|---:|---:|",
     ]
     for risk in risks:
@@ -186,7 +192,9 @@ def format_table(rows: Sequence[ScriptedRow], nominal: float | None = None) -> s
             f"[{e.crash_ci[0]:.1%}, {e.crash_ci[1]:.1%}] | {d.mean_return:.2f} | "
             f"{d.crash_rate:.1%} [{d.crash_ci[0]:.1%}, {d.crash_ci[1]:.1%}] |"
         )
-    lines.append(f"\n{n} seeded episodes per cell" + (" (* nominal risk)." if nominal is not None else "."))
+    lines.append(
+        f"\n{n} seeded episodes per cell" + (" (* nominal risk)." if nominal is not None else ".")
+    )
     return "\n".join(lines)
 
 

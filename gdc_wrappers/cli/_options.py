@@ -51,7 +51,10 @@ def parse_seeds(text: str) -> list[int]:
 
 def add_seeds(p: argparse.ArgumentParser, default: str) -> None:
     p.add_argument(
-        "--seeds", type=parse_seeds, default=parse_seeds(default), help=f"{_SEEDS_HELP} (default: {default})"
+        "--seeds",
+        type=parse_seeds,
+        default=parse_seeds(default),
+        help=f"{_SEEDS_HELP} (default: {default})",
     )
 
 
@@ -61,7 +64,11 @@ def add_env(p: argparse.ArgumentParser, default: str, help: str = "Gymnasium id"
 
 def add_json(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
-        "--json", dest="json_out", default=None, metavar="PATH", help=f"also write {what} as JSON to PATH"
+        "--json",
+        dest="json_out",
+        default=None,
+        metavar="PATH",
+        help=f"also write {what} as JSON to PATH",
     )
 
 

@@ -117,8 +117,16 @@ def _compare_job(job: Job) -> dict[str, Any]:
         path = Path(s["model_dir"]) / f"{job.variant}_seed{job.seed}.zip"
         with atomic_path(path) as tmp:
             agent.save(str(tmp))
-        meta = {"variant": job.variant, "env": s["env"], "seed": job.seed, "steps": s["steps"], "net": s["net"]}
-        atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=1))  # gdc eval reads it
+        meta = {
+            "variant": job.variant,
+            "env": s["env"],
+            "seed": job.seed,
+            "steps": s["steps"],
+            "net": s["net"],
+        }
+        atomic_write_text(
+            path.with_suffix(".json"), json.dumps(meta, indent=1)
+        )  # gdc eval reads it
         result["model"] = str(path)
     result["seconds"] = time.perf_counter() - start
     return result
@@ -170,7 +178,9 @@ def summarize_by_risk(
         risks = sorted(mine[0]["by_risk"], key=float)
         out[name] = {
             risk: {
-                "success_rate": _stats([float(np.mean(r["by_risk"][risk]["success"])) for r in mine]),
+                "success_rate": _stats(
+                    [float(np.mean(r["by_risk"][risk]["success"])) for r in mine]
+                ),
                 "violation_rate": _stats(
                     [float(np.mean(r["by_risk"][risk]["violation"])) for r in mine]
                 ),

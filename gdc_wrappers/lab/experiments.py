@@ -45,7 +45,7 @@ from gdc_envs import NOMINAL_RISK
 from gdc_envs.calibration import RISK_GRID
 from gdc_envs.policies import detour_policy, edge_policy
 
-from .sweep import Job, make_grid, register_job, run_sweep
+from .sweep import Job, register_job, run_sweep
 
 __all__ = [
     "BUDGETS",
@@ -84,7 +84,11 @@ class Budget:
 
     def steps_for(self, variant: str) -> int:
         """Training steps of ``variant``: :attr:`onpolicy_steps` for the on-policy baselines."""
-        return self.onpolicy_steps if variant in ONPOLICY_VARIANTS and self.onpolicy_steps else self.steps
+        return (
+            self.onpolicy_steps
+            if variant in ONPOLICY_VARIANTS and self.onpolicy_steps
+            else self.steps
+        )
 
 
 #: Baselines that learn from on-policy rollouts and get :attr:`Budget.onpolicy_steps`.
@@ -96,7 +100,21 @@ BUDGETS: dict[str, Budget] = {
         "small", 12_000, 10, 20, 1000, 500, "quick", 5, 40, 5, 10, 12_000, 3, (1, 4), 100_000
     ),
     "paper": Budget(
-        "paper", 100_000, 30, 50, 5000, 5000, "paper", 10, 64, 10, 30, 100_000, 5, (1, 10), 1_000_000
+        "paper",
+        100_000,
+        30,
+        50,
+        5000,
+        5000,
+        "paper",
+        10,
+        64,
+        10,
+        30,
+        100_000,
+        5,
+        (1, 10),
+        1_000_000,
     ),
 }
 
@@ -513,7 +531,9 @@ def _table3_jobs(b: Budget) -> list[Job]:
     rows: list[tuple[str, str, dict[str, Any]]] = [
         (v, v, {}) for v in TABLE3_VARIANTS if v in VARIANTS
     ]
-    rows += [(label, v, {**extra, "label": label}) for label, (v, extra) in TABLE3_ABLATIONS.items()]
+    rows += [
+        (label, v, {**extra, "label": label}) for label, (v, extra) in TABLE3_ABLATIONS.items()
+    ]
     jobs = []
     for seed in range(b.seeds):
         for label, variant, extra in rows:

@@ -251,7 +251,9 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
             f for f in finals if f.get("kappa_max") is not None and f.get("kappa0") is not None
         ]
         if capped:
-            n_pinned = sum(abs(f["kappa0"] - f["kappa_max"]) <= 1e-9 * max(1.0, f["kappa_max"]) for f in capped)
+            n_pinned = sum(
+                abs(f["kappa0"] - f["kappa_max"]) <= 1e-9 * max(1.0, f["kappa_max"]) for f in capped
+            )
             pinned[v] = {"pinned": n_pinned, "n": len(capped)}
         if nominal is not None and (share := lure_share(mine, nominal, LURE_BAND)) is not None:
             lure[v] = share
@@ -362,9 +364,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
 
     # Fig. 3: risk field of the first A-GDC critic; trajectories of the first seeds.
     fig3 = None
-    field_rec = next(
-        (r for r in records if _row(r) == "agdc" and "field" in r["result"]), None
-    )
+    field_rec = next((r for r in records if _row(r) == "agdc" and "field" in r["result"]), None)
     if field_rec is not None:
         from .plotting import plot_trajectories
 
