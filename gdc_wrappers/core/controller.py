@@ -82,6 +82,35 @@ def _decode_float(x: Any, name: str) -> float | None:
     raise ValueError(f"state_dict[{name!r}] must be a number, 'inf' or None, received {x!r}")
 
 
+def _count(state: dict[str, Any], name: str) -> int:
+    value = state[name]
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"state_dict[{name!r}] must be an int >= 0, received {value!r}")
+    return value
+
+
+def _finite(state: dict[str, Any], name: str) -> float:
+    value = state[name]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"state_dict[{name!r}] must be a finite number, received {value!r}")
+    return float(value)
+
+
+def _reservoir(values: Any) -> list[float]:
+    if not isinstance(values, list):
+        raise ValueError(
+            f"state_dict['reservoir'] must be a list, received {type(values).__name__}"
+        )
+    bad = [
+        x
+        for x in values
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x)
+    ]
+    if bad:
+        raise ValueError(f"state_dict['reservoir'] must hold finite numbers, received {bad[:5]!r}")
+    return [float(x) for x in values]
+
+
 class AdaptiveThreshold:
     """The A-GDC threshold controller on ``kappa0`` (eqs. 2.6-2.7, Sec. 2.4, Table 10).
 
@@ -259,7 +288,15 @@ class AdaptiveThreshold:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state_dict` output exactly; keys and controller settings are checked."""
+        """Restore :meth:`state_dict` output exactly; all-or-nothing.
+
+        Keys, controller settings and every value are checked before anything is assigned,
+        so a refused state (``ValueError``/``TypeError`` naming the field) leaves this
+        controller as it was. Refused: a non-finite ``cost_ema`` or ``kappa0``, a NaN or
+        negative ``kappa_max`` (``+inf`` means no upper clip), ``kappa0`` outside
+        ``[0, kappa_max]`` (``0`` during warm-up), negative counts, non-finite reservoir
+        entries and an invalid generator state.
+        """
         if not isinstance(state, dict):
             raise TypeError(f"state must be a dict, received {type(state).__name__}")
         keys = set(state)
@@ -270,6 +307,8 @@ class AdaptiveThreshold:
             )
         if state["version"] != _STATE_VERSION:
             raise ValueError(f"unsupported state version {state['version']!r}")
+        if not isinstance(state["config"], dict):
+            raise ValueError(f"state_dict['config'] must be a dict, received {state['config']!r}")
         ours = {key: getattr(self.config, key) for key in _CONFIG_KEYS}
         # States saved before ``kappa_max_mode`` existed used the warm-up cap.
         saved = {"kappa_max_mode": "warmup", **state["config"]}
@@ -278,29 +317,47 @@ class AdaptiveThreshold:
             raise ValueError(
                 f"state_dict was saved with other controller settings (saved, ours): {diff}"
             )
-        n_updates = state["n_updates"]
-        if isinstance(n_updates, bool) or not isinstance(n_updates, int) or n_updates < 0:
-            raise ValueError(f"state_dict['n_updates'] must be an int >= 0, received {n_updates!r}")
+        n_updates = _count(state, "n_updates")
+        n_kappa_seen = _count(state, "n_kappa_seen")
+        n_kappa_ignored = _count(state, "n_kappa_ignored")
         size = state["reservoir_size"]
         if isinstance(size, bool) or not isinstance(size, int) or size < 1:
             raise ValueError(f"state_dict['reservoir_size'] must be an int >= 1, received {size!r}")
-        reservoir = [float(x) for x in state["reservoir"]]
+        reservoir = _reservoir(state["reservoir"])
         if len(reservoir) > size:
             raise ValueError("state_dict['reservoir'] is larger than its reservoir_size")
+        cost_ema = _finite(state, "cost_ema")
+        if cost_ema < 0:
+            raise ValueError(f"state_dict['cost_ema'] must be >= 0, received {cost_ema!r}")
+        kappa0 = _finite(state, "kappa0")
         kappa_max = _decode_float(state["kappa_max"], "kappa_max")
-        if (kappa_max is None) != (n_updates < self.config.warmup_steps):
+        in_warmup = n_updates < self.config.warmup_steps
+        if (kappa_max is None) != in_warmup:
             raise ValueError("state_dict['kappa_max'] must be None exactly while in warm-up")
+        if kappa_max is not None and (math.isnan(kappa_max) or kappa_max < 0):
+            raise ValueError(
+                f"state_dict['kappa_max'] must be a number >= 0 or 'inf', received {kappa_max!r}"
+            )
+        upper = 0.0 if kappa_max is None else kappa_max
+        if not 0.0 <= kappa0 <= upper:
+            where = "0 during warm-up" if kappa_max is None else f"in [0, kappa_max={kappa_max!r}]"
+            raise ValueError(f"state_dict['kappa0'] must be {where}, received {kappa0!r}")
         rng = np.random.default_rng()
-        rng.bit_generator.state = state["rng_state"]
+        try:
+            rng.bit_generator.state = state["rng_state"]
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ValueError(
+                f"state_dict['rng_state'] is not a numpy PCG64 generator state: {exc}"
+            ) from None
         # Everything is decoded and checked: now assign (a failed load changes nothing).
         self.reservoir_size = size
         self._n_updates = n_updates
-        self._cost_ema = float(state["cost_ema"])
-        self._kappa0 = float(state["kappa0"])
+        self._cost_ema = cost_ema
+        self._kappa0 = kappa0
         self._kappa_max = kappa_max
         self._reservoir = reservoir
-        self._n_kappa_seen = int(state["n_kappa_seen"])
-        self._n_kappa_ignored = int(state["n_kappa_ignored"])
+        self._n_kappa_seen = n_kappa_seen
+        self._n_kappa_ignored = n_kappa_ignored
         self._rng = rng
 
     # ------------------------------------------------------------ internals

@@ -133,6 +133,83 @@ def test_state_validation() -> None:
     assert ctl.state_dict() == before  # a failed load changes nothing
 
 
+def _trained() -> AdaptiveThreshold:
+    """A controller past warm-up, with a finite cap and 0 < kappa0 < kappa_max."""
+    ctl = AdaptiveThreshold(GDCConfig(warmup_steps=2, eta=0.5, beta=0.5, cost_target=0.1))
+    ctl.update([0.0], kappa=[1.0, 2.0, 3.0])
+    ctl.update([0.0], kappa=[4.0])
+    ctl.update([0.0])
+    assert 0 < ctl.kappa0 < ctl.kappa_max < math.inf
+    return ctl
+
+
+TAMPERED = [
+    ("kappa0", math.nan),
+    ("kappa0", math.inf),
+    ("kappa0", -0.5),
+    ("kappa0", 1e6),  # above kappa_max
+    ("kappa0", "0.1"),
+    ("cost_ema", math.nan),
+    ("cost_ema", -math.inf),
+    ("cost_ema", -0.1),
+    ("cost_ema", None),
+    ("kappa_max", math.nan),
+    ("kappa_max", -1.0),
+    ("kappa_max", "-inf"),
+    ("kappa_max", 0.01),  # below kappa0
+    ("n_updates", -1),
+    ("n_updates", 2.5),
+    ("n_kappa_seen", -3),
+    ("n_kappa_ignored", -1),
+    ("n_kappa_ignored", True),
+    ("reservoir", [1.0, math.nan]),
+    ("reservoir", [math.inf]),
+    ("reservoir", "1,2"),
+    ("rng_state", {"bit_generator": "PCG64"}),
+    ("rng_state", None),
+    ("config", "eta=0.5"),
+]
+
+
+@pytest.mark.parametrize(("field", "value"), TAMPERED)
+def test_tampered_state_is_refused_and_changes_nothing(field: str, value: object) -> None:
+    ctl = _trained()
+    state = ctl.state_dict()
+    before = ctl.state_dict()
+    named = "kappa" if field == "kappa_max" else field  # a cap below kappa0 names kappa0
+    with pytest.raises(ValueError, match=named):
+        ctl.load_state_dict({**state, field: value})
+    assert ctl.state_dict() == before
+
+
+def test_warmup_state_needs_kappa0_zero_and_an_infinite_cap_is_fine() -> None:
+    warm = AdaptiveThreshold(GDCConfig(warmup_steps=3))
+    warm.update([0.0], kappa=[1.0])
+    with pytest.raises(ValueError, match=r"kappa0.*warm-up"):
+        warm.load_state_dict({**warm.state_dict(), "kappa0": 0.5})
+    free = make(kappa0=3.0)  # no warm-up: kappa_max = inf, kappa0 unclipped
+    make(kappa0=3.0).load_state_dict(json.loads(json.dumps(free.state_dict(), allow_nan=False)))
+
+
+@given(
+    field=st.sampled_from(["kappa0", "cost_ema", "kappa_max", "n_updates", "n_kappa_seen"]),
+    value=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True).filter(
+            lambda x: not (math.isfinite(x) and x >= 0)
+        ),
+        st.integers(max_value=-1),
+    ),
+)
+def test_any_bad_value_is_refused_all_or_nothing(field: str, value: float) -> None:
+    ctl = _trained()
+    before = ctl.state_dict()
+    if field == "kappa_max" and value == math.inf:
+        value = math.nan  # +inf is a valid cap (no upper clip)
+    with pytest.raises(ValueError, match=field if field != "kappa_max" else "kappa"):
+        ctl.load_state_dict({**before, field: value})
+    assert ctl.state_dict() == before
+
+
 def test_kappa_is_only_read_during_warmup() -> None:
     ctl = AdaptiveThreshold(GDCConfig(warmup_steps=1))
     ctl.update([0.0], kappa=[1.0, math.nan])
