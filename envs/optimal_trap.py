@@ -224,6 +224,14 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.goal_radius = float(goal_radius)
         self.trap_lower = np.asarray(trap_lower, dtype=np.float64)
         self.trap_upper = np.asarray(trap_upper, dtype=np.float64)
+        for name, point in (
+            ("start", self.start),
+            ("goal", self.goal),
+            ("trap_lower", self.trap_lower),
+            ("trap_upper", self.trap_upper),
+        ):
+            if point.shape != (2,) or not np.all(np.isfinite(point)):
+                raise ValueError(f"{name} must be a finite point (x, y), received {point.tolist()}")
         if np.any(self.trap_lower >= self.trap_upper):
             raise ValueError(
                 f"trap_lower must be below trap_upper in both axes, received {trap_lower} and {trap_upper}"
@@ -290,6 +298,9 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         super().reset(seed=seed)
         self._reset_boundary()
+        unknown = sorted(set(options or {}) - {"start"})
+        if unknown:
+            raise ValueError(f"unknown reset options {unknown}; known: ['start']")
         if options is not None and "start" in options:
             pos = np.asarray(options["start"], dtype=np.float64)
             if pos.shape != (2,) or not np.all(np.isfinite(pos)) or np.any(np.abs(pos) > 1.0):

@@ -59,7 +59,9 @@ class OptimalTrapVectorEnv(VectorEnv):
     Takes the keyword arguments of :class:`~gdc_envs.OptimalTrapEnv` (except
     rendering) plus ``num_envs`` and ``max_episode_steps`` (200, as registered).
     ``info`` holds arrays of shape ``(num_envs,)``: ``cost``, ``signed_distance``,
-    ``success``, ``crashed``, ``distance_to_goal``, ``lure``. Bad actions raise ``ValueError``
+    ``success``, ``crashed``, ``distance_to_goal``, ``lure``.
+    ``reset(options={"start": p})`` places every agent at ``p`` (shape ``(2,)``) or each
+    at its row of ``p`` (``(num_envs, 2)``). Bad actions raise ``ValueError``
     as in the single environment; out-of-range actions are clipped.
 
     Example:
@@ -136,6 +138,23 @@ class OptimalTrapVectorEnv(VectorEnv):
         self._lure_x[:] = -np.inf
         self._reset_boundary(np.ones(n, dtype=bool))
         self._pos = self._starts(n)
+        if options:
+            unknown = sorted(set(options) - {"start"})
+            if unknown:
+                raise ValueError(f"unknown reset options {unknown}; known: ['start']")
+            start = np.asarray(options["start"], dtype=np.float64)
+            if start.shape == (2,):
+                start = np.broadcast_to(start, (n, 2))
+            if (
+                start.shape != (n, 2)
+                or not np.all(np.isfinite(start))
+                or np.any(np.abs(start) > 1.0)
+            ):
+                raise ValueError(
+                    f"options['start'] must be a point or {n} points inside [-1, 1]^2 "
+                    f"(shape (2,) or ({n}, 2)), received {options['start']!r}"
+                )
+            self._pos = start.copy()
         info = self._info(np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), self._trap_box())
         return self._get_obs(), info
 
