@@ -33,6 +33,8 @@ def validate_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
     Raises:
         ValueError: if the action has the wrong shape or holds NaN or infinite values.
     """
+    if np.iscomplexobj(action):
+        raise ValueError(f"action must be real, received complex values {action!r}")
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as err:

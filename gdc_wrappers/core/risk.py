@@ -61,6 +61,7 @@ coefficient for a sample) never raises: that sample gets ``kappa = +inf``
 from __future__ import annotations
 
 import logging
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -189,6 +190,10 @@ def _critic_values(critic: Critic, obs: torch.Tensor, actions: torch.Tensor) -> 
     out = critic(obs, actions)
     if not isinstance(out, torch.Tensor):
         raise TypeError(f"critic must return a torch.Tensor, returned {type(out).__name__}")
+    if not out.is_floating_point():
+        raise TypeError(
+            f"critic must return floating-point values (derivatives need them), returned {out.dtype}"
+        )
     rows = actions.shape[0]
     if out.shape == (rows, 1):
         return out[:, 0]
@@ -198,6 +203,22 @@ def _critic_values(critic: Critic, obs: torch.Tensor, actions: torch.Tensor) -> 
             f"{rows}, returned {tuple(out.shape)}"
         )
     return out
+
+
+_ZERO_WARNING_GIVEN = False
+
+
+def _warn_zero_derivatives(batch: int) -> None:
+    """Warn (once per process) that a whole batch has exactly zero derivatives."""
+    global _ZERO_WARNING_GIVEN
+    _ZERO_WARNING_GIVEN = True
+    warnings.warn(
+        f"geometric_risk: the critic's action-gradient and curvature are exactly 0 for all "
+        f"{batch} samples, so kappa = 0 everywhere; a critic with no gradient path to the "
+        "actions (a .detach(), .item() or numpy round trip inside it) gives this silently",
+        RuntimeWarning,
+        stacklevel=3,
+    )
 
 
 def _gradient_fn(
@@ -470,6 +491,15 @@ def geometric_risk(
             lam = lam - config.delta
             curvature = torch.clamp(-lam, min=0.0)
 
+        # (Not in the horizontal mode: there a zero projected gradient is a real answer.)
+        if (
+            batch > 1
+            and basis is None
+            and not _ZERO_WARNING_GIVEN
+            and bool((gradient[ok] == 0).all())
+        ):
+            if method == "none" or bool((curvature[ok] <= config.delta).all()):
+                _warn_zero_derivatives(batch)
         kappa = weight * curvature
         if config.use_gradient:
             kappa = kappa + gnorm

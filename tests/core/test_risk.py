@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import warnings
 
 import pytest
 import torch
@@ -311,3 +312,34 @@ def test_nan_critic_samples_fall_back_to_infinite_risk(cfg, caplog):
     assert clean.n_fallback == 0
     if cfg.mollifier == "none" and est.method != "lanczos":  # no per-row random draws
         torch.testing.assert_close(est.kappa[~expected], clean.kappa)
+
+
+def test_a_critic_without_a_gradient_path_to_the_actions_is_reported_once(monkeypatch):
+    """A .detach() inside the critic gives kappa = 0 for every sample: warned, not silent."""
+    import gdc_wrappers.core.risk as risk_module
+
+    monkeypatch.setattr(risk_module, "_ZERO_WARNING_GIVEN", False)
+    net = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ReLU(), torch.nn.Linear(8, 1))
+
+    def detached(s, a):
+        return net(torch.cat([s, a.detach()], -1))
+
+    cfg = GDCConfig(mollifier="none")
+    obs, actions = torch.randn(6, 2), torch.randn(6, 2)
+    with pytest.warns(RuntimeWarning, match="no gradient path to the actions"):
+        est = geometric_risk(detached, obs, actions, cfg)
+    assert torch.all(est.grad_norm == 0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once per process: no second warning
+        geometric_risk(detached, obs, actions, cfg)
+        # and a critic with a gradient path never warns
+        monkeypatch.setattr(risk_module, "_ZERO_WARNING_GIVEN", False)
+        geometric_risk(lambda s, a: net(torch.cat([s, a], -1)), obs, actions, cfg)
+
+
+def test_integer_critic_output_is_refused():
+    def rounded(s, a):
+        return (a.sum(-1) * 10).long()
+
+    with pytest.raises(TypeError, match="floating-point values"):
+        geometric_risk(rounded, torch.zeros(3, 1), torch.zeros(3, 2), GDCConfig(mollifier="none"))

@@ -42,3 +42,10 @@ def test_vector_reset_places_the_agents_as_the_single_env_does(env_id):
     for bad in ((2.0, 0.0), np.zeros((2, 2)), (np.nan, 0.0)):
         with pytest.raises(ValueError, match=r"options\['start'\]"):
             venv.reset(seed=0, options={"start": bad})
+
+
+def test_complex_actions_are_refused():
+    env = gym.make("GDC/OptimalTrap-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must be real"):
+        env.step(np.array([0.5 + 1j, 0.0]))
