@@ -20,10 +20,13 @@ __all__ = ["GDCState"]
 class GDCState:
     """The mutable A-GDC state of one model: controller, next-action sampler, risk generator.
 
-    Pickling (which is how ``model.save`` stores it) writes only plain data -
-    ``{"config": ..., "adaptive": ..., "controller": controller.state_dict(),
-    "sampler_seed": ..., "sampler_state": [...], "risk_state": [...]}`` - taken at save
-    time, so a checkpoint saved mid-training holds the controller exactly as it was.
+    ``model.save`` stores :meth:`state_dict` - ``{"config": ..., "adaptive": ...,
+    "controller": controller.state_dict(), "sampler_seed": ..., "sampler_state": [...],
+    "risk_state": [...]}``, plain data taken at save time, so a checkpoint saved
+    mid-training holds the controller exactly as it was - twice: as plain JSON (under
+    ``_gdc_plain``, what the safe ``AGDCSAC.load`` reads) and pickled (pickling writes the
+    same dict; SB3's own ``load`` reads it). Both ways in go through
+    :meth:`from_state_dict`, which checks every value.
 
     Two generators, both seeded from ``sampler_seed``: ``generator`` draws ``a' ~ pi(s')``;
     ``risk_generator`` (CPU) draws the Stein mollifier's directions and Lanczos start
@@ -67,26 +70,75 @@ class GDCState:
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Any]) -> GDCState:
-        """Inverse of :meth:`state_dict`."""
-        missing = {"config", "adaptive", "controller", "sampler_seed", "sampler_state"} - set(state)
-        if missing:
-            raise ValueError(f"GDCState state is missing keys {sorted(missing)}")
-        out = cls(
-            GDCConfig.from_dict(dict(state["config"])), state["adaptive"], state["sampler_seed"]
-        )
-        if out.controller is not None:
-            out.controller.load_state_dict(state["controller"])
-        if state["sampler_state"] is not None:
-            out.generator.set_state(torch.tensor(state["sampler_state"], dtype=torch.uint8))
-        if state.get("risk_state") is not None:
-            out.risk_generator.set_state(torch.tensor(state["risk_state"], dtype=torch.uint8))
+        """Inverse of :meth:`state_dict`; every field is checked.
+
+        Raises:
+            ValueError: a missing or unknown key, or a value that is not what
+                :meth:`state_dict` writes (the message names the field), e.g. a tampered
+                controller state (see :meth:`AdaptiveThreshold.load_state_dict`).
+        """
+        if not isinstance(state, dict):
+            raise ValueError(f"GDCState state must be a dict, received {type(state).__name__}")
+        missing = _REQUIRED_KEYS - set(state)
+        unknown = set(state) - _REQUIRED_KEYS - {"risk_state"}
+        if missing or unknown:
+            raise ValueError(
+                f"GDCState state is missing keys {sorted(missing)} / has unknown keys {sorted(unknown)}"
+            )
+        if not isinstance(state["config"], dict):
+            raise ValueError(
+                f"GDCState state['config'] must be a dict, received {state['config']!r}"
+            )
+        try:
+            config = GDCConfig.from_dict(dict(state["config"]))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"GDCState state['config']: {exc}") from None
+        adaptive, seed = state["adaptive"], state["sampler_seed"]
+        if not isinstance(adaptive, bool):
+            raise ValueError(f"GDCState state['adaptive'] must be a bool, received {adaptive!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**64:
+            raise ValueError(
+                f"GDCState state['sampler_seed'] must be an int in [0, 2**64), received {seed!r}"
+            )
+        out = cls(config, adaptive, seed)
+        if out.controller is None:
+            if state["controller"] is not None:
+                raise ValueError("GDCState state['controller'] must be None when adaptive is False")
+        else:
+            try:
+                out.controller.load_state_dict(state["controller"])
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"GDCState state['controller']: {exc}") from None
+        _set_generator(out.generator, state, "sampler_state")
+        _set_generator(out.risk_generator, state, "risk_state")
         return out
 
     def __getstate__(self) -> dict[str, Any]:
         return self.state_dict()
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        # Only ValueError: SB3's load turns other errors into a warning and drops the key,
+        # which would silently resume with a fresh controller.
         self.__dict__.update(GDCState.from_state_dict(state).__dict__)
+
+
+_REQUIRED_KEYS = frozenset({"config", "adaptive", "controller", "sampler_seed", "sampler_state"})
+
+
+def _set_generator(generator: torch.Generator, state: dict[str, Any], key: str) -> None:
+    """Restore ``state[key]`` (a byte list from ``get_state().tolist()``; ``None``/absent: keep)."""
+    values = state.get(key)
+    if values is None:
+        return
+    ok = isinstance(values, list) and all(
+        isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 255 for x in values
+    )
+    if not ok:
+        raise ValueError(f"GDCState state[{key!r}] must be a list of ints in [0, 255]")
+    try:
+        generator.set_state(torch.tensor(values, dtype=torch.uint8))
+    except RuntimeError as exc:
+        raise ValueError(f"GDCState state[{key!r}] is not a torch generator state: {exc}") from None
 
 
 def _risk_seed(sampler_seed: int) -> int:
