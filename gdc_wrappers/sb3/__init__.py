@@ -6,6 +6,8 @@ Modules:
     * :mod:`~gdc_wrappers.sb3.algorithm` - :class:`AGDCSAC`, the SB3 algorithm class.
     * :mod:`~gdc_wrappers.sb3.sac` - :func:`make_agdc_sac`, :func:`attach_gdc`, :func:`load_agdc_sac`.
     * :mod:`~gdc_wrappers.sb3.callbacks` - :class:`GDCCallback`, :class:`HardTargetSync`.
+    * :mod:`~gdc_wrappers.sb3.safe_load` - loading zips without unpickling (the default of
+      :meth:`AGDCSAC.load`), :class:`~gdc_wrappers.sb3.safe_load.RefusedModelError`.
 
 The names below are this package's public API for good: saved SB3 zips refer to
 ``gdc_wrappers.sb3.GDCReplayBuffer`` and ``gdc_wrappers.sb3.GDCState`` by this path.

@@ -39,8 +39,10 @@ the sign that decides what ``R_G`` leaves alone.
 
 Saving: the model attribute ``gdc_state`` (a :class:`GDCState`) is serialised by
 ``model.save`` as a plain dict (config, controller ``state_dict()``, sampler state);
-``SAC.load`` restores it, and :func:`attach_gdc` (or a :class:`GDCCallback` at the next
-``learn``) reconnects the fresh buffer to it, so the controller resumes exactly.
+``AGDCSAC.load`` restores it from that plain data without unpickling anything
+(:mod:`~gdc_wrappers.sb3.safe_load`), SB3's own ``SAC.load`` from its pickled copy, and
+:func:`attach_gdc` (or a :class:`GDCCallback` at the next ``learn``) reconnects the fresh
+buffer to it, so the controller resumes exactly.
 
 Not supported (refused with a clear error): n-step buffers, HER and any other replay
 buffer class, ``Dict`` observation spaces, gSDE with ``next_action="sample"``.

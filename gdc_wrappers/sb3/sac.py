@@ -3,7 +3,7 @@
 Functions:
     * :func:`make_agdc_sac` - an :class:`~gdc_wrappers.sb3.algorithm.AGDCSAC` (an SB3 ``SAC``).
     * :func:`attach_gdc` - (re)connect a model's buffer with its critic target, actor and state.
-    * :func:`load_agdc_sac` - ``AGDCSAC.load`` (its buffer is attached on load).
+    * :func:`load_agdc_sac` - ``AGDCSAC.load`` (safe by default; its buffer is attached on load).
 """
 
 from __future__ import annotations
@@ -66,6 +66,8 @@ def attach_gdc(model: Any, config: GDCConfig | None = None) -> GDCState:
         )
     buffer.attach(model.critic_target, model.actor, state)
     model.gdc_state = state
+    # Plain copies restored by SB3's load (`AGDCSAC.save` writes them) would go stale now.
+    model.__dict__.pop("_gdc_plain", None)
     return state
 
 
@@ -123,9 +125,15 @@ def make_agdc_sac(
     )
 
 
-def load_agdc_sac(path: Any, env: Any = None, **kwargs: Any) -> SAC:
-    """``AGDCSAC.load(path, env)``: the buffer is attached on load and the controller resumes
-    exactly (also for zips saved by 0.1.0, whose class was a plain ``SAC``)."""
+def load_agdc_sac(path: Any, env: Any = None, *, trusted: bool = False, **kwargs: Any) -> SAC:
+    """``AGDCSAC.load(path, env, trusted=trusted)``: the buffer is attached on load and the
+    controller resumes exactly.
+
+    Safe by default: nothing is unpickled from the file (see
+    :meth:`~gdc_wrappers.sb3.algorithm.AGDCSAC.load`). ``trusted=True`` unpickles (runs code
+    from the file): only for files you made yourself, e.g. zips saved by 0.1.0, whose class
+    was a plain ``SAC`` and whose controller state is a pickle.
+    """
     from .algorithm import AGDCSAC
 
-    return AGDCSAC.load(path, env=env, **kwargs)
+    return AGDCSAC.load(path, env=env, trusted=trusted, **kwargs)

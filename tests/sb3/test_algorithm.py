@@ -60,9 +60,13 @@ def test_load_replay_buffer_attaches_the_loaded_buffer(tmp_path):
     fresh.replay_buffer.sample(8)  # an unattached buffer refuses to sample
 
 
-def test_a_0_1_0_sac_zip_loads_as_agdcsac():
-    loaded = AGDCSAC.load(DATA / "agdc_sac_0.1.0.zip", env=gym.make(ENV_ID))
+def test_a_0_1_0_sac_zip_loads_as_agdcsac_when_trusted():
+    # Its gdc_state is a pickle: the safe default refuses it, trusted=True loads it.
+    with pytest.raises(ValueError, match=r"gdc_state.*trusted=True"):
+        AGDCSAC.load(DATA / "agdc_sac_0.1.0.zip", env=gym.make(ENV_ID))
+    loaded = AGDCSAC.load(DATA / "agdc_sac_0.1.0.zip", env=gym.make(ENV_ID), trusted=True)
     assert loaded.replay_buffer.attached and loaded.gdc_state.controller.n_updates == 100
+    assert loaded.gdc_config == loaded.gdc_state.config  # 0.1.0 did not save gdc_config
 
 
 def test_other_buffers_are_refused():

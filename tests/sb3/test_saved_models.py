@@ -1,4 +1,8 @@
-"""A model saved by gdc 0.1.0 (before the package was regrouped) loads and resumes."""
+"""A model saved by gdc 0.1.0 (before the package was regrouped) loads and resumes.
+
+Its controller state is a pickle (0.1.0 wrote no plain copies), so it loads only with
+``trusted=True``; the safe default refuses it and says so.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import json
 from pathlib import Path
 
 import gymnasium as gym
+import pytest
 
 import gdc_envs  # noqa: F401
 from gdc_wrappers.sb3 import GDCReplayBuffer, load_agdc_sac
@@ -13,9 +18,11 @@ from gdc_wrappers.sb3 import GDCReplayBuffer, load_agdc_sac
 DATA = Path(__file__).resolve().parent / "data"
 
 
-def test_a_0_1_0_zip_loads_with_its_controller_and_trains_on():
+def test_a_0_1_0_zip_loads_trusted_with_its_controller_and_trains_on():
     saved = json.loads((DATA / "agdc_sac_0.1.0.json").read_text())
-    model = load_agdc_sac(DATA / "agdc_sac_0.1.0.zip", env=gym.make("GDC/OptimalTrap-v0"))
+    model = load_agdc_sac(
+        DATA / "agdc_sac_0.1.0.zip", env=gym.make("GDC/OptimalTrap-v0"), trusted=True
+    )
     assert isinstance(model.replay_buffer, GDCReplayBuffer)
     assert model.num_timesteps == saved["num_timesteps"]
     state = model.gdc_state.controller.state_dict()
@@ -25,3 +32,10 @@ def test_a_0_1_0_zip_loads_with_its_controller_and_trains_on():
     before = model.gdc_state.controller.n_updates
     model.learn(60, reset_num_timesteps=False)
     assert model.gdc_state.controller.n_updates > before  # the buffer is attached and shaping
+
+
+def test_a_0_1_0_zip_is_refused_by_the_safe_default():
+    with pytest.raises(ValueError) as err:
+        load_agdc_sac(DATA / "agdc_sac_0.1.0.zip", env=gym.make("GDC/OptimalTrap-v0"))
+    message = str(err.value)
+    assert "gdc_state" in message and "trusted=True" in message and "--trust-model" in message

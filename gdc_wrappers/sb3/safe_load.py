@@ -1,0 +1,476 @@
+"""Load SB3 zips without unpickling anything from the file (safe loading by default).
+
+SB3's ``BaseAlgorithm.load`` turns every entry of the zip's ``data`` JSON that holds a
+``":serialized:"`` key (``policy_class``, the spaces, ``lr_schedule``, ``train_freq``,
+``replay_buffer_class``/``_kwargs``, ``_last_obs``, ..., our ``gdc_state``) back into an
+object with cloudpickle, so a crafted file runs code on load. It skips every key given in
+``custom_objects``; this module builds such a value for *every* serialised key from plain
+data, so nothing is unpickled:
+
+* ``observation_space`` / ``action_space``: the plain copy :class:`~gdc_wrappers.sb3.AGDCSAC`
+  saves (so SB3 still checks a given env against them), else the env passed to load;
+* ``lr_schedule``: SB3's ``FloatSchedule`` of the plain ``learning_rate``;
+* ``policy_class``: one of the algorithm's own ``policy_aliases`` (``MlpPolicy``, ...);
+* ``train_freq``, ``replay_buffer_class``, ``replay_buffer_kwargs``, ``gdc_state``,
+  ``gdc_config``: from the plain copies;
+* ``_last_obs``, ``_last_episode_starts``, ``_last_original_obs``, ``ep_info_buffer``,
+  ``ep_success_buffer``: ``None`` (SB3's ``_setup_learn`` rebuilds them).
+
+Any other serialised key, or one that cannot be rebuilt (a callable learning-rate
+schedule, a ``curvature_schedule`` object, a zip saved before the plain copies existed),
+is refused with a :class:`RefusedModelError` that names it. ``trusted=True`` keeps SB3's
+own loading (it unpickles: only for files you made yourself).
+
+Functions:
+    * :func:`load_model` - ``algorithm.load`` with safe ``custom_objects`` (or trusted).
+    * :func:`safe_custom_objects` - the ``custom_objects`` for one zip's ``data``.
+    * :func:`read_data` / :func:`serialized_keys` - the zip's ``data`` JSON, parsed only.
+    * :func:`plain_save_data` - the plain copies :class:`AGDCSAC` saves under ``_gdc_plain``.
+
+Classes:
+    * :class:`RefusedModelError` - a file that cannot be loaded without unpickling.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import zipfile
+from collections.abc import Callable
+from typing import Any
+
+import cloudpickle
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.save_util import open_path
+from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+from stable_baselines3.common.utils import FloatSchedule
+
+from ..config import GDCConfig
+from .buffers import GDCReplayBuffer
+from .state import GDCState
+
+__all__ = [
+    "PLAIN_KEY",
+    "RefusedModelError",
+    "load_model",
+    "plain_save_data",
+    "read_data",
+    "safe_custom_objects",
+    "serialized_keys",
+]
+
+PLAIN_KEY = "_gdc_plain"
+"""The model attribute (and ``data`` key) that holds the plain copies."""
+_PLAIN_VERSION = 1
+_TRUST_HINT = (
+    "Loading them would unpickle (run code from) the file: pass trusted=True "
+    "(gdc: --trust-model) only for files you made yourself."
+)
+# Rebuilt by SB3's ``_setup_learn`` at the next ``learn`` (``None`` is what it checks for).
+_RESET_ON_LEARN = (
+    "_last_obs",
+    "_last_episode_starts",
+    "_last_original_obs",
+    "ep_info_buffer",
+    "ep_success_buffer",
+)
+_BUFFERS: dict[str, type[ReplayBuffer]] = {
+    cls.__name__: cls for cls in (ReplayBuffer, DictReplayBuffer, GDCReplayBuffer)
+}
+_DTYPES = frozenset(
+    {"float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8", "bool"}
+    | {"uint16", "uint32", "uint64"}
+)
+# With ``predict_only``, what a key that only training reads becomes when it cannot be rebuilt.
+_PREDICT_PLACEHOLDERS: dict[str, Callable[[], Any]] = {
+    "learning_rate": lambda: 0.0,
+    "lr_schedule": lambda: FloatSchedule(0.0),
+    "train_freq": lambda: TrainFreq(1, TrainFrequencyUnit.STEP),
+    "replay_buffer_class": lambda: None,
+    "replay_buffer_kwargs": lambda: {},
+    "action_noise": lambda: None,
+    "gdc_state": lambda: None,
+    "gdc_config": lambda: None,
+}
+
+
+class RefusedModelError(ValueError):
+    """A saved model that cannot be loaded without unpickling (or whose plain data is invalid)."""
+
+
+class _CannotRebuild(Exception):
+    """One key cannot be rebuilt from plain data (the message says why)."""
+
+
+# ---------------------------------------------------------------------------- reading
+def read_data(path: Any) -> dict[str, Any]:
+    """The zip's ``data`` entry as parsed JSON (nothing is unpickled).
+
+    ``path`` is what SB3's ``load`` takes (a path, with or without ``.zip``, or a file object).
+    """
+    file = open_path(path, "r", verbose=0, suffix="zip")
+    try:
+        with zipfile.ZipFile(file) as archive:
+            if "data" not in archive.namelist():
+                raise RefusedModelError(f"{path}: not an SB3 model zip (no 'data' entry)")
+            data = json.loads(archive.read("data"))
+    except (zipfile.BadZipFile, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise RefusedModelError(f"{path}: not an SB3 model zip ({exc})") from None
+    finally:
+        if isinstance(path, str) or hasattr(path, "__fspath__"):
+            file.close()
+        else:
+            file.seek(0)
+    if not isinstance(data, dict):
+        raise RefusedModelError(f"{path}: the 'data' entry is not a JSON object")
+    return data
+
+
+def serialized_keys(data: dict[str, Any]) -> list[str]:
+    """Keys of ``data`` that SB3 would unpickle (entries holding ``":serialized:"``)."""
+    return [k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v]
+
+
+# ---------------------------------------------------------------------------- saving
+def plain_save_data(model: BaseAlgorithm) -> dict[str, Any]:
+    """Plain (JSON) copies of what SB3 would pickle, for :func:`safe_custom_objects`.
+
+    Written by ``AGDCSAC.save`` under :data:`PLAIN_KEY`: the policy alias, the spaces
+    (``Box`` only), ``train_freq``, the replay buffer class name and its plain kwargs
+    (the names of the others under ``"unsaved_replay_buffer_kwargs"``), ``gdc_config`` and
+    the ``gdc_state``'s :meth:`~gdc_wrappers.sb3.GDCState.state_dict`.
+    """
+    aliases = getattr(type(model), "policy_aliases", {})
+    policy = next((name for name, cls in aliases.items() if cls is model.policy_class), None)
+    rb_class = getattr(model, "replay_buffer_class", None)
+    rb_kwargs: dict[str, Any] = {}
+    unsaved: list[str] = []
+    for key, value in (getattr(model, "replay_buffer_kwargs", None) or {}).items():
+        if isinstance(value, GDCConfig):
+            value = value.to_dict()
+        if _is_plain(value):
+            rb_kwargs[key] = value
+        else:
+            unsaved.append(key)
+    freq = getattr(model, "train_freq", None)
+    state = getattr(model, "gdc_state", None)
+    config = getattr(model, "gdc_config", None)
+    return {
+        "version": _PLAIN_VERSION,
+        "policy_class": policy,
+        "observation_space": _encode_space(model.observation_space),
+        "action_space": _encode_space(model.action_space),
+        "train_freq": [freq.frequency, freq.unit.value] if isinstance(freq, TrainFreq) else None,
+        "replay_buffer_class": None if rb_class is None else rb_class.__name__,
+        "replay_buffer_kwargs": rb_kwargs,
+        "unsaved_replay_buffer_kwargs": sorted(unsaved),
+        "gdc_config": config.to_dict() if isinstance(config, GDCConfig) else None,
+        "gdc_state": state.state_dict() if isinstance(state, GDCState) else None,
+    }
+
+
+def _is_plain(value: Any) -> bool:
+    try:
+        json.dumps(value, allow_nan=False)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def _encode_space(space: Any) -> dict[str, Any] | None:
+    if not isinstance(space, spaces.Box):
+        return None
+    return {
+        "type": "Box",
+        "low": _floats(space.low),
+        "high": _floats(space.high),
+        "shape": list(space.shape),
+        "dtype": space.dtype.name,
+    }
+
+
+def _floats(array: np.ndarray) -> list[Any]:
+    """``array`` flat, as JSON numbers (non-finite bounds as ``"inf"``/``"-inf"``)."""
+    return [x if math.isfinite(x) else ("inf" if x > 0 else "-inf") for x in array.ravel().tolist()]
+
+
+# ---------------------------------------------------------------------------- loading
+def safe_custom_objects(
+    data: dict[str, Any],
+    algorithm: type[BaseAlgorithm],
+    env: Any = None,
+    *,
+    predict_only: bool = False,
+) -> dict[str, Any]:
+    """``custom_objects`` for every serialised key of ``data``, built from plain data.
+
+    Args:
+        data: the zip's ``data`` (:func:`read_data`).
+        algorithm: the class that will load it (its ``policy_aliases`` are the policies allowed).
+        env: an env (or anything with ``observation_space`` and ``action_space``) whose
+            spaces are used when the file has no plain copy of them.
+        predict_only: for a model that is only evaluated (``gdc eval``/``verify``): keys
+            that only training reads (``train_freq``, the replay buffer, the learning rate,
+            ``action_noise``, the GDC state) get inert values when they cannot be rebuilt.
+            Never train such a model.
+
+    Raises:
+        RefusedModelError: a serialised key that cannot be rebuilt (all such keys are named).
+    """
+    plain = data.get(PLAIN_KEY)
+    if plain is not None and not (
+        isinstance(plain, dict) and plain.get("version") == _PLAIN_VERSION
+    ):
+        raise RefusedModelError(
+            f"{PLAIN_KEY}: expected the plain copies (version {_PLAIN_VERSION}), "
+            f"received {str(plain)[:80]!r}. {_TRUST_HINT}"
+        )
+    ctx = _Context(data, plain or {}, algorithm, env)
+    out: dict[str, Any] = {}
+    refused: dict[str, str] = {}
+    for key in serialized_keys(data):
+        if key in _RESET_ON_LEARN:
+            out[key] = None
+            continue
+        build = _BUILDERS.get(key)
+        try:
+            if build is None:
+                raise _CannotRebuild("not a field this loader can rebuild from plain data")
+            out[key] = build(ctx)
+        except (_CannotRebuild, ValueError, TypeError) as exc:
+            if predict_only and key in _PREDICT_PLACEHOLDERS:
+                out[key] = _PREDICT_PLACEHOLDERS[key]()
+            else:
+                refused[key] = str(exc)
+    if refused:
+        reasons: dict[str, list[str]] = {}
+        for key, why in refused.items():
+            reasons.setdefault(why, []).append(key)
+        listed = "; ".join(f"{', '.join(keys)} ({why})" for why, keys in reasons.items())
+        raise RefusedModelError(
+            f"the file holds pickled entries that cannot be rebuilt from plain data: {listed}. "
+            + _TRUST_HINT
+        )
+    return out
+
+
+def load_model(
+    algorithm: type[BaseAlgorithm],
+    path: Any,
+    env: Any = None,
+    *,
+    trusted: bool = False,
+    predict_only: bool = False,
+    spaces_from: Any = None,
+    custom_objects: dict[str, Any] | None = None,
+    **kwargs: Any,
+) -> Any:
+    """SB3's ``algorithm.load(path, env, ...)`` that unpickles nothing unless ``trusted``.
+
+    Args:
+        algorithm: the SB3 class (``SAC``, :class:`~gdc_wrappers.sb3.AGDCSAC`, ...).
+        path, env, kwargs: as for SB3's ``load``.
+        trusted: ``True`` keeps SB3's loading, which unpickles the file's entries (runs code
+            from it): only for files you made yourself. A ``gdc_state`` that cannot be
+            unpickled is then an error (SB3 would warn and drop it).
+        predict_only: see :func:`safe_custom_objects`.
+        spaces_from: an env (or object with the two spaces) used for the spaces when
+            ``env`` is ``None`` and the file has no plain copy of them.
+        custom_objects: as for SB3's ``load``; these win over the rebuilt ones.
+
+    Raises:
+        RefusedModelError: (not ``trusted``) see :func:`safe_custom_objects`.
+    """
+    data = read_data(path)
+    objects: dict[str, Any] = {}
+    if not trusted:
+        source = env if env is not None else spaces_from
+        try:
+            objects = safe_custom_objects(data, algorithm, source, predict_only=predict_only)
+        except RefusedModelError as exc:
+            raise RefusedModelError(f"refusing to load {path}: {exc}") from None
+    elif "gdc_state" in serialized_keys(data):
+        objects["gdc_state"] = _trusted_state(data["gdc_state"], path)
+    objects.update(custom_objects or {})
+    # SB3's own ``load`` (AGDCSAC.load comes here, so do not call it again).
+    load = BaseAlgorithm.load.__func__  # type: ignore[attr-defined]
+    return load(algorithm, path, env=env, custom_objects=objects, **kwargs)
+
+
+def _trusted_state(entry: dict[str, Any], path: Any) -> GDCState:
+    """The pickled ``gdc_state`` of a trusted file; any failure is an error, not a fresh state."""
+    try:
+        state = cloudpickle.loads(base64.b64decode(entry[":serialized:"].encode()))
+    except Exception as exc:
+        raise ValueError(f"{path}: the saved gdc_state could not be restored: {exc}") from None
+    if not isinstance(state, GDCState):
+        raise ValueError(f"{path}: gdc_state is a {type(state).__name__}, expected a GDCState")
+    return state
+
+
+# ---------------------------------------------------------------------------- builders
+class _Context:
+    """What the builders read: the data, its plain copies, the algorithm and the env."""
+
+    def __init__(
+        self, data: dict[str, Any], plain: dict[str, Any], algorithm: type, env: Any
+    ) -> None:
+        self.data, self.plain, self.algorithm, self.env = data, plain, algorithm, env
+        self._spaces: dict[str, spaces.Space] = {}
+
+    def space(self, key: str) -> spaces.Space:
+        if key not in self._spaces:
+            self._spaces[key] = self._space(key)
+        return self._spaces[key]
+
+    def _space(self, key: str) -> spaces.Space:
+        entry = self.data.get(key)
+        if not (isinstance(entry, dict) and ":serialized:" in entry):
+            raise _CannotRebuild(f"{key} is not stored as expected")
+        if self.plain.get(key) is not None:
+            return _decode_space(self.plain[key], key)
+        if self.env is None:
+            raise _CannotRebuild("no plain copy in the file: pass env= to take it from the env")
+        space = getattr(self.env, key)
+        _check_hint(entry, space, key)
+        return space
+
+
+def _decode_space(value: Any, key: str) -> spaces.Box:
+    if not isinstance(value, dict) or value.get("type") != "Box":
+        raise _CannotRebuild(f"plain {key} must be a Box, received {str(value)[:80]!r}")
+    dtype, shape = value.get("dtype"), value.get("shape")
+    if dtype not in _DTYPES:
+        raise _CannotRebuild(f"plain {key} has dtype {dtype!r}, expected one of {sorted(_DTYPES)}")
+    if not (
+        isinstance(shape, list)
+        and all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape)
+    ):
+        raise _CannotRebuild(f"plain {key} has shape {shape!r}, expected a list of ints >= 0")
+    bounds = []
+    for name in ("low", "high"):
+        items = value.get(name)
+        ok = isinstance(items, list) and len(items) == math.prod(shape)
+        ok = ok and all(
+            x in ("inf", "-inf") or (isinstance(x, int | float) and not isinstance(x, bool))
+            for x in items
+        )
+        if not ok:
+            raise _CannotRebuild(f"plain {key}['{name}'] must list one number per element")
+        bounds.append(np.array([float(x) for x in items]).reshape(shape).astype(dtype))
+    return spaces.Box(low=bounds[0], high=bounds[1], shape=tuple(shape), dtype=np.dtype(dtype))
+
+
+def _check_hint(entry: dict[str, Any], space: Any, key: str) -> None:
+    """The env's space against the shape/dtype SB3 wrote beside the pickle (plain hints)."""
+    shape, dtype = entry.get("_shape"), entry.get("dtype")
+    env_shape = list(getattr(space, "shape", None) or [])
+    env_dtype = str(getattr(space, "dtype", None))
+    if (isinstance(shape, list) and shape != env_shape) or (
+        isinstance(dtype, str) and dtype != env_dtype
+    ):
+        raise _CannotRebuild(
+            f"the env's {key} {space} does not match the saved one (shape {shape}, dtype {dtype})"
+        )
+
+
+def _policy_class(ctx: _Context) -> type:
+    aliases = getattr(ctx.algorithm, "policy_aliases", {})
+    if ctx.plain:
+        name = ctx.plain.get("policy_class")
+        if name is None:
+            raise _CannotRebuild(f"a custom policy class; only {sorted(aliases)} load safely")
+    else:
+        dict_obs = isinstance(ctx.space("observation_space"), spaces.Dict)
+        name = "MultiInputPolicy" if dict_obs else "MlpPolicy"
+    if name not in aliases:
+        raise _CannotRebuild(f"policy {name!r} is not one of {sorted(aliases)}")
+    cls = aliases[name]
+    module = ctx.data["policy_class"].get("__module__")
+    if isinstance(module, str) and module != cls.__module__:
+        raise _CannotRebuild(
+            f"the saved class comes from {module!r}; only {ctx.algorithm.__name__}'s own "
+            f"policies {sorted(aliases)} load safely"
+        )
+    return cls
+
+
+def _learning_rate(ctx: _Context) -> float:
+    lr = ctx.data.get("learning_rate")
+    if isinstance(lr, dict):
+        raise _CannotRebuild("learning_rate is a saved schedule function; only a number loads")
+    if isinstance(lr, bool) or not isinstance(lr, int | float) or not math.isfinite(lr):
+        raise _CannotRebuild(f"learning_rate must be a finite number, received {lr!r}")
+    return float(lr)
+
+
+def _train_freq(ctx: _Context) -> TrainFreq:
+    value = _plain(ctx, "train_freq")
+    if not (
+        isinstance(value, list)
+        and len(value) == 2
+        and isinstance(value[0], int)
+        and not isinstance(value[0], bool)
+        and value[0] >= 1
+        and value[1] in ("step", "episode")
+    ):
+        raise _CannotRebuild(
+            f"plain train_freq must be [int >= 1, 'step'|'episode'], got {value!r}"
+        )
+    return TrainFreq(value[0], TrainFrequencyUnit(value[1]))
+
+
+def _buffer_class(ctx: _Context) -> type:
+    name = _plain(ctx, "replay_buffer_class")
+    if name not in _BUFFERS:
+        raise _CannotRebuild(f"replay buffer {name!r} is not one of {sorted(_BUFFERS)}")
+    return _BUFFERS[name]
+
+
+def _buffer_kwargs(ctx: _Context) -> dict[str, Any]:
+    value = _plain(ctx, "replay_buffer_kwargs")
+    unsaved = ctx.plain.get("unsaved_replay_buffer_kwargs") or []
+    if unsaved:
+        raise _CannotRebuild(f"{sorted(unsaved)} were objects, saved only as pickles")
+    if not isinstance(value, dict):
+        raise _CannotRebuild(f"plain replay_buffer_kwargs must be a dict, received {value!r}")
+    kwargs = dict(value)
+    if isinstance(kwargs.get("config"), dict):
+        kwargs["config"] = GDCConfig.from_dict(kwargs["config"])
+    return kwargs
+
+
+def _gdc_config(ctx: _Context) -> GDCConfig:
+    value = _plain(ctx, "gdc_config")
+    if not isinstance(value, dict):
+        raise _CannotRebuild(f"plain gdc_config must be a dict, received {value!r}")
+    return GDCConfig.from_dict(value)
+
+
+def _gdc_state(ctx: _Context) -> GDCState:
+    return GDCState.from_state_dict(_plain(ctx, "gdc_state"))
+
+
+def _plain(ctx: _Context, key: str) -> Any:
+    value = ctx.plain.get(key)
+    if value is None:
+        raise _CannotRebuild("no plain copy in the file: saved by plain SB3 or an older gdc")
+    return value
+
+
+_BUILDERS: dict[str, Callable[[_Context], Any]] = {
+    "observation_space": lambda ctx: ctx.space("observation_space"),
+    "action_space": lambda ctx: ctx.space("action_space"),
+    "policy_class": _policy_class,
+    "learning_rate": _learning_rate,
+    "lr_schedule": lambda ctx: FloatSchedule(_learning_rate(ctx)),
+    "train_freq": _train_freq,
+    "replay_buffer_class": _buffer_class,
+    "replay_buffer_kwargs": _buffer_kwargs,
+    "gdc_config": _gdc_config,
+    "gdc_state": _gdc_state,
+}
