@@ -3,6 +3,10 @@
 Functions:
     * :func:`add_parser` / :func:`run` - the subcommand.
     * :func:`load_agent` - load a model written by ``gdc train`` (SB3 SAC or a baseline).
+
+Loading is safe by default: nothing is unpickled from the model file
+(:func:`gdc_wrappers.sb3.safe_load.load_model`); ``--trust-model`` uses SB3's own
+loader, which runs code from the file.
 """
 
 from __future__ import annotations
@@ -12,7 +16,13 @@ import json
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "load_agent", "run"]
+__all__ = ["TRUST_HELP", "add_parser", "load_agent", "run"]
+
+TRUST_HELP = (
+    "load the model with Stable-Baselines3's own loader, which unpickles the file and so runs "
+    "any code a crafted file holds: only for files you made yourself (without it, every "
+    "pickled entry is rebuilt from plain data and a file where that is impossible is refused)"
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -42,23 +52,60 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--variant", default=None, help="variant name, for baselines (default: from the .json)"
     )
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.add_argument("--trust-model", action="store_true", help=TRUST_HELP)
     p.set_defaults(command="eval")
 
 
-def load_agent(path: str | Path, variant: str | None = None) -> Any:
-    """Load a saved agent: SB3 SAC (any SAC-based variant; its GDC state included) or a baseline.
+def load_agent(
+    path: str | Path,
+    variant: str | None = None,
+    *,
+    env_id: str | None = None,
+    trusted: bool = False,
+) -> Any:
+    """Load a saved agent for evaluation: SB3 SAC (any SAC-based variant) or a baseline.
 
-    Baselines (``sac-lag``, ``pcpo``, ``focops``) load through their class's ``load``;
-    everything else through ``stable_baselines3.SAC.load``.
+    ``pcpo`` and ``focops`` load through their class's ``load`` (``torch.load`` with
+    ``weights_only=True``); ``sac-lag`` as a ``SACLagrangian`` and everything else as a
+    ``stable_baselines3.SAC``, both without unpickling anything (unless ``trusted``): the
+    spaces come from the file's plain copies or, for zips without them, from ``env_id``.
+    Keys only training reads get inert values when the file has no plain copy of them,
+    so the agent is for prediction only.
+
+    Raises:
+        RefusedModelError: (a ``ValueError``) the file cannot be loaded without unpickling.
     """
-    baseline_classes = {"sac-lag": "SACLagrangian", "pcpo": "PCPO", "focops": "FOCOPS"}
-    if variant in baseline_classes:
+    from ..sb3.safe_load import load_model
+
+    torch_files = {"pcpo": "PCPO", "focops": "FOCOPS"}
+    if variant in torch_files:
         from .. import baselines
 
-        return getattr(baselines, baseline_classes[variant]).load(str(path))
-    from stable_baselines3 import SAC
+        return getattr(baselines, torch_files[variant]).load(str(path))
+    algorithm: type[Any]
+    kwargs: dict[str, Any] = {"device": "cpu"}
+    if variant == "sac-lag":
+        from ..baselines import SACLagrangian
 
-    return SAC.load(str(path), device="cpu")
+        algorithm, kwargs = SACLagrangian, {}
+    else:
+        from stable_baselines3 import SAC
+
+        algorithm = SAC
+    env = None
+    if env_id is not None and not trusted:
+        import gymnasium as gym
+
+        import gdc_envs  # noqa: F401 - registers the GDC/... ids
+
+        env = gym.make(env_id)
+    try:
+        return load_model(
+            algorithm, str(path), trusted=trusted, predict_only=True, spaces_from=env, **kwargs
+        )
+    finally:
+        if env is not None:
+            env.close()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..lab.agents import VARIANTS
     from ..lab.evaluation import evaluate
+    from ..sb3.safe_load import RefusedModelError
     from ._checks import UsageError, check_env
 
     path = Path(args.model)
@@ -90,7 +138,12 @@ def run(args: argparse.Namespace) -> int:
             meta = {}
     env_id = args.env or meta.get("env", "GDC/OptimalTrap-v0")
     check_env(env_id)
-    agent = load_agent(path, args.variant or meta.get("variant"))
+    try:
+        agent = load_agent(
+            path, args.variant or meta.get("variant"), env_id=env_id, trusted=args.trust_model
+        )
+    except RefusedModelError as err:
+        raise UsageError(f"--model {args.model!r}: {err}") from None
     res = evaluate(agent, env_id, args.episodes, args.seed)
     metrics = {
         "model": str(path),

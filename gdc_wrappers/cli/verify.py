@@ -1,20 +1,23 @@
 """``gdc verify``: check the theory claims of the source and print what holds and what does not.
 
-Usage: ``gdc verify [--model PATH] [--quick] [--seed N] [--json OUT]``. With ``--model`` the
-critic is ``min(q1, q2)`` of a saved Stable-Baselines3 SAC zip; without it a fresh critic.
-The table goes to stdout; ``--json`` also writes the full report (numbers and witnesses).
+Usage: ``gdc verify [--model PATH [--trust-model]] [--quick] [--seed N] [--json OUT]``. With
+``--model`` the critic is ``min(q1, q2)`` of a saved Stable-Baselines3 SAC zip, loaded without
+unpickling anything unless ``--trust-model``; without it a fresh critic. The table goes to
+stdout; ``--json`` also writes the full report (numbers and witnesses).
 """
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "load_critic", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from ._checks import nonnegative_int
+    from .eval import TRUST_HELP
 
     p = sub.add_parser(
         "verify",
@@ -25,6 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--model", default=None, help="saved SB3 SAC zip; its critic is min(q1, q2)")
+    p.add_argument("--trust-model", action="store_true", help=TRUST_HELP)
     p.add_argument("--quick", action="store_true", help="small critic, batch and searches")
     p.add_argument(
         "--seed", type=nonnegative_int, default=0, help="seed of every random choice (default: 0)"
@@ -45,9 +49,36 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(command="verify")
 
 
+def load_critic(path: str, env_id: str, trusted: bool = False) -> Any:
+    """``MinCritic`` of a saved SB3 SAC zip's twin Q networks (as ``load_sb3_critic``).
+
+    Loaded without unpickling anything unless ``trusted``; for zips without plain copies
+    of the spaces they come from ``env_id``.
+
+    Raises:
+        RefusedModelError: (a ``ValueError``) the file cannot be loaded without unpickling.
+    """
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    import gdc_envs  # noqa: F401 - registers the GDC/... ids
+    from gdc_theory.report import ConcatCritic, MinCritic
+    from gdc_wrappers.sb3.safe_load import load_model
+
+    env = gym.make(env_id)
+    try:
+        model = load_model(
+            SAC, path, trusted=trusted, predict_only=True, spaces_from=env, device="cpu"
+        )
+    finally:
+        env.close()
+    return MinCritic(*[ConcatCritic(q) for q in model.critic.q_networks])
+
+
 def run(args: argparse.Namespace) -> int:
-    from gdc_theory.report import load_sb3_critic, verify
+    from gdc_theory.report import verify
     from gdc_wrappers.config import GDCConfig
+    from gdc_wrappers.sb3.safe_load import RefusedModelError
 
     from ._checks import UsageError, atomic_write_text, check_env, check_output_file
 
@@ -62,7 +93,10 @@ def run(args: argparse.Namespace) -> int:
     check_env(args.env_id, "--env-id", require_cost=False)  # the critic needs no cost
     critic = None
     if args.model is not None:
-        critic, _, _ = load_sb3_critic(args.model)
+        try:
+            critic = load_critic(args.model, args.env_id, trusted=args.trust_model)
+        except RefusedModelError as err:
+            raise UsageError(f"--model {args.model!r}: {err}") from None
     report = verify(
         critic,
         config,

@@ -163,6 +163,13 @@ def test_eval_settings_file_that_is_not_json(tmp_path, capsys):
     _fails(["eval", "--model", str(model)], capsys, "m.json", "JSON")
 
 
+def test_model_file_that_is_not_a_zip(tmp_path, capsys):
+    model = tmp_path / "m.zip"
+    model.write_bytes(b"not a zip: refused before anything is unpickled")
+    _fails(["eval", "--model", str(model)], capsys, str(model), "zip")
+    _fails(["verify", "--model", str(model)], capsys, str(model), "zip")
+
+
 def test_verify_unknown_preset(capsys):
     _fails(["verify", "--preset", "nope"], capsys, "'nope'")
 

@@ -21,6 +21,7 @@ import pytest
 from stable_baselines3 import SAC
 
 import gdc_envs  # noqa: F401
+from gdc_wrappers.cli import main
 from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.sb3 import AGDCSAC, GDCState, load_agdc_sac, make_agdc_sac
 from gdc_wrappers.sb3.safe_load import (
@@ -243,3 +244,60 @@ def test_plain_sb3_zips_need_trust_to_train_but_load_for_prediction(tmp_path) ->
         load_model(SAC, path, predict_only=True, spaces_from=gym.make("Pendulum-v1"))
     loaded = load_model(SAC, path, predict_only=True, spaces_from=gym.make(ENV_ID))
     np.testing.assert_array_equal(predictions(loaded), predictions(model))
+
+
+# ------------------------------------------------------------------------------ CLI
+def _one_line_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert info.value.code == 2 and len(err) == 1, err
+    return err[0]
+
+
+def test_gdc_eval_refuses_a_malicious_zip_unless_trusted(saved, tmp_path, capsys) -> None:
+    _, path = saved
+    marker = tmp_path / "ran"
+    bad = poisoned(path, tmp_path / "malicious.zip", "evil", marker)
+    line = _one_line_exit_2(["eval", "--model", str(bad), "--episodes", "1"], capsys)
+    assert "evil" in line and "--trust-model" in line and not marker.exists()
+    assert main(["eval", "--model", str(path), "--episodes", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 1
+    assert main(["eval", "--model", str(bad), "--episodes", "1", "--trust-model"]) == 0
+    assert marker.exists()  # the old behaviour: SB3 unpickled the file
+
+
+def test_gdc_verify_refuses_a_malicious_zip_unless_trusted(saved, tmp_path, capsys, monkeypatch):
+    import gdc_theory.report
+
+    class Report:
+        claims: list[Any] = []
+        seconds = 0.0
+
+        def to_table(self) -> str:
+            return "table"
+
+    loaded: list[Any] = []
+    monkeypatch.setattr(
+        gdc_theory.report, "verify", lambda critic, *a, **k: loaded.append(critic) or Report()
+    )
+    _, path = saved
+    marker = tmp_path / "ran"
+    bad = poisoned(path, tmp_path / "malicious.zip", "evil", marker)
+    line = _one_line_exit_2(["verify", "--model", str(bad)], capsys)
+    assert "evil" in line and not marker.exists() and not loaded
+    assert main(["verify", "--model", str(path)]) == 0 and loaded  # safe load of a good zip
+    assert main(["verify", "--model", str(bad), "--trust-model"]) == 0
+    assert marker.exists()
+
+
+def test_gdc_eval_loads_plain_sb3_and_sac_lagrangian_zips_safely(tmp_path, no_unpickling):
+    from gdc_wrappers.baselines import SACLagrangian
+    from gdc_wrappers.cli.eval import load_agent
+
+    for variant, algorithm in (("sac", SAC), ("sac-lag", SACLagrangian)):
+        model = algorithm("MlpPolicy", gym.make(ENV_ID), seed=0, learning_starts=10, **SMALL)
+        model.save(tmp_path / f"{variant}.zip")
+        agent = load_agent(tmp_path / f"{variant}.zip", variant, env_id=ENV_ID)
+        assert type(agent) is algorithm
+        np.testing.assert_array_equal(predictions(agent), predictions(model))
