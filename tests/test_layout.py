@@ -111,7 +111,8 @@ def test_the_checker_sees_a_violation():
 
 def test_builtin_job_references_are_the_registered_job_functions():
     """What workers import by reference is what the experiments register under that name."""
-    import gdc_wrappers.lab.experiments  # noqa: F401  (registers the jobs)
+    import gdc_wrappers.lab.compare
+    import gdc_wrappers.lab.experiments  # noqa: F401
     from gdc_wrappers.lab.sweep import BUILTIN_JOBS, JOB_FUNCTIONS, resolve_job_function
 
     for name, reference in BUILTIN_JOBS.items():

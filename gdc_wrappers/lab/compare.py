@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from .evaluation import evaluate
-from .sweep import Job
+from .sweep import Job, register_job
 
 __all__ = [
     "compare_job",
@@ -42,6 +42,7 @@ def _risk_key(risk: float) -> str:
     return f"{float(risk):g}"
 
 
+@register_job("compare")
 def compare_job(job: Job) -> dict[str, Any]:
     """Train ``job.variant`` with ``job.seed`` and evaluate it; on one torch thread.
 
