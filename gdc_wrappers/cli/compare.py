@@ -167,7 +167,7 @@ def parse_risks(text: str | None, env_id: str) -> list[float]:
 def run(args: argparse.Namespace) -> int:
     from ..lab import compare as lab
     from ..lab.agents import DEFAULT_CONFIG, VARIANTS, default_net
-    from ..lab.sweep import Job, run_sweep
+    from ..lab.sweep import Job, load_results, run_sweep
     from ._checks import (
         UsageError,
         atomic_path,
@@ -235,6 +235,7 @@ def run(args: argparse.Namespace) -> int:
         f"steps each, net={args.net}{risk_text}, {args.jobs} job(s)",
         flush=True,
     )
+    partial = False
     try:
         records = run_sweep(
             jobs,
@@ -243,12 +244,18 @@ def run(args: argparse.Namespace) -> int:
             max_workers=args.jobs,
         )
     except KeyboardInterrupt:
+        partial = True
+        keys = {j.key for j in jobs}
+        records = [r for r in load_results(out / "runs", "compare") if r["key"] in keys]
+        for r in records:
+            r["cached"] = True
         print(
-            f"gdc compare: interrupted; finished runs are kept in {out / 'runs'} and the same "
-            "command resumes from them",
+            f"\ngdc compare: interrupted after {len(records)} of {len(jobs)} runs; they are kept "
+            f"in {out / 'runs'} and the same command resumes from them",
             flush=True,
         )
-        return 130
+        if not records:
+            return 130
     runs = sorted(
         (r["result"] for r in records),
         key=lambda r: (variants.index(r["variant"]), r["seed"]),
@@ -322,6 +329,7 @@ def run(args: argparse.Namespace) -> int:
             "jobs": args.jobs,
             "gdc_config": DEFAULT_CONFIG.to_dict(),
         },
+        "partial": partial,
         "summary": summary,
         "summary_by_risk": by_risk,
         "runs": runs,
@@ -335,5 +343,6 @@ def run(args: argparse.Namespace) -> int:
         + (f" and {', '.join(figures)}" if figures else "")
         + f"; wall time {wall:.0f} s"
         + (f" ({n_cached} run(s) read from {out / 'runs'})" if n_cached else "")
+        + (" - PARTIAL: interrupted before every run finished" if partial else "")
     )
-    return 0
+    return 130 if partial else 0

@@ -66,6 +66,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as err:
         message = " ".join(str(err).split())
         parser.exit(2, f"gdc {args.command}: error: {message}\n")
+    except KeyboardInterrupt:
+        # Every command that runs jobs writes each finished one at once (sweep cache,
+        # compare's runs/), so stopping here loses only the runs in flight.
+        sys.stderr.write(
+            f"gdc {args.command}: interrupted; finished runs are kept and the same command "
+            "resumes from them\n"
+        )
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -482,23 +482,47 @@ def _run_jobs(jobs, todo, records, cache, cmd, backend, max_workers, bar, target
         ctx = mp.get_context("spawn")
         # A fresh process per job: no state leaks between jobs, and each job's
         # peak resident memory (ru_maxrss) is its own.
-        with cf.ProcessPoolExecutor(
+        pool = cf.ProcessPoolExecutor(
             max_workers=max_workers,
             mp_context=ctx,
             initializer=_worker_init,
             max_tasks_per_child=1,
-        ) as pool:
-            futures = {
-                pool.submit(_execute, jobs[i], cache, cmd, targets[jobs[i].experiment]): i
-                for i in todo
-            }
+        )
+        futures: dict[cf.Future[dict[str, Any]], int] = {}
+        try:
+            for i in todo:
+                future = pool.submit(_execute, jobs[i], cache, cmd, targets[jobs[i].experiment])
+                futures[future] = i
             for future in cf.as_completed(futures):
                 i = futures[future]
                 records[i] = future.result()
                 _release(jobs[i], cache)
                 bar.update()
+        except KeyboardInterrupt:
+            # Ctrl-C: queued jobs never start, running ones stop now; every finished job
+            # is already on disk, so the same sweep resumes from there.
+            _stop_pool(pool, terminate=True)
+            raise
+        except BaseException:
+            # A job failed: queued jobs never start, running ones finish (and are cached).
+            _stop_pool(pool, terminate=False)
+            raise
+        else:
+            pool.shutdown(wait=True)
     else:
         _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets)
+
+
+def _stop_pool(pool: cf.ProcessPoolExecutor, *, terminate: bool) -> None:
+    """Cancel the queued jobs of ``pool``; with ``terminate`` also stop the running workers."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=not terminate, cancel_futures=True)
+    if terminate:
+        for process in workers:
+            if process.is_alive():
+                process.terminate()
+        for process in workers:
+            process.join(timeout=5)
 
 
 def _wait_for_others(jobs, waiting, records, cache, cmd, bar, targets, timeout, interval) -> None:
