@@ -216,15 +216,33 @@ def make_critic(
     return ConcatCritic(net)
 
 
-def load_sb3_critic(path: str) -> tuple[Any, int, int]:
+def load_sb3_critic(
+    path: str, env_id: str = "GDC/OptimalTrap-v0", *, trusted: bool = False
+) -> tuple[Any, int, int]:
     """``(MinCritic of the twin Q networks, obs_dim, act_dim)`` from a saved SB3 SAC zip.
 
     ``model.critic.q_networks`` are ``nn.Sequential`` MLPs over ``concat(obs, action)``;
     the observation is used flat (SB3's ``FlattenExtractor`` for Box observations).
+    Nothing in the file is unpickled unless ``trusted``
+    (:func:`gdc_wrappers.sb3.safe_load.load_model`); spaces the file holds no plain copy
+    of come from ``env_id``.
+
+    Raises:
+        RefusedModelError: (a ``ValueError``) the file cannot be loaded without unpickling.
     """
+    import gymnasium as gym
     from stable_baselines3 import SAC
 
-    model = SAC.load(path, device="cpu")
+    import gdc_envs  # noqa: F401 - registers the GDC/... ids
+    from gdc_wrappers.sb3.safe_load import load_model
+
+    env = gym.make(env_id)
+    try:
+        model = load_model(
+            SAC, path, trusted=trusted, predict_only=True, spaces_from=env, device="cpu"
+        )
+    finally:
+        env.close()
     qs = [ConcatCritic(q) for q in model.critic.q_networks]
     obs_dim = int(np.prod(model.observation_space.shape))
     act_dim = int(np.prod(model.action_space.shape))

@@ -50,29 +50,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def load_critic(path: str, env_id: str, trusted: bool = False) -> Any:
-    """``MinCritic`` of a saved SB3 SAC zip's twin Q networks (as ``load_sb3_critic``).
+    """``MinCritic`` of a saved SB3 SAC zip's twin Q networks
+    (:func:`gdc_theory.report.load_sb3_critic`: nothing unpickled unless ``trusted``)."""
+    from gdc_theory.report import load_sb3_critic
 
-    Loaded without unpickling anything unless ``trusted``; for zips without plain copies
-    of the spaces they come from ``env_id``.
-
-    Raises:
-        RefusedModelError: (a ``ValueError``) the file cannot be loaded without unpickling.
-    """
-    import gymnasium as gym
-    from stable_baselines3 import SAC
-
-    import gdc_envs  # noqa: F401 - registers the GDC/... ids
-    from gdc_theory.report import ConcatCritic, MinCritic
-    from gdc_wrappers.sb3.safe_load import load_model
-
-    env = gym.make(env_id)
-    try:
-        model = load_model(
-            SAC, path, trusted=trusted, predict_only=True, spaces_from=env, device="cpu"
-        )
-    finally:
-        env.close()
-    return MinCritic(*[ConcatCritic(q) for q in model.critic.q_networks])
+    return load_sb3_critic(path, env_id, trusted=trusted)[0]
 
 
 def run(args: argparse.Namespace) -> int:
