@@ -108,7 +108,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="hidden layers of actor and critics: quick = [64, 64], paper = [256, 256] (Table 8); "
         "ReLU (default: paper on the Safety-Gymnasium tasks, quick otherwise)",
     )
-    add_env(p, d["env"], "Gymnasium id (2-D positional observations for the figure)")
+    add_env(p, d["env"], "Gymnasium id (the figures are drawn for the Optimal Traps)")
     p.add_argument(
         "--env-risk",
         type=finite_nonnegative_float,
@@ -270,7 +270,8 @@ def run(args: argparse.Namespace) -> int:
         print(lab.format_risk_table(by_risk, nominal))
 
     figures: list[str] = []
-    if args.plot:
+    # The figures draw the Optimal Trap's arena and its risk axis; other tasks get the tables.
+    if args.plot and trap:
         from ..lab.plotting import plot_trajectories
 
         field_run = next((r for r in runs if "field" in r), None)

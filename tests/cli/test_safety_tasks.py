@@ -30,3 +30,16 @@ def test_gdc_train_defaults_to_the_paper_networks_on_safety_tasks(tmp_path):
     )
     meta = json.loads((tmp_path / "hc.json").read_text())
     assert meta["net"] == "paper" and meta["env"] == TASK
+
+
+def test_gdc_compare_runs_on_a_velocity_task(tmp_path, capsys):
+    """End to end on a Safety task: the tables and compare.json, no trap figures."""
+    out = tmp_path / "cmp"
+    args = ["compare", "--env", TASK, "--variants", "sac,agdc", "--seeds", "0", "--steps", "120"]
+    args += ["--eval-episodes", "1", "--jobs", "1", "--net", "quick", "--out", str(out)]
+    assert main(args) == 0
+    report = json.loads((out / "compare.json").read_text())
+    assert report["settings"]["eval_risks"] == [] and report["settings"]["env_kwargs"] == {}
+    assert {r["variant"] for r in report["runs"]} == {"sac", "agdc"}
+    assert report["figures"] == [] and not (out / "compare.png").exists()
+    assert "success rate" in capsys.readouterr().out
