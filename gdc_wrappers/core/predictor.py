@@ -140,6 +140,52 @@ class BoundaryPredictor(nn.Module):
             self.mean_head = nn.Linear(hidden, 2)
             self.scale_head = nn.Linear(hidden, 2)
 
+    # ------------------------------------------------------------ persistence
+    #: Buffers that scale or divide: a saved value must be finite and > 0.
+    _POSITIVE_BUFFERS = ("feature_std", "target_std", "temperature", "speed_ref")
+
+    def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
+        """:meth:`torch.nn.Module.load_state_dict`, checked first and all-or-nothing.
+
+        Every entry must be a tensor of the predictor's own shape, finite, and the scales
+        (``feature_std``, ``target_std``, ``temperature``, ``speed_ref``) positive; with
+        ``strict`` the keys must match exactly. A refused dict changes nothing (torch's own
+        load copies the matching entries before it reports a bad key).
+
+        Raises:
+            ValueError: naming the first bad key and what was expected.
+        """
+        own = self.state_dict()
+        given = dict(state_dict)
+        if strict:
+            missing = sorted(set(own) - set(given))
+            unexpected = sorted(set(given) - set(own))
+            if missing or unexpected:
+                raise ValueError(
+                    f"BoundaryPredictor state: missing keys {missing}, unexpected keys "
+                    f"{unexpected} (history={self.history}, obs_dim={self.obs_dim}, "
+                    f"hidden={self.hidden})"
+                )
+        for key, value in given.items():
+            if key not in own:
+                continue
+            if not isinstance(value, torch.Tensor):
+                raise ValueError(
+                    f"BoundaryPredictor state[{key!r}] must be a tensor, received {type(value).__name__}"
+                )
+            if tuple(value.shape) != tuple(own[key].shape):
+                raise ValueError(
+                    f"BoundaryPredictor state[{key!r}] must have shape {tuple(own[key].shape)}, "
+                    f"received {tuple(value.shape)}"
+                )
+            if value.dtype != torch.bool and not bool(torch.isfinite(value).all()):
+                raise ValueError(f"BoundaryPredictor state[{key!r}] holds NaN or inf")
+            if key in self._POSITIVE_BUFFERS and not bool((value > 0).all()):
+                raise ValueError(
+                    f"BoundaryPredictor state[{key!r}] must be > 0, received {value.tolist()}"
+                )
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
+
     # ------------------------------------------------------------ internals
     def _reset_parameters(self, seed: int) -> None:
         with torch.random.fork_rng(devices=[]):

@@ -205,3 +205,43 @@ def test_dynamic_risk_schedule(trained: Trained) -> None:
     c_bad = dyn(broken)
     assert dyn.n_fallback == 1 and c_bad[1].item() == pytest.approx(0.5 * (1 + 2.0 + 3.0))
     np.testing.assert_allclose(c_bad[[0, 2]].numpy(), c[[0, 2]].numpy(), rtol=1e-6)
+
+
+def _predictor_state():
+    from gdc_wrappers.core.predictor import BoundaryPredictor
+
+    p = BoundaryPredictor(history=2, seed=0)
+    return p, {k: v.clone() for k, v in p.state_dict().items()}
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda s: s.update({"temperature": torch.tensor(-1.0, dtype=torch.float64)}), "> 0"),
+        (lambda s: s.update({"feature_std": torch.zeros_like(s["feature_std"])}), "> 0"),
+        (lambda s: s["trunk.0.weight"].fill_(float("nan")), "NaN or inf"),
+        (lambda s: s.update({"mean_head.bias": torch.zeros(3)}), "shape"),
+        (lambda s: s.update({"bogus": torch.zeros(1)}), "unexpected keys"),
+        (lambda s: s.pop("scale_head.weight"), "missing keys"),
+    ],
+)
+def test_predictor_load_is_checked_and_all_or_nothing(change, message):
+    from gdc_wrappers.core.predictor import BoundaryPredictor
+
+    target = BoundaryPredictor(history=2, seed=1)
+    before = {k: v.clone() for k, v in target.state_dict().items()}
+    _, state = _predictor_state()
+    change(state)
+    with pytest.raises(ValueError, match=message):
+        target.load_state_dict(state)
+    after = target.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)  # nothing was copied
+
+
+def test_predictor_round_trip_loads():
+    from gdc_wrappers.core.predictor import BoundaryPredictor
+
+    source, state = _predictor_state()
+    target = BoundaryPredictor(history=2, seed=1)
+    target.load_state_dict(state)
+    assert all(torch.equal(state[k], v) for k, v in target.state_dict().items())
