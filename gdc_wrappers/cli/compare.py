@@ -75,31 +75,32 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             f"each, [64, 64] ReLU networks, {d['eval_episodes']} evaluation episodes per risk, "
             f"{d['jobs']} parallel jobs - takes about 8 minutes on 2 CPU cores."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
         "--variants",
         default=d["variants"],
-        help="comma-separated variant names: " + VARIANT_HELP,
+        help="comma-separated variant names (default: %(default)s): " + VARIANT_HELP,
     )
     add_seeds(p, d["seeds"])
     p.add_argument(
         "--steps",
         type=positive_int,
         default=d["steps"],
-        help="environment steps of training per run",
+        help="environment steps of training per run (default: %(default)s)",
     )
     p.add_argument(
         "--eval-episodes",
         type=positive_int,
         default=d["eval_episodes"],
-        help="deterministic evaluation episodes per run (seeded, the same for every variant)",
+        help="deterministic evaluation episodes per run and risk level (seeded, the same for "
+        "every variant; default: %(default)s)",
     )
     p.add_argument(
         "--jobs",
         type=positive_int,
         default=d["jobs"],
-        help="parallel worker processes (one torch thread each); 1 runs everything in this process",
+        help="parallel worker processes (one torch thread each); 1 runs everything in this "
+        "process (default: %(default)s)",
     )
     p.add_argument(
         "--net",
@@ -123,13 +124,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "0,0.25,0.5,1,1.5,2; 'none' skips it)",
     )
     p.add_argument(
-        "--out", default=d["out"], help="output folder for compare.json, compare.png and models/"
+        "--out",
+        default=d["out"],
+        help="output folder for compare.json, the figures, runs/ and models/ (default: %(default)s)",
     )
     p.add_argument(
         "--device",
         type=device,
         default=d["device"],
-        help="torch device of the agents (cpu, cuda, auto)",
+        help="torch device of the agents: cpu, cuda, auto (default: %(default)s)",
     )
     p.add_argument(
         "--plot",
