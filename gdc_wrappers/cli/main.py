@@ -35,6 +35,10 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+#: Commands whose finished runs are on disk as they finish (the sweep runner's cache).
+RESUMABLE = frozenset({"compare", "sweep", "experiment"})
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
@@ -69,10 +73,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         # Every command that runs jobs writes each finished one at once (sweep cache,
         # compare's runs/), so stopping here loses only the runs in flight.
-        sys.stderr.write(
-            f"gdc {args.command}: interrupted; finished runs are kept and the same command "
-            "resumes from them\n"
+        kept = (
+            "; finished runs are kept and the same command resumes from them"
+            if args.command in RESUMABLE
+            else ""
         )
+        sys.stderr.write(f"gdc {args.command}: interrupted{kept}\n")
         return 130
 
 
