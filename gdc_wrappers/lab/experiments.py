@@ -688,8 +688,9 @@ def run_experiment(
             "job_seconds_total": float(sum(r["wall_time_s"] for r in records)),
         }
     )
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"{name}.json").write_text(json.dumps(_plain(summary), indent=1, sort_keys=True))
+    from .._checks import atomic_write_text
+
+    atomic_write_text(out / f"{name}.json", json.dumps(_plain(summary), indent=1, sort_keys=True))
     return summary
 
 
