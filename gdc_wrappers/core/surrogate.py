@@ -231,14 +231,6 @@ _VIEWS = {
 }
 
 
-def _uses(value: Any, tensor: torch.Tensor) -> bool:
-    if value is tensor:
-        return True
-    if isinstance(value, list | tuple):
-        return any(_uses(v, tensor) for v in value)
-    return False
-
-
 def _has_tensor(value: Any) -> bool:
     if isinstance(value, torch.Tensor):
         return True
@@ -273,13 +265,27 @@ def _parse_chain(
 ) -> tuple[torch.Tensor, int, list[tuple[torch.Tensor, torch.Tensor | None, float | None]]]:
     """``(first-layer input, action column offset, [(weight, bias, unit leak or None)])``."""
 
+    # Which calls read each tensor, built once (a scan of every call per query made the
+    # parse quadratic in the critic's length). Calls that return no tensor (``.shape``,
+    # ``.ndim``, ``.dim()``) read metadata only and are left out.
+    readers: dict[int, list[int]] = {}
+
+    def note(value: Any, i: int) -> None:
+        if isinstance(value, torch.Tensor):
+            seen = readers.setdefault(id(value), [])
+            if not seen or seen[-1] != i:
+                seen.append(i)
+        elif isinstance(value, list | tuple):
+            for v in value:
+                note(v, i)
+
+    for i, (_, args, kwargs, out, _) in enumerate(calls):
+        if _has_tensor(out):
+            note(args, i)
+            note(tuple(kwargs.values()), i)
+
     def consumers(t: torch.Tensor) -> list[int]:
-        # Calls that return no tensor (``.shape``, ``.ndim``, ``.dim()``) read metadata only.
-        return [
-            i
-            for i, (_, args, kwargs, out, _) in enumerate(calls)
-            if _has_tensor(out) and (_uses(args, t) or _uses(tuple(kwargs.values()), t))
-        ]
+        return readers.get(id(t), [])
 
     users = consumers(actions)
     if len(users) != 1:
