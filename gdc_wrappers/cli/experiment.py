@@ -41,28 +41,41 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--jobs", type=positive_int, default=2, help="parallel workers (default: 2)")
     add_progress(p, True)
+    p.add_argument(
+        "--cached-only",
+        action="store_true",
+        help="run nothing: summarize the jobs already cached and list the missing ones",
+    )
     p.set_defaults(command="experiment")
 
 
 def run(args: argparse.Namespace) -> int:
     from gdc_wrappers.lab.experiments import run_experiment
 
-    from ._checks import check_output_dir
+    from ._checks import UsageError, check_output_dir
 
     check_output_dir(args.results, "--results")
 
     names = NAMES if args.name == "all" else (args.name,)
     for name in names:
-        summary = run_experiment(
-            name,
-            args.budget,
-            args.results,
-            backend=args.backend,
-            max_workers=args.jobs,
-            progress=args.progress,
-        )
+        try:
+            summary = run_experiment(
+                name,
+                args.budget,
+                args.results,
+                backend=args.backend,
+                max_workers=args.jobs,
+                progress=args.progress,
+                cached_only=args.cached_only,
+            )
+        except ValueError as err:
+            if not args.cached_only:
+                raise
+            raise UsageError(f"--cached-only: {err}") from None
+        missing = summary.get("missing_by_row") or {}
         print(
             f"== {name} (budget {args.budget}): {summary['n_jobs']} jobs, {summary['n_cached']} cached"
+            + (f"; missing {missing}" if missing else "")
         )
         headline = {
             k: v

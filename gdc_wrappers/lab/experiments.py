@@ -650,11 +650,15 @@ def run_experiment(
     backend: str = "process",
     max_workers: int | None = None,
     progress: bool = True,
+    cached_only: bool = False,
 ) -> dict[str, Any]:
     """Run (or resume) one experiment and write ``<results_dir>/<name>.json`` and its figures.
 
     Returns the summary that was written. Cached job results live under
-    ``<results_dir>/cache/<budget>/`` and are reused.
+    ``<results_dir>/cache/<budget>/`` and are reused. With ``cached_only`` nothing runs:
+    the summary covers the jobs already cached and lists the missing ones
+    (``missing_jobs``, ``missing_by_row``), so a long experiment can be reported while
+    it is still being run.
     """
     from .figures import summarize_experiment
 
@@ -667,14 +671,36 @@ def run_experiment(
     jobs = EXPERIMENTS[name](b)
     command = f"gdc experiment {name} --budget {budget} --results {results_dir}"
     start = time.perf_counter()
-    records = run_sweep(
-        jobs,
-        out / "cache" / budget / name,
-        backend=backend,
-        max_workers=max_workers,
-        progress=progress,
-        command=command,
-    )
+    cache = out / "cache" / budget / name
+    if cached_only:
+        from .sweep import load_results
+
+        keys = {job.key for job in jobs}
+        records = [
+            r
+            for experiment in sorted({job.experiment for job in jobs})
+            for r in load_results(cache, experiment)
+            if r["key"] in keys
+        ]
+        if not records:
+            raise ValueError(f"no cached jobs of {name!r} at budget {budget!r} under {cache}")
+        for r in records:
+            r["cached"] = True
+    else:
+        records = run_sweep(
+            jobs,
+            cache,
+            backend=backend,
+            max_workers=max_workers,
+            progress=progress,
+            command=command,
+        )
+    done = {r["key"] for r in records}
+    missing: dict[str, int] = {}
+    for job in jobs:
+        if job.key not in done:
+            row = str(job.setting.get("label") or job.variant)
+            missing[row] = missing.get(row, 0) + 1
     summary = summarize_experiment(name, records, out, budget=b)
     summary.update(
         {
@@ -683,6 +709,8 @@ def run_experiment(
             "command": command,
             "argv": " ".join(sys.argv),
             "n_jobs": len(records),
+            "missing_jobs": sum(missing.values()),
+            "missing_by_row": missing,
             "n_cached": sum(bool(r.get("cached")) for r in records),
             "wall_seconds_this_call": time.perf_counter() - start,
             "job_seconds_total": float(sum(r["wall_time_s"] for r in records)),

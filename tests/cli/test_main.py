@@ -68,3 +68,23 @@ def test_seed_and_assignment_parsing():
         parse_seeds("5-2")
     with pytest.raises(argparse.ArgumentTypeError):
         parse_assignment("risk")
+
+
+def test_experiment_cached_only_reports_what_is_done_and_runs_nothing(tmp_path, capsys):
+    from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS
+    from gdc_wrappers.lab.sweep import run_sweep
+
+    results = tmp_path / "results"
+    with pytest.raises(SystemExit) as err:
+        main(
+            ["experiment", "table3", "--budget", "tiny", "--results", str(results), "--cached-only"]
+        )
+    assert err.value.code == 2 and "no cached jobs" in capsys.readouterr().err
+    jobs = [j for j in EXPERIMENTS["table3"](BUDGETS["tiny"]) if j.variant == "sac"]
+    run_sweep(jobs, results / "cache" / "tiny" / "table3", backend="serial", progress=False)
+    args = ["experiment", "table3", "--budget", "tiny", "--results", str(results), "--cached-only"]
+    assert main([*args, "--no-progress"]) == 0
+    summary = json.loads((results / "table3.json").read_text())
+    assert summary["n_jobs"] == len(jobs) and set(summary["table3"]["success_pct"]) == {"sac"}
+    assert summary["missing_by_row"]["agdc"] == BUDGETS["tiny"].seeds
+    assert "sac" not in summary["missing_by_row"] and "missing" in capsys.readouterr().out
