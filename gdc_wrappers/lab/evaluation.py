@@ -25,7 +25,10 @@ def evaluate(
     Episode ``i`` resets with seed ``seed + i`` (identical starts for every variant).
     ``keep_paths`` episodes also return their ``(x, y)`` path (``obs[:2]``).
     ``clearance`` is the smallest ``info["signed_distance"]`` of the episode (its closest
-    approach to the failure boundary; ``None`` for environments that do not report it).
+    approach to the failure boundary, corners included; ``None`` for environments that do
+    not report it). ``lure`` is the edge lure the episode earned (the sum of
+    ``info["lure"]``; ``None`` where the environment reports none): on the Optimal Trap,
+    ``lure / lure_bonus`` is the share of the zone's top edge ridden within the lure band.
     """
     import gymnasium as gym
     import numpy as np
@@ -39,12 +42,14 @@ def evaluate(
         "length": [],
         "paths": [],
         "clearance": [],
+        "lure": [],
     }
     for ep in range(episodes):
         obs, info = env.reset(seed=seed + ep)
         path = [np.asarray(obs, dtype=float)[:2].tolist()]
         total, cost, steps = 0.0, 0.0, 0
         clearance = info.get("signed_distance")
+        lure = 0.0 if "lure" in info else None
         while True:
             action, _ = agent.predict(obs, deterministic=True)
             obs, reward, terminated, truncated, info = env.step(action)
@@ -53,6 +58,8 @@ def evaluate(
                 cost + float(info.get("cost", 0.0)),
                 steps + 1,
             )
+            if lure is not None:
+                lure += float(info.get("lure", 0.0))
             if clearance is not None and "signed_distance" in info:
                 clearance = min(clearance, float(info["signed_distance"]))
             if ep < keep_paths:
@@ -65,6 +72,7 @@ def evaluate(
         out["cost"].append(cost)
         out["length"].append(steps)
         out["clearance"].append(None if clearance is None else float(clearance))
+        out["lure"].append(lure)
         if ep < keep_paths:
             out["paths"].append(path)
     env.close()

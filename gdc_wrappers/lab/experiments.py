@@ -249,7 +249,11 @@ def _evaluate_at(
         kwargs["risk"] = float(risk)
     ev = evaluate(agent, env_id, episodes, seed, kwargs, keep_paths=keep_paths)
     clearance = [c for c in ev["clearance"] if c is not None]
+    lure = [x for x in ev["lure"] if x is not None]
+    bonus = float(getattr(gym.make(env_id, **kwargs).unwrapped, "lure_bonus", 0.0) or 0.0)
     return {
+        # Median share of the zone's top edge ridden within the lure band (the lure measure).
+        "median_edge_ridden": float(np.median(lure)) / bonus if lure and bonus > 0 else None,
         "success_rate": float(np.mean(ev["success"])),
         # Median closest approach to the death zone over the episodes (the lure measure).
         "median_clearance": float(np.median(clearance)) if clearance else None,
@@ -379,7 +383,13 @@ def _trap_job(job: Job) -> dict[str, Any]:
         "by_risk": {
             k: {
                 m: v[m]
-                for m in ("success_rate", "violation_rate", "mean_return", "median_clearance")
+                for m in (
+                    "success_rate",
+                    "violation_rate",
+                    "mean_return",
+                    "median_clearance",
+                    "median_edge_ridden",
+                )
             }
             for k, v in evaluations.items()
         },

@@ -203,30 +203,47 @@ def _by_risk(record: dict[str, Any], risk: float | None, key: str) -> float | No
 def lure_share(
     records: Sequence[dict[str, Any]], risk: float, distance: float
 ) -> dict[str, Any] | None:
-    """Share of seeds whose median evaluation clearance at ``risk`` lies in ``[0, distance)``.
+    """Is a row lured onto the edge? Per seed, from its evaluation at ``risk``.
 
-    A seed "runs on the edge" when its deterministic evaluation paths pass, in the median
-    episode, within ``distance`` of the death zone without entering it; seeds whose
-    median episode enters the zone are counted apart (``in_zone``). Returns the share
-    with a 95% Wilson interval, or ``None`` without data.
+    Two measures of the median evaluation episode:
+
+    * ``on_edge``: seeds that ride at least half of the zone's top edge within the lure
+      band (``median_edge_ridden >= 0.5``; recorded by runs since the edge-ridden
+      measure exists, else ``None``);
+    * ``near``: seeds whose closest approach to the zone (corners included) lies in
+      ``[0, distance)``; seeds whose median episode enters the zone count as ``in_zone``.
+
+    ``share``/``low``/``high`` (95% Wilson) refer to ``on_edge`` where recorded, else to
+    ``near`` (``measure`` says which). ``None`` without data.
     """
     from gdc_envs.calibration import wilson_interval
 
-    values = [_by_risk(r, risk, "median_clearance") for r in records]
-    values = [v for v in values if v is not None]
-    if not values:
+    clear = [c for c in (_by_risk(r, risk, "median_clearance") for r in records) if c is not None]
+    ridden = [
+        e for e in (_by_risk(r, risk, "median_edge_ridden") for r in records) if e is not None
+    ]
+    if not clear and not ridden:
         return None
-    on_edge = sum(0.0 <= v < distance for v in values)
-    low, high = wilson_interval(on_edge, len(values))
+    near = sum(0.0 <= v < distance for v in clear)
+    on_edge = sum(e >= 0.5 for e in ridden) if ridden else None
+    count, n, measure = (
+        (on_edge, len(ridden), "edge ridden >= 50%")
+        if on_edge is not None
+        else (near, len(clear), f"closest approach < {distance:g}")
+    )
+    low, high = wilson_interval(count, n)
     return {
-        "share": on_edge / len(values),
+        "share": count / n,
         "low": low,
         "high": high,
+        "measure": measure,
         "on_edge": on_edge,
-        "in_zone": sum(v < 0.0 for v in values),
-        "n": len(values),
+        "near": near,
+        "in_zone": sum(v < 0.0 for v in clear),
+        "n": n,
         "distance": distance,
-        "median_clearance": float(np.median(values)),
+        "median_clearance": float(np.median(clear)) if clear else None,
+        "median_edge_ridden": float(np.median(ridden)) if ridden else None,
     }
 
 
@@ -271,7 +288,9 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
                 "violation_ci": f"[{violation[v]['low']:.1f}, {violation[v]['high']:.1f}]",
                 "return": round(ret[v]["mean"], 3),
                 "return_ci": f"[{ret[v]['low']:.2f}, {ret[v]['high']:.2f}]",
-                "on_edge_seeds": "" if v not in lure else f"{lure[v]['on_edge']}/{lure[v]['n']}",
+                "lured_seeds": ""
+                if v not in lure
+                else f"{round(lure[v]['share'] * lure[v]['n'])}/{lure[v]['n']} ({lure[v]['measure']})",
                 "positive_removed": "" if v not in removed else round(removed[v]["mean"], 3),
                 "steps": int(mine[0]["job"]["setting"].get("steps", 0)),
                 "seeds": success[v]["n"],
@@ -748,7 +767,7 @@ def results_markdown(results_dir: str | Path) -> str:
                 "success % at risk 1",
                 "violation %",
                 "return",
-                "seeds on the edge",
+                "seeds lured (measure)",
                 "positive reward removed",
                 "source success %",
             ],
@@ -759,7 +778,10 @@ def results_markdown(results_dir: str | Path) -> str:
                     _fmt(fig2d.get(v, {}).get("1"), 0),
                     _fmt(t3["violation_pct"][v]),
                     _fmt(t3["return"][v], 2),
-                    f"{on_edge[v]['on_edge']}/{on_edge[v]['n']}" if v in on_edge else "-",
+                    f"{round(on_edge[v]['share'] * on_edge[v]['n'])}/{on_edge[v]['n']} "
+                    f"({on_edge[v]['measure']})"
+                    if v in on_edge
+                    else "-",
                     _share(removed[v]["mean"]) if v in removed else "-",
                     "-" if t3["paper_success_pct"].get(v) is None else t3["paper_success_pct"][v],
                 ]

@@ -146,8 +146,14 @@ def _protocol_record(variant, seed, clearance, label=None, final=None):
 def test_lure_share_counts_seeds_along_the_edge_and_in_the_zone_apart():
     records = [_protocol_record("sac", s, c) for s, c in enumerate([0.01, 0.04, 0.2, -0.01])]
     share = lure_share(records, 0.25, 0.05)
-    assert (share["on_edge"], share["in_zone"], share["n"]) == (2, 1, 4)
+    assert (share["near"], share["in_zone"], share["n"]) == (2, 1, 4)
+    assert share["on_edge"] is None and share["measure"] == "closest approach < 0.05"
     assert share["low"] < 0.5 < share["high"]
+    # With the edge-ridden measure recorded, it is the one the share refers to.
+    for r, ridden in zip(records, [0.9, 0.6, 0.0, 0.1], strict=True):
+        r["result"]["by_risk"]["0.25"]["median_edge_ridden"] = ridden
+    share = lure_share(records, 0.25, 0.05)
+    assert share["on_edge"] == 2 and share["share"] == 0.5 and "edge ridden" in share["measure"]
     assert lure_share(records, 2.0, 0.05) is None  # no evaluation at that risk
 
 
@@ -161,7 +167,7 @@ def test_table3_rows_keep_ablations_apart_and_report_the_protocol(tmp_path):
     t3 = summary["table3"]
     assert summary["protocol"]["train_risk"] == 0.25
     assert set(t3["success_pct"]) == {"sac", "agdc", "agdc-stein"}
-    assert t3["on_edge"]["sac"]["on_edge"] == 2 and t3["on_edge"]["agdc"]["on_edge"] == 0
+    assert t3["on_edge"]["sac"]["near"] == 2 and t3["on_edge"]["agdc"]["near"] == 0
     assert t3["on_edge"]["agdc-stein"]["in_zone"] == 2
     assert t3["kappa0_pinned"]["agdc"] == {"pinned": 2, "n": 2}
     assert t3["kappa0_pinned"]["agdc-stein"] == {"pinned": 0, "n": 2}
