@@ -46,6 +46,7 @@ from stable_baselines3.common.utils import polyak_update
 from torch import nn
 
 from .._checks import costs_from_infos
+from ..sb3.safe_load import PlainSaveLoad
 
 __all__ = [
     "CostReplayBuffer",
@@ -182,7 +183,7 @@ class LagrangeMultiplier(nn.Module):
         return self.value
 
 
-class SACLagrangian(SAC):
+class SACLagrangian(PlainSaveLoad, SAC):
     """``stable_baselines3.SAC`` with a cost critic and a Lagrange multiplier on the actor loss.
 
     Extra arguments: ``cost_limit`` (per-episode ``d``), ``episode_length``
@@ -200,6 +201,9 @@ class SACLagrangian(SAC):
         >>> model.stats["lambda"] > 0
         True
     """
+
+    #: Loaded safely (nothing unpickled) like A-GDC-SAC's zips: its buffer class is known.
+    safe_buffer_classes = (CostReplayBuffer,)
 
     def __init__(
         self,

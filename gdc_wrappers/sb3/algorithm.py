@@ -20,22 +20,19 @@ yourself (and zips saved before the plain copies existed, e.g. by 0.1.0).
 
 from __future__ import annotations
 
-import io
-import pathlib
 from typing import Any
 
-import torch
 from stable_baselines3 import SAC
 
 from ..config import GDCConfig
 from .buffers import GDCReplayBuffer, NextAction, _as_config
 from .sac import _refuse_unsupported, attach_gdc
-from .safe_load import PLAIN_KEY, load_model, plain_save_data
+from .safe_load import PlainSaveLoad
 
 __all__ = ["AGDCSAC"]
 
 
-class AGDCSAC(SAC):
+class AGDCSAC(PlainSaveLoad, SAC):
     """Soft Actor-Critic with GDC-shaped targets and the A-GDC threshold controller.
 
     Takes SB3 ``SAC``'s arguments plus:
@@ -92,60 +89,6 @@ class AGDCSAC(SAC):
         # attributes before this runs), so the controller resumes exactly.
         state = attach_gdc(self)
         self.gdc_config = state.config  # also for 0.1.0 zips, which did not save it
-
-    def save(
-        self,
-        path: str | pathlib.Path | io.BufferedIOBase,
-        exclude: Any = None,
-        include: Any = None,
-    ) -> None:
-        """SB3's ``save``, plus the plain copies that :meth:`load` rebuilds the pickled entries from."""
-        setattr(self, PLAIN_KEY, plain_save_data(self))
-        try:
-            super().save(path, exclude=exclude, include=include)
-        finally:
-            self.__dict__.pop(PLAIN_KEY, None)
-
-    @classmethod
-    def load(  # type: ignore[override]
-        cls,
-        path: str | pathlib.Path | io.BufferedIOBase,
-        env: Any = None,
-        device: torch.device | str = "auto",
-        custom_objects: dict[str, Any] | None = None,
-        print_system_info: bool = False,
-        force_reset: bool = True,
-        *,
-        trusted: bool = False,
-        **kwargs: Any,
-    ) -> AGDCSAC:
-        """SB3's ``load`` that unpickles nothing from the file (unless ``trusted``).
-
-        Every entry SB3 would unpickle is rebuilt from the plain copies :meth:`save`
-        writes, the spaces (when not saved) from ``env``
-        (:func:`~gdc_wrappers.sb3.safe_load.safe_custom_objects`).
-
-        Args:
-            trusted: ``True`` is SB3's own loading: it unpickles the file's entries, i.e. runs
-                code from it. Only for files you made yourself; needed for zips without the
-                plain copies (saved by 0.1.0 or by plain SB3).
-            Others: as for SB3's ``load``.
-
-        Raises:
-            RefusedModelError: (a ``ValueError``) the file has an entry that cannot be rebuilt
-                without unpickling, or invalid plain data (e.g. a tampered controller state).
-        """
-        return load_model(
-            cls,
-            path,
-            env,
-            trusted=trusted,
-            device=device,
-            custom_objects=custom_objects,
-            print_system_info=print_system_info,
-            force_reset=force_reset,
-            **kwargs,
-        )
 
     def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
         """SB3's ``load_replay_buffer``, then the loaded buffer is attached (no callback needed)."""

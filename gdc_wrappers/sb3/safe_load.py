@@ -55,6 +55,7 @@ from .state import GDCState
 
 __all__ = [
     "PLAIN_KEY",
+    "PlainSaveLoad",
     "RefusedModelError",
     "load_model",
     "plain_save_data",
@@ -426,9 +427,14 @@ def _train_freq(ctx: _Context) -> TrainFreq:
 
 def _buffer_class(ctx: _Context) -> type:
     name = _plain(ctx, "replay_buffer_class")
-    if name not in _BUFFERS:
-        raise _CannotRebuild(f"replay buffer {name!r} is not one of {sorted(_BUFFERS)}")
-    return _BUFFERS[name]
+    # An algorithm may name its own buffer classes (e.g. SAC-Lagrangian's cost buffer).
+    known = {
+        **_BUFFERS,
+        **{c.__name__: c for c in getattr(ctx.algorithm, "safe_buffer_classes", ())},
+    }
+    if name not in known:
+        raise _CannotRebuild(f"replay buffer {name!r} is not one of {sorted(known)}")
+    return known[name]
 
 
 def _buffer_kwargs(ctx: _Context) -> dict[str, Any]:
@@ -474,3 +480,63 @@ _BUILDERS: dict[str, Callable[[_Context], Any]] = {
     "gdc_config": _gdc_config,
     "gdc_state": _gdc_state,
 }
+
+
+class PlainSaveLoad:
+    """Mixin for an SB3 algorithm class: ``save`` adds the plain copies, ``load`` is safe.
+
+    ``save`` writes :func:`plain_save_data` under :data:`PLAIN_KEY` beside SB3's entries;
+    ``load`` is :func:`load_model`: nothing in the file is unpickled unless ``trusted``.
+    Put it before the SB3 class: ``class MyAlgo(PlainSaveLoad, SAC)``. Buffer classes of
+    the algorithm's own go in ``safe_buffer_classes``.
+    """
+
+    safe_buffer_classes: tuple[type, ...] = ()
+
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """SB3's ``save``, plus the plain copies that :meth:`load` rebuilds the pickled entries from."""
+        setattr(self, PLAIN_KEY, plain_save_data(self))  # type: ignore[arg-type]
+        try:
+            super().save(path, exclude=exclude, include=include)  # type: ignore[misc]
+        finally:
+            self.__dict__.pop(PLAIN_KEY, None)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls,
+        path: Any,
+        env: Any = None,
+        device: Any = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        *,
+        trusted: bool = False,
+        **kwargs: Any,
+    ) -> Any:
+        """SB3's ``load`` that unpickles nothing from the file (unless ``trusted``).
+
+        Every entry SB3 would unpickle is rebuilt from the plain copies :meth:`save`
+        writes, the spaces (when not saved) from ``env`` (:func:`safe_custom_objects`).
+
+        Args:
+            trusted: ``True`` is SB3's own loading: it unpickles the file's entries, i.e. runs
+                code from it. Only for files you made yourself; needed for zips without the
+                plain copies (saved by 0.1.0 or by plain SB3).
+            Others: as for SB3's ``load``.
+
+        Raises:
+            RefusedModelError: (a ``ValueError``) the file has an entry that cannot be rebuilt
+                without unpickling, or invalid plain data (e.g. a tampered controller state).
+        """
+        return load_model(
+            cls,  # type: ignore[arg-type]
+            path,
+            env,
+            trusted=trusted,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )

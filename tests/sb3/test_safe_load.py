@@ -301,3 +301,29 @@ def test_gdc_eval_loads_plain_sb3_and_sac_lagrangian_zips_safely(tmp_path, no_un
         agent = load_agent(tmp_path / f"{variant}.zip", variant, env_id=ENV_ID)
         assert type(agent) is algorithm
         np.testing.assert_array_equal(predictions(agent), predictions(model))
+
+
+def test_sac_lagrangian_round_trip_unpickles_nothing_and_trains_on(tmp_path, monkeypatch):
+    """SAC-Lagrangian saves the same plain copies and loads (for training) without unpickling."""
+    from gdc_wrappers.baselines import SACLagrangian
+
+    model = SACLagrangian("MlpPolicy", gym.make(ENV_ID), seed=0, learning_starts=10, **SMALL)
+    model.learn(40)
+    path = tmp_path / "lag.zip"
+    model.save(path)
+    marker = tmp_path / "ran"
+    bad = poisoned(path, tmp_path / "bad.zip", "replay_buffer_class", marker)
+
+    def refuse(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("something was unpickled")
+
+    monkeypatch.setattr(cloudpickle, "loads", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    for file in (path, bad):
+        loaded = SACLagrangian.load(file, env=gym.make(ENV_ID))
+        np.testing.assert_array_equal(predictions(loaded), predictions(model))
+        assert float(loaded.lagrange.value) == pytest.approx(float(model.lagrange.value))
+    assert not marker.exists()
+    monkeypatch.undo()
+    loaded.learn(20, reset_num_timesteps=False)
+    assert loaded.num_timesteps >= 60
