@@ -51,7 +51,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--variant", default=None, help="variant name, for baselines (default: from the .json)"
     )
-    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.add_argument(
+        "--json",
+        dest="json_out",
+        nargs="?",
+        const="-",
+        default=None,
+        metavar="PATH",
+        help="write the metrics as JSON to PATH (no PATH, or '-': print them as JSON)",
+    )
     p.add_argument("--trust-model", action="store_true", help=TRUST_HELP)
     p.set_defaults(command="eval")
 
@@ -114,8 +122,10 @@ def run(args: argparse.Namespace) -> int:
     from ..lab.agents import VARIANTS
     from ..lab.evaluation import evaluate
     from ..sb3.safe_load import RefusedModelError
-    from ._checks import UsageError, check_env
+    from ._checks import UsageError, check_env, check_output_file
 
+    if args.json_out not in (None, "-"):
+        check_output_file(args.json_out, "--json")
     path = Path(args.model)
     if not path.is_file():
         raise UsageError(f"--model {args.model!r}: expected an existing model file (.zip)")
@@ -156,9 +166,13 @@ def run(args: argparse.Namespace) -> int:
         "cost_mean": float(np.mean(res["cost"])),
         "length_mean": float(np.mean(res["length"])),
     }
-    if args.json:
+    if args.json_out == "-":
         print(json.dumps(metrics, indent=1))
     else:
+        if args.json_out:
+            from ._checks import atomic_write_text
+
+            atomic_write_text(args.json_out, json.dumps(metrics, indent=1))
         print(
             f"{path}: {args.episodes} episodes on {env_id}: success {metrics['success_rate']:.2f}, "
             f"violations {metrics['violation_rate']:.2f}, return {metrics['return_mean']:.2f} "

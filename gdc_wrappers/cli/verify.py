@@ -42,7 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="GDCConfig preset for k, c, eps and the mollifier (default: table10)",
     )
     p.add_argument(
-        "--env-id",
+        "--env",
+        "--env-id",  # the 0.1.0 spelling, kept
+        dest="env_id",
         default="GDC/OptimalTrap-v0",
         help="environment of the critic (default: GDC/OptimalTrap-v0)",
     )
@@ -72,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--preset {args.preset!r}: {err}") from None
     if args.json_out is not None:
         check_output_file(args.json_out, "--json")
-    check_env(args.env_id, "--env-id", require_cost=False)  # the critic needs no cost
+    check_env(args.env_id, "--env", require_cost=False)  # the critic needs no cost
     critic = None
     if args.model is not None:
         try:

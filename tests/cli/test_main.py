@@ -88,3 +88,20 @@ def test_experiment_cached_only_reports_what_is_done_and_runs_nothing(tmp_path, 
     assert summary["n_jobs"] == len(jobs) and set(summary["table3"]["success_pct"]) == {"sac"}
     assert summary["missing_by_row"]["agdc"] == BUDGETS["tiny"].seeds
     assert "sac" not in summary["missing_by_row"] and "missing" in capsys.readouterr().out
+
+
+def test_one_grammar_for_env_and_json(tmp_path, capsys):
+    """--env in every command (verify keeps --env-id), --json PATH (eval: bare --json prints)."""
+    from gdc_wrappers.cli.main import build_parser
+
+    parser = build_parser()
+    for argv in (["verify", "--env", "Pendulum-v1"], ["verify", "--env-id", "Pendulum-v1"]):
+        assert parser.parse_args(argv).env_id == "Pendulum-v1"
+    assert parser.parse_args(["eval", "--model", "m.zip", "--json"]).json_out == "-"
+    assert parser.parse_args(["eval", "--model", "m.zip", "--json", "x.json"]).json_out == "x.json"
+    assert parser.parse_args(["sweep", "--json", "y.json"]).json_out == "y.json"
+    model = tmp_path / "m.zip"
+    assert main(["train", "--variant", "sac", "--steps", "20", "--out", str(model)]) == 0
+    out = tmp_path / "metrics.json"
+    assert main(["eval", "--model", str(model), "--episodes", "1", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["episodes"] == 1
