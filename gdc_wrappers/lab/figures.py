@@ -326,7 +326,8 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
         m = [curves[v][x]["mean"] for x in curves[v]]
         lo = [curves[v][x]["low"] for x in curves[v]]
         hi = [curves[v][x]["high"] for x in curves[v]]
-        ax.plot(xs, m, marker="o", label=v)
+        n = success[v]["n"]
+        ax.plot(xs, m, marker="o", label=f"{v} ({n} seed{'s' if n != 1 else ''})")
         ax.fill_between(xs, lo, hi, alpha=0.2)
     if nominal is not None:
         ax.axvline(nominal, color="grey", ls="--", lw=1)
