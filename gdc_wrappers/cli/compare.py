@@ -30,7 +30,8 @@ from ..lab.evaluation import evaluate
 __all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "summarize"]
 
 #: The built-in default run: plain SAC and A-GDC-SAC, 3 seeds, 12,000 steps, trained at
-#: the Optimal Trap's nominal risk and evaluated on the risk grid 0..2.
+#: the Optimal Trap's nominal risk and evaluated on the risk grid 0..2; measured 782 s
+#: wall on 2 idle CPU cores (A-GDC runs ~4.7 min each, SAC ~2.8 min).
 DEFAULTS: dict[str, Any] = {
     "variants": "sac,agdc",
     "seeds": "0-2",
@@ -73,7 +74,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "<out>/runs/: an interrupted comparison resumes when run again. The default run - "
             f"plain SAC and A-GDC-SAC on {d['env']}, seeds {d['seeds']}, {d['steps']} steps "
             f"each, [64, 64] ReLU networks, {d['eval_episodes']} evaluation episodes per risk, "
-            f"{d['jobs']} parallel jobs - takes about 8 minutes on 2 CPU cores."
+            f"{d['jobs']} parallel jobs - took 13 minutes (782 s) on 2 idle CPU cores."
         ),
     )
     p.add_argument(
