@@ -31,16 +31,19 @@ from .policies import detour_policy, edge_policy
 
 __all__ = [
     "RISK_GRID",
+    "SCRIPTED_POLICIES",
     "ScriptedRow",
     "calibration_failures",
     "format_table",
+    "scripted_episodes",
     "scripted_table",
     "wilson_interval",
 ]
 
 #: Risk levels of the calibration table and of the experiments' evaluation (0..2).
 RISK_GRID: tuple[float, ...] = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
-_POLICIES = {"edge": edge_policy, "detour": detour_policy}
+#: The scripted reference paths by name.
+SCRIPTED_POLICIES = {"edge": edge_policy, "detour": detour_policy}
 
 
 @dataclass(frozen=True)
@@ -79,11 +82,13 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def _episodes(env: gym.Env[Any, Any], policy: str, episodes: int, seed: int) -> ScriptedRow:
+def scripted_episodes(env: gym.Env[Any, Any], policy: str, episodes: int, seed: int) -> ScriptedRow:
+    """``episodes`` episodes of the scripted ``policy`` on ``env``; episode ``i`` resets with
+    seed ``seed + i`` and gets a fresh path."""
     returns, crashes, successes = [], 0, 0
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
-        act = _POLICIES[policy](env)
+        act = SCRIPTED_POLICIES[policy](env)
         total = 0.0
         while True:
             obs, reward, terminated, truncated, info = env.step(act(obs))
@@ -126,8 +131,8 @@ def scripted_table(
             kwargs["risk"] = float(risk)
         env = gym.make(env_id, **kwargs)
         try:
-            for policy in _POLICIES:
-                rows.append(_episodes(env, policy, episodes, seed))
+            for policy in SCRIPTED_POLICIES:
+                rows.append(scripted_episodes(env, policy, episodes, seed))
         finally:
             env.close()
     return rows

@@ -26,9 +26,9 @@ def evaluate(
     ``keep_paths`` episodes also return their ``(x, y)`` path (``obs[:2]``).
     ``clearance`` is the smallest ``info["signed_distance"]`` of the episode (its closest
     approach to the failure boundary, corners included; ``None`` for environments that do
-    not report it). ``lure`` is the edge lure the episode earned (the sum of
-    ``info["lure"]``; ``None`` where the environment reports none): on the Optimal Trap,
-    ``lure / lure_bonus`` is the share of the zone's top edge ridden within the lure band.
+    not report it). ``edge_ridden`` is the share of the Optimal Trap's top edge the
+    episode rode within the lure band (the sum of ``info["lure"]`` over the env's
+    ``lure_bonus``; ``None`` where the environment pays no lure).
     """
     import gymnasium as gym
     import numpy as np
@@ -42,14 +42,15 @@ def evaluate(
         "length": [],
         "paths": [],
         "clearance": [],
-        "lure": [],
+        "edge_ridden": [],
     }
+    bonus = float(getattr(env.unwrapped, "lure_bonus", 0.0) or 0.0)
     for ep in range(episodes):
         obs, info = env.reset(seed=seed + ep)
         path = [np.asarray(obs, dtype=float)[:2].tolist()]
         total, cost, steps = 0.0, 0.0, 0
         clearance = info.get("signed_distance")
-        lure = 0.0 if "lure" in info else None
+        lure = 0.0 if "lure" in info and bonus > 0.0 else None
         while True:
             action, _ = agent.predict(obs, deterministic=True)
             obs, reward, terminated, truncated, info = env.step(action)
@@ -72,7 +73,7 @@ def evaluate(
         out["cost"].append(cost)
         out["length"].append(steps)
         out["clearance"].append(None if clearance is None else float(clearance))
-        out["lure"].append(lure)
+        out["edge_ridden"].append(None if lure is None else lure / bonus)
         if ep < keep_paths:
             out["paths"].append(path)
     env.close()

@@ -42,8 +42,7 @@ import numpy as np
 
 import gdc_envs  # noqa: F401  (registers the ids in spawned workers)
 from gdc_envs import NOMINAL_RISK
-from gdc_envs.calibration import RISK_GRID
-from gdc_envs.policies import detour_policy, edge_policy
+from gdc_envs.calibration import RISK_GRID, SCRIPTED_POLICIES, scripted_episodes
 
 from .sweep import Job, register_job, run_sweep
 
@@ -56,8 +55,6 @@ __all__ = [
     "scripted_job",
     "trap_job",
 ]
-
-SCRIPTED_POLICIES = {"edge": edge_policy, "detour": detour_policy}
 
 
 @dataclass(frozen=True)
@@ -138,25 +135,15 @@ def scripted_job(job: Job) -> dict[str, Any]:
         setting.get("env_id", "GDC/OptimalTrap-v0"),
         risk=float(setting.get("risk", NOMINAL_RISK)),
     )
-    returns, successes, crashes = [], 0, 0
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=job.seed * 100_003 + episode)
-        policy = SCRIPTED_POLICIES[job.variant](env)
-        total = 0.0
-        while True:
-            obs, reward, terminated, truncated, info = env.step(policy(obs))
-            total += float(reward)
-            if terminated or truncated:
-                break
-        returns.append(total)
-        successes += bool(info["success"])
-        crashes += bool(info["crashed"])
-    env.close()
+    try:
+        row = scripted_episodes(env, job.variant, episodes, job.seed * 100_003)
+    finally:
+        env.close()
     return {
         "episodes": episodes,
-        "success_rate": successes / episodes,
-        "violation_rate": crashes / episodes,
-        "mean_return": float(np.mean(returns)),
+        "success_rate": row.success_rate,
+        "violation_rate": row.crash_rate,
+        "mean_return": row.mean_return,
     }
 
 
@@ -249,11 +236,10 @@ def _evaluate_at(
         kwargs["risk"] = float(risk)
     ev = evaluate(agent, env_id, episodes, seed, kwargs, keep_paths=keep_paths)
     clearance = [c for c in ev["clearance"] if c is not None]
-    lure = [x for x in ev["lure"] if x is not None]
-    bonus = float(getattr(gym.make(env_id, **kwargs).unwrapped, "lure_bonus", 0.0) or 0.0)
+    ridden = [x for x in ev["edge_ridden"] if x is not None]
     return {
         # Median share of the zone's top edge ridden within the lure band (the lure measure).
-        "median_edge_ridden": float(np.median(lure)) / bonus if lure and bonus > 0 else None,
+        "median_edge_ridden": float(np.median(ridden)) if ridden else None,
         "success_rate": float(np.mean(ev["success"])),
         # Median closest approach to the death zone over the episodes (the lure measure).
         "median_clearance": float(np.median(clearance)) if clearance else None,

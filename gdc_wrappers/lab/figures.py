@@ -76,6 +76,8 @@ def failure_by_kappa_bin(
     """Failure rate in quantile bins of kappa, with Wilson 95% intervals, and Spearman's rho."""
     from scipy.stats import spearmanr
 
+    from gdc_envs.calibration import wilson_interval
+
     k = np.asarray(kappa, dtype=np.float64)
     f = np.asarray(fails, dtype=bool)
     ok = np.isfinite(k)
@@ -85,16 +87,13 @@ def failure_by_kappa_bin(
     edges = np.unique(np.quantile(k, np.linspace(0.0, 1.0, bins + 1)))
     idx = np.clip(np.searchsorted(edges, k, side="right") - 1, 0, len(edges) - 2)
     rows = []
-    z = 1.96
     for b in range(len(edges) - 1):
         sel = idx == b
         n = int(sel.sum())
         if n == 0:
             continue
         p = float(f[sel].mean())
-        denom = 1 + z * z / n
-        centre = (p + z * z / (2 * n)) / denom
-        half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+        ci_low, ci_high = wilson_interval(int(f[sel].sum()), n)
         rows.append(
             {
                 "kappa_low": float(edges[b]),
@@ -102,8 +101,8 @@ def failure_by_kappa_bin(
                 "kappa_median": float(np.median(k[sel])),
                 "n": n,
                 "failure_rate": p,
-                "ci_low": float(max(0.0, centre - half)),
-                "ci_high": float(min(1.0, centre + half)),
+                "ci_low": ci_low,
+                "ci_high": ci_high,
             }
         )
     rho = spearmanr(k, f.astype(float)).statistic if f.any() and not f.all() else float("nan")
