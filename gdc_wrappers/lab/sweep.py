@@ -23,17 +23,18 @@ the ``"module:function"`` reference the parent resolved).
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import hashlib
 import importlib
 import itertools
 import json
 import math
 import multiprocessing as mp
+import multiprocessing.connection
 import os
 import platform
 import sys
 import time
+import traceback
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -479,50 +480,104 @@ def _run_jobs(jobs, todo, records, cache, cmd, backend, max_workers, bar, target
             _release(jobs[i], cache)
             bar.update()
     elif backend == "process":
-        ctx = mp.get_context("spawn")
-        # A fresh process per job: no state leaks between jobs, and each job's
-        # peak resident memory (ru_maxrss) is its own.
-        pool = cf.ProcessPoolExecutor(
-            max_workers=max_workers,
-            mp_context=ctx,
-            initializer=_worker_init,
-            max_tasks_per_child=1,
-        )
-        futures: dict[cf.Future[dict[str, Any]], int] = {}
-        try:
-            for i in todo:
-                future = pool.submit(_execute, jobs[i], cache, cmd, targets[jobs[i].experiment])
-                futures[future] = i
-            for future in cf.as_completed(futures):
-                i = futures[future]
-                records[i] = future.result()
-                _release(jobs[i], cache)
-                bar.update()
-        except KeyboardInterrupt:
-            # Ctrl-C: queued jobs never start, running ones stop now; every finished job
-            # is already on disk, so the same sweep resumes from there.
-            _stop_pool(pool, terminate=True)
-            raise
-        except BaseException:
-            # A job failed: queued jobs never start, running ones finish (and are cached).
-            _stop_pool(pool, terminate=False)
-            raise
-        else:
-            pool.shutdown(wait=True)
+        _run_processes(jobs, todo, records, cache, cmd, max_workers, bar, targets)
     else:
         _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets)
 
 
-def _stop_pool(pool: cf.ProcessPoolExecutor, *, terminate: bool) -> None:
-    """Cancel the queued jobs of ``pool``; with ``terminate`` also stop the running workers."""
-    workers = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=not terminate, cancel_futures=True)
-    if terminate:
-        for process in workers:
-            if process.is_alive():
-                process.terminate()
-        for process in workers:
-            process.join(timeout=5)
+def _job_child(conn, job: Job, cache_dir: str | None, command: str, target: str | None) -> None:
+    """Body of one job's worker process: run it, send ``(status, payload, traceback)``."""
+    _worker_init()
+    try:
+        record = _execute(job, cache_dir, command, target)
+    except BaseException as exc:  # every failure goes back to the parent
+        text = traceback.format_exc()
+        try:
+            conn.send(("error", exc, text))
+        except Exception:  # an exception that does not pickle: its text still goes
+            conn.send(("error", None, text))
+    else:
+        conn.send(("ok", record, None))
+    finally:
+        conn.close()
+
+
+def _run_processes(jobs, todo, records, cache, cmd, max_workers, bar, targets) -> None:
+    """Run each job of ``todo`` in a fresh spawned process, at most ``max_workers`` at once.
+
+    A fresh process per job: no state leaks between jobs, and each job's peak resident
+    memory (ru_maxrss) is its own. A failed job stops new jobs from starting; the
+    running ones finish (and are cached), then its error is raised. Ctrl-C stops the
+    running ones at once; every finished job is already on disk, so the same sweep
+    resumes from there. The processes are this function's own (no executor threads
+    to join at exit), so an interrupted sweep returns within seconds.
+    """
+    ctx = mp.get_context("spawn")
+    queue = list(todo)
+    running: dict[Any, tuple[int, Any]] = {}  # result pipe -> (job index, process)
+    failure: BaseException | None = None
+    try:
+        while queue or running:
+            while queue and failure is None and len(running) < max_workers:
+                i = queue.pop(0)
+                reader, writer = ctx.Pipe(duplex=False)
+                target = targets[jobs[i].experiment]
+                process = ctx.Process(
+                    target=_job_child,
+                    args=(writer, jobs[i], cache, cmd, target),
+                    name=f"gdc-job-{jobs[i].key[:12]}",
+                )
+                running[reader] = (i, process)
+                process.start()
+                writer.close()
+            if not running:
+                break
+            for reader in mp.connection.wait(list(running)):
+                i, process = running.pop(reader)
+                try:
+                    status, payload, text = reader.recv()
+                except EOFError:
+                    status, payload, text = "died", None, None
+                reader.close()
+                process.join()
+                if status == "ok":
+                    records[i] = payload
+                    _release(jobs[i], cache)
+                    bar.update()
+                elif failure is None:
+                    failure = _job_failure(jobs[i], status, payload, text, process.exitcode)
+        if failure is not None:
+            raise failure
+    except BaseException:
+        _stop_processes([process for _, process in running.values()])
+        raise
+
+
+def _job_failure(job: Job, status: str, exc: Any, text: str | None, exitcode: Any) -> BaseException:
+    """The error to raise for a job whose worker failed (``exc`` if it came back)."""
+    if status == "died":
+        return RuntimeError(
+            f"the worker of job {job.key} ({job.experiment}, variant {job.variant!r}, "
+            f"seed {job.seed}) exited with code {exitcode} before returning a result"
+        )
+    if not isinstance(exc, BaseException):
+        exc = RuntimeError(f"job {job.key} ({job.experiment}) failed:\n{text}")
+    elif text:
+        exc.add_note(f"in the worker of job {job.key} ({job.experiment}):\n{text}")
+    return exc
+
+
+def _stop_processes(processes: list[Any], grace: float = 5.0) -> None:
+    """Terminate ``processes`` (SIGTERM, then SIGKILL after ``grace`` seconds) and reap them."""
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    deadline = time.monotonic() + grace
+    for process in processes:
+        process.join(timeout=max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+            process.join(timeout=grace)
 
 
 def _wait_for_others(jobs, waiting, records, cache, cmd, bar, targets, timeout, interval) -> None:

@@ -44,11 +44,6 @@ def _interrupt_after_first_result(cmd: list[str], results: Path) -> tuple[int, f
             proc.kill()
 
 
-@pytest.mark.xfail(
-    reason="in one clean-clone CI run the interrupted compare did not exit within 30 s "
-    "(passed in local runs); under investigation",
-    strict=False,
-)
 def test_compare_interrupted_stops_quickly_keeps_runs_and_resumes(tmp_path: Path) -> None:
     out = tmp_path / "cmp"
     args = [sys.executable, "-m", "gdc_wrappers.cli", "compare", "--variants", "sac"]

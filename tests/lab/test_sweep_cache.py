@@ -28,6 +28,10 @@ def record_run(job: Job) -> dict:
     fd = os.open(log / f"{job.key}.runs", os.O_WRONLY | os.O_CREAT | os.O_APPEND)
     os.write(fd, f"{os.getpid()}\n".encode())
     os.close(fd)
+    if job.seed == job.setting.get("fail_seed"):
+        raise ValueError(f"seed {job.seed} fails on purpose")
+    if job.seed == job.setting.get("die_seed"):
+        os._exit(3)
     time.sleep(float(job.setting.get("sleep", 0.0)))
     return {"value": float(job.seed), "twice": 2 * job.seed, "name": job.variant}
 
@@ -37,8 +41,9 @@ def _importable(monkeypatch):
     monkeypatch.syspath_prepend(str(HERE))
 
 
-def _jobs(tmp_path, n=3, sleep=0.0):
-    return make_grid(JOB, ["a"], range(n), fixed={"log": str(tmp_path / "log"), "sleep": sleep})
+def _jobs(tmp_path, n=3, sleep=0.0, **more):
+    fixed = {"log": str(tmp_path / "log"), "sleep": sleep, **more}
+    return make_grid(JOB, ["a"], range(n), fixed=fixed)
 
 
 def _runs(tmp_path, job) -> int:
@@ -189,6 +194,25 @@ def test_claim_of_a_dead_process_is_taken_over(tmp_path):
     assert [r["cached"] for r in records] == [False, False]
     assert _runs(tmp_path, jobs[0]) == 1
     assert not claim.exists()
+
+
+def test_process_backend_failed_job_raises_its_error_and_running_jobs_finish(tmp_path):
+    cache = tmp_path / "cache"
+    jobs = _jobs(tmp_path, n=3, sleep=1.0, fail_seed=0)
+    with pytest.raises(ValueError, match="seed 0 fails on purpose") as info:
+        run_sweep(jobs, cache, backend="process", max_workers=2, progress=False)
+    assert any(jobs[0].key in note for note in info.value.__notes__)
+    # Seed 1 was running beside it: it finished and is cached; seed 2 never started.
+    assert [_runs(tmp_path, job) for job in jobs] == [1, 1, 0]
+    assert _file(cache, jobs[1]).exists() and not _file(cache, jobs[2]).exists()
+    assert not list((cache / JOB).glob("*.claim"))
+
+
+def test_process_backend_worker_that_dies_is_named(tmp_path):
+    jobs = _jobs(tmp_path, n=2, die_seed=1)
+    with pytest.raises(RuntimeError, match=f"job {jobs[1].key}.*exited with code 3"):
+        run_sweep(jobs, tmp_path / "cache", backend="process", max_workers=1, progress=False)
+    assert [_runs(tmp_path, job) for job in jobs] == [1, 1]
 
 
 def test_process_backend_releases_its_claims(tmp_path):
