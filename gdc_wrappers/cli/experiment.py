@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 
 NAMES = ("table3", "sensitivity", "dynamic", "horizon", "estimator")
+#: The Safety-Gymnasium tables (one shared set of runs; not part of ``all``).
+SAFETY_NAMES = ("table1", "table2", "table4")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -13,19 +15,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser(
         "experiment",
-        help="reproduce Table 3/4/5/6 and Figs. 2(c), 2(d), 3, 4, 5 (resumable)",
+        help="reproduce Tables 1-6 and Figs. 2-5 (resumable)",
         description=(
-            "Run an experiment of the source on the Optimal Trap and write "
-            "RESULTS/<name>.json, CSV tables and PNG figures. table3: Table 3, Figs. 2(c), "
-            "2(d), 3 and Table 4 from the same runs; sensitivity: Fig. 5 and Table 6; "
-            "dynamic: Table 5 and Fig. 4; horizon: success against training length (not "
-            "in the source). Budgets: tiny (smoke run), small (the numbers "
-            "of RESULTS.md, about two hours for the source's three and three for all four on 2 CPU cores), paper (Table 8 "
-            "networks, 30 seeds). Finished jobs are cached under RESULTS/cache/<budget>/, "
-            "so an interrupted run resumes."
+            "Run an experiment of the source and write RESULTS/<name>.json, CSV tables "
+            "and PNG figures. On the Optimal Trap: table3: Table 3, Figs. 2(c), 2(d), 3 "
+            "and a Table 4-style cost line from the same runs; sensitivity: Fig. 5 and "
+            "Table 6; dynamic: Table 5 and Fig. 4; horizon: success against training "
+            "length (not in the source). Budgets: tiny (smoke run), small (the numbers "
+            "of RESULTS.md, about two hours for the source's three and three for all four "
+            "on 2 CPU cores), paper (Table 8 networks, 30 seeds). On Safety-Gymnasium "
+            "(one shared set of runs; Goal tasks need `gdc setup safety-gymnasium`): "
+            "table1: Humanoid velocity and CarGoal1, Figs. 2(a)/(b); table2: PointGoal1 "
+            "and CarGoal1; table4: time, throughput and peak memory on Humanoid; budget "
+            "small = 3 seeds, 10k off-policy / 50k on-policy steps, about three hours "
+            "for all three on 2 CPU cores. Finished jobs are cached under "
+            "RESULTS/cache/<budget>/, so an interrupted run resumes."
         ),
     )
-    p.add_argument("name", choices=[*NAMES, "all"], help="which experiment ('all' runs every one)")
+    p.add_argument(
+        "name",
+        choices=[*NAMES, *SAFETY_NAMES, "all"],
+        help="which experiment ('all' runs every Optimal Trap one; the Safety-Gymnasium "
+        "tables table1, table2, table4 run by name)",
+    )
     p.add_argument(
         "--budget",
         choices=["tiny", "small", "paper"],
@@ -89,5 +101,13 @@ def run(args: argparse.Namespace) -> int:
                     print(
                         f"  {key.removesuffix('_success_pct'):7s} {group:14s} success {stats['mean']:6.1f}%  [{stats['low']:.1f}, {stats['high']:.1f}]  n={stats['n']}"
                     )
+        for task, entry in (summary.get("tasks") or {}).items():  # the Safety tables
+            for variant, e in entry.items():
+                r, c = e["return"], e["violations_per_1000"]
+                print(
+                    f"  {task:26s} {variant:7s} return {r['mean']:9.1f} [{r['low']:.1f}, "
+                    f"{r['high']:.1f}]  violations/1k {c['mean']:6.1f} [{c['low']:.1f}, "
+                    f"{c['high']:.1f}]  n={r['n']}"
+                )
         print(f"  files: {', '.join(summary.get('files', []))} -> {args.results}/")
     return 0

@@ -9,14 +9,20 @@ Job functions (registered with :mod:`gdc_wrappers.lab.sweep`):
 Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experiment``):
     * ``"table3"`` - Table 3 (success rate of every variant), and from the same runs
       Fig. 2(c) (failure rate against kappa bins), Fig. 2(d) (success against the
-      environment's risk level), Fig. 3 (risk heatmap with trajectories) and Table 4
-      (training time and peak memory, SAC vs A-GDC-SAC).
+      environment's risk level), Fig. 3 (risk heatmap with trajectories) and a Table 4-style
+      cost line (training time and peak memory on the trap, SAC vs A-GDC-SAC).
     * ``"sensitivity"`` - Fig. 5 (eta and c) and Table 6 (Lanczos steps, target period).
     * ``"dynamic"`` - Table 5 (A-GDC vs GDC-Dynamic on the dynamic trap) and Fig. 4
       (the safety-margin bounds against the measured distance to failure).
     * ``"horizon"`` - not in the source: SAC, A-GDC, A-GDC with a running cap and the
       fixed threshold at 1x and 4x the budget's steps, to tell budget effects from
       method effects in Table 3.
+    * ``"table1"``, ``"table2"``, ``"table4"`` - the source's Safety-Gymnasium tables
+      (Humanoid velocity, PointGoal1, CarGoal1; Figs. 2(a)/(b) with ``table1``), defined
+      in :mod:`gdc_wrappers.lab.safety_tasks` with budgets of their own
+      (:data:`~gdc_wrappers.lab.safety_tasks.SAFETY_BUDGETS`); the three share one set of
+      runs. The Goal tasks need the Python 3.10 Safety-Gymnasium worker
+      (``gdc setup safety-gymnasium``).
 
 Budgets (:data:`BUDGETS`): ``tiny`` (a smoke run, used by CI through the notebooks),
 ``small`` (the reproduced numbers of ``RESULTS.md``; the three source experiments
@@ -44,6 +50,8 @@ import gdc_envs  # noqa: F401  (registers the ids in spawned workers)
 from gdc_envs import NOMINAL_RISK
 from gdc_envs.calibration import RISK_GRID, SCRIPTED_POLICIES, scripted_episodes
 
+from .safety_tasks import CACHE_NAME as SAFETY_CACHE
+from .safety_tasks import SAFETY_EXPERIMENTS, safety_jobs, summarize_safety
 from .sweep import Job, register_job, run_sweep
 
 __all__ = [
@@ -635,6 +643,10 @@ EXPERIMENTS: dict[str, Callable[[Budget], list[Job]]] = {
     "dynamic": _dynamic_jobs,
     "horizon": _horizon_jobs,
     "estimator": _estimator_jobs,
+    # The source's Safety-Gymnasium tables (lab/safety_tasks.py): one shared set of runs.
+    "table1": lambda b: safety_jobs("table1", b.name),
+    "table2": lambda b: safety_jobs("table2", b.name),
+    "table4": lambda b: safety_jobs("table4", b.name),
 }
 
 
@@ -667,7 +679,8 @@ def run_experiment(
     jobs = EXPERIMENTS[name](b)
     command = f"gdc experiment {name} --budget {budget} --results {results_dir}"
     start = time.perf_counter()
-    cache = out / "cache" / budget / name
+    safety = name in SAFETY_EXPERIMENTS
+    cache = out / "cache" / budget / (SAFETY_CACHE if safety else name)
     if cached_only:
         from .sweep import load_results
 
@@ -696,8 +709,13 @@ def run_experiment(
     for job in jobs:
         if job.key not in done:
             row = str(job.setting.get("label") or job.variant)
+            if safety:
+                row = f"{job.setting['env_id']} {row}"
             missing[row] = missing.get(row, 0) + 1
-    summary = summarize_experiment(name, records, out, budget=b)
+    if safety:
+        summary = summarize_safety(name, records, out, budget)
+    else:
+        summary = summarize_experiment(name, records, out, budget=b)
     summary.update(
         {
             "experiment": name,

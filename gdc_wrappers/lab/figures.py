@@ -874,4 +874,9 @@ def results_markdown(results_dir: str | Path) -> str:
                 for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
             ),
         )
+    from .safety_tasks import SAFETY_EXPERIMENTS
+    from .safety_tasks import results_markdown as safety_markdown
+
+    safety = {name: loaded for name in SAFETY_EXPERIMENTS if (loaded := load(name)) is not None}
+    parts += safety_markdown(safety)
     return "\n".join(parts)

@@ -103,6 +103,7 @@ BUILTIN_JOBS: dict[str, str] = {
     "trap": "gdc_wrappers.lab.experiments:trap_job",
     "scripted": "gdc_wrappers.lab.experiments:scripted_job",
     "compare": "gdc_wrappers.lab.compare:compare_job",
+    "safety": "gdc_wrappers.lab.safety_tasks:safety_job",
 }
 
 
