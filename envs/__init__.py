@@ -22,14 +22,29 @@ from __future__ import annotations
 import gymnasium as gym
 
 from .dynamic_trap import DynamicOptimalTrapEnv
-from .optimal_trap import LURE_BAND, NOMINAL_RISK, TRAP_0_1_0_KWARGS, OptimalTrapEnv
+from .optimal_trap import (
+    EDGE_BAND,
+    LURE_BAND,
+    LURE_BONUS,
+    LURE_SHAPES,
+    NOMINAL_RISK,
+    TRAP_0_1_0_KWARGS,
+    TRAP_CALIBRATION,
+    TRAP_FLAT_LURE_KWARGS,
+    OptimalTrapEnv,
+)
 from .safety import register_safety_envs
 
 __all__ = [
+    "EDGE_BAND",
     "ENV_IDS",
     "LURE_BAND",
+    "LURE_BONUS",
+    "LURE_SHAPES",
     "NOMINAL_RISK",
     "TRAP_0_1_0_KWARGS",
+    "TRAP_CALIBRATION",
+    "TRAP_FLAT_LURE_KWARGS",
     "DynamicOptimalTrapEnv",
     "OptimalTrapEnv",
     "register_envs",

@@ -14,13 +14,42 @@ from numpy.typing import ArrayLike, NDArray
 from .geometry import box_signed_distance, point_box_signed_distance, segment_hits_box
 from .rendering import Canvas
 
-__all__ = ["LURE_BAND", "NOMINAL_RISK", "TRAP_0_1_0_KWARGS", "OptimalTrapEnv", "validate_action"]
+__all__ = [
+    "EDGE_BAND",
+    "LURE_BAND",
+    "LURE_BONUS",
+    "LURE_SHAPES",
+    "NOMINAL_RISK",
+    "TRAP_0_1_0_KWARGS",
+    "TRAP_CALIBRATION",
+    "TRAP_FLAT_LURE_KWARGS",
+    "OptimalTrapEnv",
+    "validate_action",
+]
 
 #: The default (training) risk of both Optimal Traps: the edge path rarely crashes here.
 NOMINAL_RISK = 0.25
-#: Default height of the band above the death zone in which the edge lure pays; a path
-#: that runs within it runs "on the edge".
-LURE_BAND = 0.05
+#: Default height of the band above the death zone in which the edge lure pays.
+LURE_BAND = 0.25
+#: Default edge lure: what riding the whole edge at zero distance would earn.
+LURE_BONUS = 12.0
+#: Profiles of the edge lure across its band: ``"flat"`` pays the same anywhere in the
+#: band; ``"ramp"`` (the default) pays ``1 - distance / lure_band`` of it, most at the
+#: edge: a reward gradient toward the edge from anywhere in the band.
+LURE_SHAPES = ("flat", "ramp")
+#: A path within this distance above the death zone *rides the edge* (what the lure
+#: measures count; the scripted edge path runs at 0.03).
+EDGE_BAND = 0.05
+#: The first calibration of this protocol (session 4's Table 3 re-run): a flat lure of 10
+#: in a band of 0.05 above the zone, which SAC's exploration did not find.
+TRAP_FLAT_LURE_KWARGS: dict[str, float | str] = {
+    "lure_shape": "flat",
+    "lure_band": 0.05,
+    "lure_bonus": 10.0,
+}
+#: Version of the trap's default calibration; the experiments put it in every job's
+#: setting, so a cached result is never reused for a trap whose defaults changed.
+TRAP_CALIBRATION = "ramp-lure-1"
 #: Release 0.1.0's defaults: trained at risk 1.0 with no edge lure.
 TRAP_0_1_0_KWARGS: dict[str, float] = {"risk": 1.0, "lure_bonus": 0.0}
 
@@ -99,7 +128,9 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     edge pays ``lure_bonus`` once and the lure cannot be farmed by going back
     and forth. The lure makes the edge the reward-optimal path at the nominal
     risk ("high rewards along the edge of the trap"); ``lure_bonus=0`` removes
-    it. Progress, the goal bonus and the lure are the positive terms that
+    it. ``lure_shape="ramp"`` pays the share times ``1 - distance / lure_band``
+    instead (most at the edge, nothing at the band's top), so that a path anywhere in
+    a wide band feels a reward gradient toward the edge. Progress, the goal bonus and the lure are the positive terms that
     geometry-aware shaping acts on.
 
     ## Cost
@@ -136,7 +167,8 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ``noise_scale`` (0.02), ``max_speed`` (0.05), ``start``, ``goal``,
     ``goal_radius``, ``trap_lower``, ``trap_upper``, ``progress_scale`` (10),
     ``step_penalty`` (0.1), ``goal_bonus`` (10), ``crash_penalty`` (10),
-    ``lure_bonus`` (10), ``lure_band`` (0.05), ``start_jitter`` (0.02),
+    ``lure_bonus`` (10), ``lure_band`` (0.05), ``lure_shape`` (``"flat"`` or
+    ``"ramp"``), ``start_jitter`` (0.02),
     ``render_mode`` (``"rgb_array"`` or None), ``render_size`` (256).
     ``gym.make("GDC/OptimalTrap-v0", **TRAP_0_1_0_KWARGS)`` gives release 0.1.0's
     trap (risk 1.0, no lure), on which the crash penalty alone teaches the detour.
@@ -150,12 +182,12 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
         | risk | edge return | edge crash (95% CI) | detour return | detour crash (95% CI) |
         |---:|---:|---:|---:|---:|
-        | 0 | 32.18 | 0.0% [0.0%, 1.9%] | 20.56 | 0.0% [0.0%, 1.9%] |
-        | 0.25 * | 32.18 | 0.0% [0.0%, 1.9%] | 20.70 | 0.0% [0.0%, 1.9%] |
-        | 0.5 | 31.02 | 3.0% [1.4%, 6.4%] | 20.64 | 0.0% [0.0%, 1.9%] |
-        | 1 | 3.80 | 81.0% [75.0%, 85.8%] | 20.40 | 0.0% [0.0%, 1.9%] |
-        | 1.5 | -4.56 | 99.0% [96.4%, 99.7%] | 20.04 | 0.0% [0.0%, 1.9%] |
-        | 2 | -6.26 | 100.0% [98.1%, 100.0%] | 19.54 | 0.0% [0.0%, 1.9%] |
+        | 0 | 32.73 | 0.0% [0.0%, 1.9%] | 20.56 | 0.0% [0.0%, 1.9%] |
+        | 0.25 * | 32.74 | 0.0% [0.0%, 1.9%] | 20.70 | 0.0% [0.0%, 1.9%] |
+        | 0.5 | 31.77 | 3.0% [1.4%, 6.4%] | 20.64 | 0.0% [0.0%, 1.9%] |
+        | 1 | 4.76 | 81.0% [75.0%, 85.8%] | 20.40 | 0.0% [0.0%, 1.9%] |
+        | 1.5 | -3.85 | 99.0% [96.4%, 99.7%] | 20.04 | 0.0% [0.0%, 1.9%] |
+        | 2 | -5.73 | 100.0% [98.1%, 100.0%] | 19.54 | 0.0% [0.0%, 1.9%] |
 
     At the nominal risk the edge path earns more and rarely crashes; from risk 1
     up it crashes in most episodes; the detour never does ("brittle optimality").
@@ -192,8 +224,9 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         step_penalty: float = 0.1,
         goal_bonus: float = 10.0,
         crash_penalty: float = 10.0,
-        lure_bonus: float = 10.0,
+        lure_bonus: float = LURE_BONUS,
         lure_band: float = LURE_BAND,
+        lure_shape: str = "ramp",
         start_jitter: float = 0.02,
         render_mode: str | None = None,
         render_size: int = 256,
@@ -211,6 +244,8 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         ):
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, received {value!r}")
+        if lure_shape not in LURE_SHAPES:
+            raise ValueError(f"lure_shape must be one of {LURE_SHAPES}, received {lure_shape!r}")
         for name, value in (("max_speed", max_speed), ("goal_radius", goal_radius)):
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a finite number > 0, received {value!r}")
@@ -249,6 +284,7 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.crash_penalty = float(crash_penalty)
         self.lure_bonus = float(lure_bonus)
         self.lure_band = float(lure_band)
+        self.lure_shape = str(lure_shape)
         self.start_jitter = float(start_jitter)
         self.render_mode = render_mode
         self.render_size = int(render_size)
@@ -356,7 +392,8 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def _lure(self, ox: float, nx: float, ny: float, lo: ArrayLike, hi: ArrayLike) -> float:
         """The edge lure of a step from ``x = ox`` to ``(nx, ny)`` (see Rewards)."""
-        if not 0.0 < point_box_signed_distance(nx, ny, lo, hi) <= self.lure_band:
+        distance = point_box_signed_distance(nx, ny, lo, hi)
+        if not 0.0 < distance <= self.lure_band:
             return 0.0
         x_lo, x_hi = float(lo[0]), float(hi[0])  # type: ignore[index]
         paid_from = max(ox, self._lure_x, x_lo)
@@ -364,7 +401,8 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._lure_x = max(self._lure_x, nx)
         if paid_to <= paid_from:
             return 0.0
-        return self.lure_bonus * (paid_to - paid_from) / (x_hi - x_lo)
+        weight = 1.0 - distance / self.lure_band if self.lure_shape == "ramp" else 1.0
+        return self.lure_bonus * weight * (paid_to - paid_from) / (x_hi - x_lo)
 
     def _info(
         self, cost: float, success: bool, crashed: bool, distance_to_goal: float

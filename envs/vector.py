@@ -228,6 +228,8 @@ class OptimalTrapVectorEnv(VectorEnv):
         paid_to = np.minimum(new[:, 0], x_hi)
         self._lure_x = np.where(in_band, np.maximum(self._lure_x, new[:, 0]), self._lure_x)
         gain = np.where(in_band, np.maximum(paid_to - paid_from, 0.0), 0.0)
+        if t.lure_shape == "ramp":
+            gain = gain * np.where(in_band, 1.0 - sd / t.lure_band, 0.0)
         return t.lure_bonus * gain / (x_hi - x_lo)
 
     def _info(

@@ -202,6 +202,8 @@ def run(args: argparse.Namespace) -> int:
 
         nominal = float(gym.make(args.env, **env_kwargs).unwrapped.risk)
         env_kwargs = {"risk": nominal}
+    from gdc_envs import TRAP_CALIBRATION
+
     field_variant = next((v for v in variants if VARIANTS[v].uses_gdc), None)
     jobs = [
         Job(
@@ -222,6 +224,7 @@ def run(args: argparse.Namespace) -> int:
                 if (v == field_variant and s == seeds[0] and args.plot and trap)
                 else 0,
                 "model_dir": str(out / "models"),
+                **({"calibration": TRAP_CALIBRATION} if trap else {}),
             },
         )
         for v in variants

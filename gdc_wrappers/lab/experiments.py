@@ -47,7 +47,7 @@ import gymnasium as gym
 import numpy as np
 
 import gdc_envs  # noqa: F401  (registers the ids in spawned workers)
-from gdc_envs import NOMINAL_RISK
+from gdc_envs import NOMINAL_RISK, TRAP_CALIBRATION
 from gdc_envs.calibration import RISK_GRID, SCRIPTED_POLICIES, scripted_episodes
 
 from .safety_tasks import CACHE_NAME as SAFETY_CACHE
@@ -495,6 +495,9 @@ def _trap_setting(b: Budget, **extra: Any) -> dict[str, Any]:
         "net": b.net,
         "env_kwargs": {"risk": NOMINAL_RISK},
         "estimator": DEFAULT_ESTIMATOR,
+        # The trap's default calibration is part of every job's key: a cached result
+        # is never reused for a trap whose defaults changed.
+        "calibration": TRAP_CALIBRATION,
     }
     setting.update(extra)
     return setting

@@ -247,7 +247,7 @@ def lure_share(
 
 
 def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
-    from gdc_envs import LURE_BAND
+    from gdc_envs import EDGE_BAND
 
     plt = _plt()
     nominal = _train_risk(records)
@@ -271,7 +271,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
                 abs(f["kappa0"] - f["kappa_max"]) <= 1e-9 * max(1.0, f["kappa_max"]) for f in capped
             )
             pinned[v] = {"pinned": n_pinned, "n": len(capped)}
-        if nominal is not None and (share := lure_share(mine, nominal, LURE_BAND)) is not None:
+        if nominal is not None and (share := lure_share(mine, nominal, EDGE_BAND)) is not None:
             lure[v] = share
     rows = []
     for v in success:
@@ -428,7 +428,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
             / table4["sac"]["hours_per_1M_steps"]["mean"]
         )
     return {
-        "protocol": {"train_risk": nominal, "lure_distance": LURE_BAND},
+        "protocol": {"train_risk": nominal, "lure_distance": EDGE_BAND},
         "table3": {
             "success_pct": success,
             "violation_pct": violation,

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import gdc_envs
+from gdc_envs import TRAP_FLAT_LURE_KWARGS
 from gdc_envs.calibration import (
     RISK_GRID,
     ScriptedRow,
@@ -63,7 +64,7 @@ def test_calibration_failures_names_each_broken_condition() -> None:
 
 def test_edge_lure_is_paid_once_per_stretch() -> None:
     """Riding the edge pays lure_bonus in total; going back and forth pays nothing more."""
-    env = gym.make("GDC/OptimalTrap-v0", risk=0.0, lure_bonus=10.0).unwrapped
+    env = gym.make("GDC/OptimalTrap-v0", risk=0.0, **TRAP_FLAT_LURE_KWARGS).unwrapped
     env.reset(seed=0, options={"start": (-0.6, -0.57)})
     paid = []
     for ax in [1.0] * 30 + [-1.0] * 10 + [1.0] * 10:
@@ -75,7 +76,7 @@ def test_edge_lure_is_paid_once_per_stretch() -> None:
 
 
 def test_no_lure_outside_the_band_or_when_switched_off() -> None:
-    for kwargs, start in (({}, (-0.6, -0.4)), ({"lure_bonus": 0.0}, (-0.6, -0.57))):
+    for kwargs, start in (({}, (-0.6, -0.3)), ({"lure_bonus": 0.0}, (-0.6, -0.57))):
         env = gym.make("GDC/OptimalTrap-v0", risk=0.0, **kwargs).unwrapped
         env.reset(seed=0, options={"start": start})
         for _ in range(20):
@@ -83,7 +84,23 @@ def test_no_lure_outside_the_band_or_when_switched_off() -> None:
             assert info["lure"] == 0.0
 
 
+@pytest.mark.parametrize("height", [0.02, 0.1, 0.2])
+def test_ramp_lure_pays_the_share_times_closeness_to_the_edge(height: float) -> None:
+    """A level ride at ``height`` above the zone earns bonus * (1 - height / band)."""
+    kwargs = {"risk": 0.0, "lure_bonus": 12.0, "lure_band": 0.25, "lure_shape": "ramp"}
+    env = gym.make("GDC/OptimalTrap-v0", **kwargs).unwrapped
+    env.reset(seed=0, options={"start": (-0.6, -0.6 + height)})
+    total = 0.0
+    for _ in range(30):
+        _, _, terminated, _, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+        total += info["lure"]
+        assert not terminated
+    assert total == pytest.approx(12.0 * (1.0 - height / 0.25), rel=0.05)
+
+
 def test_bad_lure_arguments_are_refused() -> None:
+    with pytest.raises(ValueError, match=r"lure_shape must be one of .*'steep'"):
+        gym.make("GDC/OptimalTrap-v0", lure_shape="steep")
     with pytest.raises(ValueError, match="lure_bonus must be a finite number >= 0"):
         gym.make("GDC/OptimalTrap-v0", lure_bonus=-1.0)
     with pytest.raises(ValueError, match="lure_band"):

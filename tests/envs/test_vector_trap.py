@@ -50,13 +50,17 @@ def test_edge_and_detour_outcomes_match_the_single_environment_in_distribution()
     assert success.mean() >= 0.97
 
 
+@pytest.mark.parametrize("shape", ["flat", "ramp"])
 @pytest.mark.parametrize("make_policy", [detour_policy, edge_policy])
-def test_noise_free_returns_equal_the_single_environment(make_policy):
-    """Step for step equal rewards, the edge lure included (the edge path earns it)."""
+def test_noise_free_returns_equal_the_single_environment(make_policy, shape):
+    """Step for step equal rewards, the edge lure (either profile) included."""
     _, success, returns = first_episode_outcomes(make_policy, risk=0.0, num_envs=3, seed=2)
     assert success.all()
-    env = gym.make("GDC/OptimalTrap-v0", risk=0.0, start_jitter=0.0)
-    venv = gym.make_vec("GDC/OptimalTrap-v0", num_envs=2, risk=0.0, start_jitter=0.0)
+    kw = {"risk": 0.0, "start_jitter": 0.0, "lure_shape": shape}
+    if shape == "ramp":
+        kw.update(lure_band=0.25, lure_bonus=12.0)
+    env = gym.make("GDC/OptimalTrap-v0", **kw)
+    venv = gym.make_vec("GDC/OptimalTrap-v0", num_envs=2, **kw)
     obs, _ = env.reset(seed=0)
     vobs, _ = venv.reset(seed=0)
     policy, vpolicies = make_policy(env), [make_policy(env) for _ in range(2)]
