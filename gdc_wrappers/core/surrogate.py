@@ -397,7 +397,7 @@ def chain_derivatives(
                 # curvature's batched products below read it without a transposed copy.
                 prev = jacobians[-1]
                 if prev.ndim == 2:  # the shared first-layer Jacobian (H_1, d)
-                    scaled = slopes[-2].unsqueeze(1) * prev.T.unsqueeze(0)
+                    scaled = slopes[-2].unsqueeze(1) * prev.T.contiguous().unsqueeze(0)
                 else:
                     scaled = slopes[-2].unsqueeze(1) * prev
                 rows = scaled.reshape(batch * d, scaled.shape[-1]) @ weight.T
@@ -417,9 +417,10 @@ def chain_derivatives(
                 outer = (j.unsqueeze(2) * j.unsqueeze(1)).reshape(j.shape[0], d * d)
                 hess = hess + (coef @ outer).reshape(batch, d, d)
                 grad = g @ j
-            else:  # j is J_i^T, (B, d, H_i); the weighted factor is written as (B, H_i, d)
-                weighted = j.transpose(1, 2) * coef.unsqueeze(-1)
-                hess = hess + torch.bmm(j, weighted)
+            else:  # j is J_i^T, (B, d, H_i): (J^T diag(coef)) J with both factors read
+                # in place (a contiguous (B, d, H) times a transposed view: one BLAS call
+                # per row with the transpose flag, no strided elementwise pass)
+                hess = hess + torch.bmm(j * coef.unsqueeze(1), j.transpose(1, 2))
                 delta = g @ weight
     return value, grad, 0.5 * (hess + hess.transpose(1, 2))
 
