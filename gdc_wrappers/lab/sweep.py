@@ -514,6 +514,8 @@ def _run_processes(jobs, todo, records, cache, cmd, max_workers, bar, targets) -
     to join at exit), so an interrupted sweep returns within seconds.
     """
     ctx = mp.get_context("spawn")
+    if max_workers is None:  # as ProcessPoolExecutor: one worker per core
+        max_workers = os.cpu_count() or 1
     queue = list(todo)
     running: dict[Any, tuple[int, Any]] = {}  # result pipe -> (job index, process)
     failure: BaseException | None = None

@@ -208,6 +208,12 @@ def test_process_backend_failed_job_raises_its_error_and_running_jobs_finish(tmp
     assert not list((cache / JOB).glob("*.claim"))
 
 
+def test_process_backend_without_max_workers_uses_the_cores(tmp_path):
+    jobs = _jobs(tmp_path, n=2)
+    records = run_sweep(jobs, tmp_path / "cache", backend="process", progress=False)
+    assert [r["result"]["value"] for r in records] == [0.0, 1.0]
+
+
 def test_process_backend_worker_that_dies_is_named(tmp_path):
     jobs = _jobs(tmp_path, n=2, die_seed=1)
     with pytest.raises(RuntimeError, match=f"job {jobs[1].key}.*exited with code 3"):
