@@ -46,6 +46,7 @@ import torch
 from ..config import GDCConfig
 from .controller import AdaptiveThreshold
 from .risk import RiskEstimate, geometric_risk
+from .surrogate import ParsedChain, UnsupportedCritic, parse_chain
 from .switch import risk_switch, shape_reward
 
 __all__ = [
@@ -203,8 +204,21 @@ def min_critic_risk(
     if len(single) == 1:
         return geometric_risk(single[0], obs, actions, config, c=c, **risk_kwargs)
     batch = actions.shape[0]
+    obs, actions = obs.detach(), actions.detach()
+    # With the softplus surrogate each critic is evaluated once: the evaluation that gives
+    # its values also parses it as an MLP chain, and each sample's derivatives are computed
+    # from that parse (no second evaluation of the rows it owns).
+    chains = [
+        _parsed(q, obs, actions) if config.mollifier in ("softplus", "auto") else None
+        for q in single
+    ]
     with torch.no_grad():
-        values = torch.stack([q(obs.detach(), actions.detach()) for q in single])
+        values = torch.stack(
+            [
+                p.values if p is not None else q(obs, actions)
+                for p, q in zip(chains, single, strict=True)
+            ]
+        )
     if values.shape != (len(single), batch):
         raise ValueError(
             f"each critic must return one Q-value per sample ({batch}), received "
@@ -226,9 +240,19 @@ def min_critic_risk(
         if rows.numel() == 0:
             continue
         ck = weight[rows] if isinstance(weight, torch.Tensor) and weight.ndim == 1 else weight
-        est = geometric_risk(q, obs[rows], actions[rows], config, c=ck, **risk_kwargs)
+        chain = None if chains[k] is None else chains[k].take(rows)
+        est = geometric_risk(q, obs[rows], actions[rows], config, c=ck, chain=chain, **risk_kwargs)
         parts.append((rows, est))
     return _merge(parts, batch)
+
+
+def _parsed(q: Critic, obs: torch.Tensor, actions: torch.Tensor) -> ParsedChain | None:
+    """``q`` parsed as an MLP chain, or ``None`` (then ``geometric_risk`` evaluates it
+    itself and raises there if the surrogate cannot smooth it)."""
+    try:
+        return parse_chain(q, obs, actions)
+    except UnsupportedCritic:
+        return None
 
 
 def gdc_shaped_rewards(

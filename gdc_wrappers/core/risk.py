@@ -79,7 +79,13 @@ from .mollifier import (
     first_order_stein,
     zero_order_stein,
 )
-from .surrogate import chain_derivatives, relu_sites, softplus_surrogate
+from .surrogate import (
+    ParsedChain,
+    chain_derivatives,
+    chain_from_parsed,
+    relu_sites,
+    softplus_surrogate,
+)
 
 __all__ = ["RiskEstimate", "geometric_risk"]
 
@@ -376,6 +382,7 @@ def geometric_risk(
     action_low: torch.Tensor | float | None = None,
     action_high: torch.Tensor | float | None = None,
     generator: torch.Generator | None = None,
+    chain: ParsedChain | None = None,
 ) -> RiskEstimate:
     """Geometric risk ``kappa(s, a)`` of ``critic`` for a batch (eq. 2.1, Algorithm 1 line 8).
 
@@ -395,6 +402,9 @@ def geometric_risk(
             that consecutive calls draw fresh directions; without one a fresh generator
             seeded with ``config.seed`` is used (every call then draws the same samples).
             The softplus surrogate with the exact Hessian draws nothing.
+        chain: ``critic`` already evaluated and parsed on exactly this batch
+            (:func:`~gdc_wrappers.core.surrogate.parse_chain`); the softplus surrogate
+            then skips its own evaluation. Ignored by the other mollifiers.
 
     Returns:
         :class:`RiskEstimate`.
@@ -449,10 +459,16 @@ def geometric_risk(
             sigma = bandwidth(
                 config.eps, config.eps_scale, feature_std, d, dtype=dtype, device=device
             )
-            chain = chain_derivatives(critic, obs, actions, sigma) if method != "none" else None
-            if chain is not None:  # closed form: the full Hessian, so lambda_min is exact
+            closed = None
+            if method != "none":
+                closed = (
+                    chain_derivatives(critic, obs, actions, sigma)
+                    if chain is None
+                    else chain_from_parsed(chain, sigma)
+                )
+            if closed is not None:  # closed form: the full Hessian, so lambda_min is exact
                 method = "exact"
-                derivs = _chain_derivatives(chain, basis)
+                derivs = _chain_derivatives(closed, basis)
             else:
                 smooth = softplus_surrogate(critic, obs, actions, sigma)
                 derivs = _autodiff_derivatives(smooth, obs, actions, method, basis)

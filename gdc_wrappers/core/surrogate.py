@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -72,8 +73,11 @@ from torch.overrides import TorchFunctionMode
 
 __all__ = [
     "PEAK_MATCH",
+    "ParsedChain",
     "UnsupportedCritic",
     "chain_derivatives",
+    "chain_from_parsed",
+    "parse_chain",
     "relu_sites",
     "softplus_surrogate",
 ]
@@ -354,7 +358,43 @@ def chain_derivatives(
         >>> grad.shape, hess.shape, bool(torch.allclose(hess, hess.transpose(1, 2)))
         (torch.Size([4, 2]), torch.Size([4, 2, 2]), True)
     """
-    sigma = torch.as_tensor(sigma, dtype=actions.dtype, device=actions.device)
+    parsed = parse_chain(critic, obs, actions)
+    if parsed is None:
+        return None
+    return chain_from_parsed(parsed, sigma, match=match)
+
+
+@dataclass(frozen=True)
+class ParsedChain:
+    """A critic's evaluation on a batch, read as a plain MLP chain (see :func:`parse_chain`).
+
+    Attributes:
+        values: ``(B,)`` the critic's own (ReLU) values on the batch.
+        x0: ``(B, n_in)`` the first Linear layer's input, ``cat([features, actions])``.
+        offset: the column of ``x0`` where the actions start.
+        d: action dimension.
+        layers: ``[(weight, bias, unit leak or None)]``, the critic's own parameters
+            (references, not copies: they follow in-place updates).
+    """
+
+    values: torch.Tensor
+    x0: torch.Tensor
+    offset: int
+    d: int
+    layers: list[tuple[torch.Tensor, torch.Tensor | None, float | None]]
+
+    def take(self, rows: torch.Tensor) -> ParsedChain:
+        """The same chain on the rows ``rows`` of the batch (rows are independent)."""
+        return ParsedChain(self.values[rows], self.x0[rows], self.offset, self.d, self.layers)
+
+
+def parse_chain(critic: Critic, obs: torch.Tensor, actions: torch.Tensor) -> ParsedChain | None:
+    """Evaluate ``critic`` once (no gradients) and read it as an MLP chain, or ``None`` when
+    it is not one (then :func:`chain_derivatives` has nothing to offer either).
+
+    The values come for free: a caller that needs the critic's values and its surrogate
+    derivatives on the same batch (the twin-critic minimum) evaluates it once.
+    """
     mode = _Record()
     try:
         with torch.no_grad(), mode:
@@ -365,8 +405,19 @@ def chain_derivatives(
     if len(layers) < 2:  # no unit at all
         raise UnsupportedCritic(_NO_RELU)
     batch, d = actions.shape
+    values = output.detach().reshape(batch)
+    return ParsedChain(values, x0.detach(), offset, d, layers)
+
+
+def chain_from_parsed(
+    parsed: ParsedChain, sigma: torch.Tensor, *, match: float = PEAK_MATCH
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Value, gradient and Hessian of the softplus surrogate of a parsed chain
+    (:func:`chain_derivatives` without the evaluation that parses it)."""
+    x0, offset, layers, d = parsed.x0, parsed.offset, parsed.layers, parsed.d
+    sigma = torch.as_tensor(sigma, dtype=x0.dtype, device=x0.device)
+    batch = x0.shape[0]
     with torch.no_grad():
-        x0 = x0.detach()
         # Per-unit scales of the half-active linearisation, from the weights alone (what
         # _site_scales measures by forward-mode AD for any critic).
         lin = layers[0][0][:, offset : offset + d]  # (H_1, d)
@@ -406,8 +457,8 @@ def chain_derivatives(
         value = F.linear(h, last_w, last_b)[:, 0]
         # backward: delta = dQ / dh_i; curvature sum_i J_i^T diag(delta_i phi''(u_i)) J_i
         delta = last_w[0].expand(batch, -1)
-        hess = torch.zeros(batch, d, d, dtype=actions.dtype, device=actions.device)
-        grad = torch.zeros_like(actions)
+        hess = torch.zeros(batch, d, d, dtype=x0.dtype, device=x0.device)
+        grad = torch.zeros(batch, d, dtype=x0.dtype, device=x0.device)
         for i in range(len(layers) - 2, -1, -1):
             weight = layers[i][0]
             j = jacobians[i]

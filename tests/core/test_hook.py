@@ -255,6 +255,46 @@ def test_twin_hook_differentiates_each_sample_through_one_critic_only():
     assert seen["q1"][1] + seen["q2"][1] == 50
 
 
+def _relu_critic(seed: int, shift: float = 0.0):
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(
+        torch.nn.Linear(5, 16),
+        torch.nn.ReLU(),
+        torch.nn.Linear(16, 16),
+        torch.nn.ReLU(),
+        torch.nn.Linear(16, 1),
+    )
+    with torch.no_grad():
+        net[-1].bias.add_(shift)
+    calls: list[int] = []
+
+    def critic(s, a):
+        calls.append(a.shape[0])
+        return net(torch.cat([s, a], 1))
+
+    return critic, calls
+
+
+def test_twin_softplus_evaluates_each_critic_once_and_matches_per_owner_risk():
+    """The value pass also parses the chain: no second evaluation, the same numbers."""
+    from gdc_wrappers.core.hook import min_critic_risk
+
+    s, a = torch.randn(64, 3), torch.rand(64, 2) * 2 - 1
+    q1, calls1 = _relu_critic(0)
+    probe, _ = _relu_critic(1)
+    q2, calls2 = _relu_critic(1, shift=float((q1(s, a) - probe(s, a)).median()))
+    calls1.clear()
+    cfg = GDCConfig.preset("softplus")
+    grouped = min_critic_risk([q1, q2], s, a, cfg)
+    assert calls1 == [64] and calls2 == [64]  # one evaluation of all rows per critic
+    owner = (q2(s, a) < q1(s, a))[:, 0]
+    assert 8 < int(owner.sum()) < 56  # both critics own samples
+    reference = torch.empty(64)
+    for q, rows in ((q1, ~owner), (q2, owner)):
+        reference[rows] = geometric_risk(min_critic(q), s[rows], a[rows], cfg).kappa
+    assert grouped.method == "exact" and torch.equal(grouped.kappa, reference)
+
+
 def test_a_running_generator_draws_fresh_directions_and_reproduces_from_its_seed():
     q = _tanh_critic(2)
     s, a = torch.randn(32, 3), torch.rand(32, 2) * 2 - 1
