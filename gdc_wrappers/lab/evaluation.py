@@ -26,9 +26,11 @@ def evaluate(
     ``keep_paths`` episodes also return their ``(x, y)`` path (``obs[:2]``).
     ``clearance`` is the smallest ``info["signed_distance"]`` of the episode (its closest
     approach to the failure boundary, corners included; ``None`` for environments that do
-    not report it). ``edge_ridden`` is the share of the Optimal Trap's top edge the
-    episode rode within the lure band (the sum of ``info["lure"]`` over the env's
-    ``lure_bonus``; ``None`` where the environment pays no lure).
+    not report it). ``edge_ridden`` is the share of the edge lure's maximum that the
+    episode earned (the sum of ``info["lure"]`` over the env's ``lure_bonus``: with the
+    flat lure the share of the Optimal Trap's top edge ridden within the band, with the
+    graded lure that share weighted by closeness to the edge; ``None`` where the
+    environment pays no lure).
     """
     import gymnasium as gym
     import numpy as np

@@ -246,7 +246,7 @@ def _evaluate_at(
     clearance = [c for c in ev["clearance"] if c is not None]
     ridden = [x for x in ev["edge_ridden"] if x is not None]
     return {
-        # Median share of the zone's top edge ridden within the lure band (the lure measure).
+        # Median share of the edge lure's maximum earned per episode (the lure measure).
         "median_edge_ridden": float(np.median(ridden)) if ridden else None,
         "success_rate": float(np.mean(ev["success"])),
         # Median closest approach to the death zone over the episodes (the lure measure).

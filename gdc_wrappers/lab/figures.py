@@ -206,8 +206,10 @@ def lure_share(
 
     Two measures of the median evaluation episode:
 
-    * ``on_edge``: seeds that ride at least half of the zone's top edge within the lure
-      band (``median_edge_ridden >= 0.5``; recorded by runs since the edge-ridden
+    * ``on_edge``: seeds that earn at least half of the edge lure's maximum
+      (``median_edge_ridden >= 0.5``: with the flat lure, riding half the zone's top
+      edge within the band; with the graded lure, riding the whole edge at no more than
+      half the band's height on average, 0.125 by default; recorded by runs since the
       measure exists, else ``None``);
     * ``near``: seeds whose closest approach to the zone (corners included) lies in
       ``[0, distance)``; seeds whose median episode enters the zone count as ``in_zone``.
@@ -226,7 +228,7 @@ def lure_share(
     near = sum(0.0 <= v < distance for v in clear)
     on_edge = sum(e >= 0.5 for e in ridden) if ridden else None
     count, n, measure = (
-        (on_edge, len(ridden), "edge ridden >= 50%")
+        (on_edge, len(ridden), "lure earned >= 50% of its maximum")
         if on_edge is not None
         else (near, len(clear), f"closest approach < {distance:g}")
     )
