@@ -5,8 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 import pytest
 
-import gdc_envs  # noqa: F401
-from gdc_envs.policies import detour_policy, edge_policy
+from gdc_envs import LURE_BAND, TRAP_FLAT_LURE_KWARGS
+from gdc_envs.policies import EDGE_MARGIN, detour_policy, edge_policy
 from gdc_wrappers.lab.experiments import _evaluate_at
 
 
@@ -24,9 +24,22 @@ class Scripted:
         return self.policy(obs), None
 
 
-@pytest.mark.parametrize(("make", "ridden"), [(edge_policy, 1.0), (detour_policy, 0.0)])
-def test_edge_ridden_and_clearance_tell_the_paths_apart(make, ridden):
-    ev = _evaluate_at(Scripted(make), "GDC/OptimalTrap-v0", 4, 0, {}, risk=0.0)
+# The scripted edge path runs EDGE_MARGIN (0.03) above the zone: the graded lure (the
+# default) pays it 1 - 0.03 / LURE_BAND of its maximum, the flat lure all of it.
+GRADED_EDGE = 1.0 - EDGE_MARGIN / LURE_BAND
+
+
+@pytest.mark.parametrize(
+    ("make", "kwargs", "ridden"),
+    [
+        (edge_policy, {}, GRADED_EDGE),
+        (detour_policy, {}, 0.0),
+        (edge_policy, TRAP_FLAT_LURE_KWARGS, 1.0),
+        (detour_policy, TRAP_FLAT_LURE_KWARGS, 0.0),
+    ],
+)
+def test_edge_ridden_and_clearance_tell_the_paths_apart(make, kwargs, ridden):
+    ev = _evaluate_at(Scripted(make), "GDC/OptimalTrap-v0", 4, 0, dict(kwargs), risk=0.0)
     assert ev["success_rate"] == 1.0
     assert ev["median_edge_ridden"] == pytest.approx(ridden, abs=0.05)
     assert (ev["median_clearance"] < 0.05) == (make is edge_policy)
