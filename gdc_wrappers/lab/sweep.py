@@ -32,6 +32,7 @@ import multiprocessing as mp
 import multiprocessing.connection
 import os
 import platform
+import signal
 import sys
 import time
 import traceback
@@ -488,9 +489,14 @@ def _run_jobs(jobs, todo, records, cache, cmd, backend, max_workers, bar, target
 
 def _job_child(conn, job: Job, cache_dir: str | None, command: str, target: str | None) -> None:
     """Body of one job's worker process: run it, send ``(status, payload, traceback)``."""
+    # SIGTERM (the runner stopping its workers on Ctrl-C) unwinds the job like an
+    # exception, so that an atomic write in progress removes its temporary file.
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     _worker_init()
     try:
         record = _execute(job, cache_dir, command, target)
+    except (SystemExit, KeyboardInterrupt):  # stopped (SIGTERM, Ctrl-C): exit quietly
+        raise SystemExit(130) from None
     except BaseException as exc:  # every failure goes back to the parent
         text = traceback.format_exc()
         try:
@@ -501,6 +507,10 @@ def _job_child(conn, job: Job, cache_dir: str | None, command: str, target: str 
         conn.send(("ok", record, None))
     finally:
         conn.close()
+
+
+def _exit_on_sigterm(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)
 
 
 def _run_processes(jobs, todo, records, cache, cmd, max_workers, bar, targets) -> None:

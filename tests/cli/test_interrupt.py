@@ -22,6 +22,11 @@ def _wait_for(predicate, timeout: float, what: str) -> None:
         time.sleep(0.2)
 
 
+def _finished(folder: Path) -> list[str]:
+    """Result files (atomic writes in progress are dot-files and are not results)."""
+    return sorted(p.name for p in folder.glob("*.json") if not p.name.startswith("."))
+
+
 def _interrupt_after_first_result(cmd: list[str], results: Path) -> tuple[int, float]:
     """Start ``cmd``, send SIGINT to it (not its workers) once a result file lands."""
     # A background shell starts its jobs with SIGINT ignored; give the command the
@@ -34,7 +39,7 @@ def _interrupt_after_first_result(cmd: list[str], results: Path) -> tuple[int, f
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
-        _wait_for(lambda: any(results.glob("*.json")), 240, f"a first result in {results}")
+        _wait_for(lambda: bool(_finished(results)), 240, f"a first result in {results}")
         sent = time.monotonic()
         proc.send_signal(signal.SIGINT)
         rc = proc.wait(timeout=30)
@@ -52,13 +57,14 @@ def test_compare_interrupted_stops_quickly_keeps_runs_and_resumes(tmp_path: Path
     runs = out / "runs" / "compare"
     rc, seconds = _interrupt_after_first_result(args, runs)
     assert rc == 130 and seconds < 20
-    done = sorted(p.name for p in runs.glob("*.json"))
+    done = _finished(runs)
     assert 1 <= len(done) < 12
     report = json.loads((out / "compare.json").read_text())
     assert report["partial"] is True and len(report["runs"]) == len(done)
     time.sleep(3)  # the workers are gone: no run finishes after the command returned
-    assert sorted(p.name for p in runs.glob("*.json")) == done
+    assert _finished(runs) == done
     assert not list(runs.glob("*.claim"))
+    assert not list(runs.glob(".*"))  # a stopped worker leaves no half-written file
     # The same command resumes: the finished runs are read, the others run.
     finished = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert finished.returncode == 0, finished.stderr[-2000:]
@@ -74,9 +80,10 @@ def test_sweep_interrupted_keeps_finished_jobs(tmp_path: Path) -> None:
     args += ["--no-progress"]
     rc, seconds = _interrupt_after_first_result(args, cache / "scripted")
     assert rc == 130 and seconds < 20
-    done = sorted(p.name for p in (cache / "scripted").glob("*.json"))
+    done = _finished(cache / "scripted")
     time.sleep(3)
-    assert sorted(p.name for p in (cache / "scripted").glob("*.json")) == done
+    assert _finished(cache / "scripted") == done
+    assert not list((cache / "scripted").glob(".*"))
     assert 1 <= len(done) < 80 and not list((cache / "scripted").glob("*.claim"))
     for name in done:
         assert "result" in json.loads((cache / "scripted" / name).read_text())
