@@ -153,7 +153,7 @@ def test_lure_share_counts_seeds_along_the_edge_and_in_the_zone_apart():
     for r, ridden in zip(records, [0.9, 0.6, 0.0, 0.1], strict=True):
         r["result"]["by_risk"]["0.25"]["median_edge_ridden"] = ridden
     share = lure_share(records, 0.25, 0.05)
-    assert share["on_edge"] == 2 and share["share"] == 0.5 and "edge ridden" in share["measure"]
+    assert share["on_edge"] == 2 and share["share"] == 0.5 and "lure earned" in share["measure"]
     assert lure_share(records, 2.0, 0.05) is None  # no evaluation at that risk
 
 
