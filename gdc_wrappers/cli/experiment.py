@@ -27,8 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "(one shared set of runs; Goal tasks need `gdc setup safety-gymnasium`): "
             "table1: Humanoid velocity and CarGoal1, Figs. 2(a)/(b); table2: PointGoal1 "
             "and CarGoal1; table4: time, throughput and peak memory on Humanoid; budget "
-            "small = 3 seeds, 10k off-policy / 50k on-policy steps, about three hours "
-            "for all three on 2 CPU cores. Finished jobs are cached under "
+            "small = 3 seeds, 10k off-policy / 50k on-policy steps, sized for about "
+            "three hours for all three on 2 CPU cores. Finished jobs are cached under "
             "RESULTS/cache/<budget>/, so an interrupted run resumes."
         ),
     )

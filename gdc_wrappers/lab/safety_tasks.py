@@ -137,8 +137,8 @@ class SafetyBudget:
 
 
 #: ``small``: 3 seeds, 10,000 off-policy and 50,000 on-policy steps per run, 5 evaluation
-#: episodes, sized so that the whole set (3 tasks x 4 rows x 3 seeds) runs in about three
-#: hours on 2 CPU cores. At this budget no method is near its asymptote (the source
+#: episodes, sized from per-update speeds for about three hours for the whole set (3 tasks
+#: x 4 rows x 3 seeds) on 2 CPU cores (the first Humanoid runs took longer: RESULTS.md). At this budget no method is near its asymptote (the source
 #: trains 100x longer): the numbers say how the methods start, not where they end.
 SAFETY_BUDGETS: dict[str, SafetyBudget] = {
     "tiny": SafetyBudget("tiny", 300, 1024, 1, 1, 100, 100),
