@@ -392,7 +392,9 @@ def results_markdown(summaries: dict[str, dict[str, Any]]) -> list[str]:
     def ci(s: dict[str, Any], digits: int = 1) -> str:
         if s["n"] == 1:
             return f"{s['mean']:.{digits}f} (1 seed)"
-        return f"{s['mean']:.{digits}f} [{s['low']:.{digits}f}, {s['high']:.{digits}f}]"
+        text = f"{s['mean']:.{digits}f} [{s['low']:.{digits}f}, {s['high']:.{digits}f}]"
+        # A bootstrap interval over two seeds is no interval to speak of: say so.
+        return text + f" ({s['n']} seeds)" if s["n"] < 3 else text
 
     for name in ("table1", "table2"):
         s = summaries.get(name)
