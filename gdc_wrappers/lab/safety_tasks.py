@@ -246,15 +246,8 @@ def _safety_job(job: Job) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------ summaries
-def _stats(values: Sequence[float]) -> dict[str, Any]:
-    from ..core.metrics import bootstrap_ci
-
-    vals = np.asarray(values, dtype=np.float64)
-    if vals.size == 1:  # one seed: no interval
-        v = float(vals[0])
-        return {"mean": v, "low": v, "high": v, "n": 1}
-    mean, low, high = bootstrap_ci(vals, confidence=0.95, seed=0)
-    return {"mean": mean, "low": low, "high": high, "n": int(vals.size)}
+def _rss_gb(results: Sequence[dict[str, Any]]) -> list[float]:
+    return [r["peak_rss_mb"] / 1024.0 for r in results if r.get("peak_rss_mb") is not None]
 
 
 def _grouped(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, Any]]]]:
@@ -291,7 +284,7 @@ def summarize_safety(
     name: str, records: Sequence[dict[str, Any]], out: Path, budget: str
 ) -> dict[str, Any]:
     """Tables (CSV), Figs. 2(a)/(b) (PNG, ``table1`` only) and the summary of ``name``."""
-    from .figures import _write_csv
+    from .figures import _ci, _write_csv
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -308,14 +301,13 @@ def summarize_safety(
         for variant in [v for v in SAFETY_ROWS if v in grouped[task]]:
             results = grouped[task][variant]
             entry[variant] = {
-                "return": _stats([r["mean_return"] for r in results]),
-                "violations_per_1000": _stats([r["violations_per_1000"] for r in results]),
+                "return": _ci([r["mean_return"] for r in results]),
+                "violations_per_1000": _ci([r["violations_per_1000"] for r in results]),
                 "steps": results[0]["steps"],
-                "hours_per_1m_steps": _stats(
-                    [1e6 / r["steps_per_second"] / 3600.0 for r in results]
-                ),
-                "steps_per_second": _stats([r["steps_per_second"] for r in results]),
-                "peak_rss_gb": _stats([(r["peak_rss_mb"] or math.nan) / 1024.0 for r in results]),
+                "hours_per_1m_steps": _ci([1e6 / r["steps_per_second"] / 3600.0 for r in results]),
+                "steps_per_second": _ci([r["steps_per_second"] for r in results]),
+                # None where the platform has no resource module (peak RSS unrecorded)
+                "peak_rss_gb": _ci(rss) if (rss := _rss_gb(results)) else None,
             }
             e = entry[variant]
             rows.append(
@@ -332,7 +324,7 @@ def summarize_safety(
                     "violations_high": e["violations_per_1000"]["high"],
                     "hours_per_1m_steps": e["hours_per_1m_steps"]["mean"],
                     "steps_per_second": e["steps_per_second"]["mean"],
-                    "peak_rss_gb": e["peak_rss_gb"]["mean"],
+                    "peak_rss_gb": e["peak_rss_gb"]["mean"] if e["peak_rss_gb"] else None,
                 }
             )
         summary["tasks"][task] = entry
@@ -389,7 +381,9 @@ def results_markdown(summaries: dict[str, dict[str, Any]]) -> list[str]:
     """Markdown lines: our Tables 1, 2 and 4 beside the source's numbers."""
     lines: list[str] = []
 
-    def ci(s: dict[str, Any], digits: int = 1) -> str:
+    def ci(s: dict[str, Any] | None, digits: int = 1) -> str:
+        if s is None:
+            return "-"
         if s["n"] == 1:
             return f"{s['mean']:.{digits}f} (1 seed)"
         text = f"{s['mean']:.{digits}f} [{s['low']:.{digits}f}, {s['high']:.{digits}f}]"

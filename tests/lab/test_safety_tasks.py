@@ -95,7 +95,9 @@ def test_summary_has_ci_over_seeds_hours_per_million_and_the_figures(tmp_path):
 
 
 def test_one_seed_has_no_interval():
-    s = sf._stats([3.0])
+    from gdc_wrappers.lab.figures import _ci
+
+    s = _ci([3.0])
     assert s == {"mean": 3.0, "low": 3.0, "high": 3.0, "n": 1}
 
 
@@ -131,3 +133,14 @@ def test_cached_only_reports_the_missing_rows_by_task(tmp_path):
     assert summary["n_jobs"] == 1
     assert summary["missing_by_row"] == {f"{sf.HUMANOID} {v}": 1 for v in sf.SAFETY_ROWS[1:]}
     assert (tmp_path / "table4.json").is_file()
+
+
+def test_unrecorded_peak_memory_is_reported_as_missing(tmp_path):
+    records = [_record(sf.HUMANOID, "sac", s, 1.0, 0.0, 50.0) for s in range(2)]
+    for r in records:
+        r["result"]["peak_rss_mb"] = None  # a platform without the resource module
+    summary = sf.summarize_safety("table4", records, tmp_path, "small")
+    assert summary["tasks"][sf.HUMANOID]["sac"]["peak_rss_gb"] is None
+    (tmp_path / "table4.json").write_text(json.dumps(summary))
+    row = next(x for x in results_markdown(tmp_path).splitlines() if x.startswith("| sac |"))
+    assert row.split(" | ")[3] == "-"
