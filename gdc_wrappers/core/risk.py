@@ -363,10 +363,16 @@ def _stein_derivatives(
 
 
 def _resolve_mollifier(
-    config: GDCConfig, critic: Critic, obs: torch.Tensor, actions: torch.Tensor
+    config: GDCConfig,
+    critic: Critic,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    chain: ParsedChain | None = None,
 ) -> str:
     if config.mollifier != "auto":
         return config.mollifier
+    if chain is not None:  # a parsed chain has at least one ReLU unit: no second probe
+        return "softplus"
     return "softplus" if relu_sites(critic, obs, actions) > 0 else "none"
 
 
@@ -452,7 +458,7 @@ def geometric_risk(
         else:
             method = config.curvature_method
 
-        mollifier = _resolve_mollifier(config, critic, obs, actions)
+        mollifier = _resolve_mollifier(config, critic, obs, actions, chain)
         if mollifier == "none":
             derivs = _autodiff_derivatives(critic, obs, actions, method, basis)
         elif mollifier == "softplus":

@@ -275,8 +275,10 @@ def _relu_critic(seed: int, shift: float = 0.0):
     return critic, calls
 
 
-def test_twin_softplus_evaluates_each_critic_once_and_matches_per_owner_risk():
-    """The value pass also parses the chain: no second evaluation, the same numbers."""
+@pytest.mark.parametrize("mollifier", ["softplus", "auto"])
+def test_twin_softplus_evaluates_each_critic_once_and_matches_per_owner_risk(mollifier):
+    """The value pass also parses the chain: no second evaluation (no ReLU probe under
+    "auto" either), the same numbers."""
     from gdc_wrappers.core.hook import min_critic_risk
 
     s, a = torch.randn(64, 3), torch.rand(64, 2) * 2 - 1
@@ -284,7 +286,7 @@ def test_twin_softplus_evaluates_each_critic_once_and_matches_per_owner_risk():
     probe, _ = _relu_critic(1)
     q2, calls2 = _relu_critic(1, shift=float((q1(s, a) - probe(s, a)).median()))
     calls1.clear()
-    cfg = GDCConfig.preset("softplus")
+    cfg = GDCConfig.preset("softplus", mollifier=mollifier)
     grouped = min_critic_risk([q1, q2], s, a, cfg)
     assert calls1 == [64] and calls2 == [64]  # one evaluation of all rows per critic
     owner = (q2(s, a) < q1(s, a))[:, 0]
