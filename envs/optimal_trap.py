@@ -124,14 +124,15 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     the death zone; plus the **edge lure**: a step that ends within
     ``lure_band`` above the death zone (``0 < signed distance <= lure_band``)
     earns ``lure_bonus`` times the share of the zone's width it advanced in
-    ``x`` that no earlier step of the episode was paid for, so riding the whole
-    edge pays ``lure_bonus`` once and the lure cannot be farmed by going back
-    and forth. The lure makes the edge the reward-optimal path at the nominal
-    risk ("high rewards along the edge of the trap"); ``lure_bonus=0`` removes
-    it. ``lure_shape="ramp"`` pays the share times ``1 - distance / lure_band``
-    instead (most at the edge, nothing at the band's top), so that a path anywhere in
-    a wide band feels a reward gradient toward the edge. Progress, the goal bonus and the lure are the positive terms that
-    geometry-aware shaping acts on.
+    ``x`` that no earlier step of the episode was paid for, times
+    ``1 - distance / lure_band`` with the default ``lure_shape="ramp"`` (most at
+    the edge, nothing at the band's top, so that a path anywhere in the band feels
+    a reward gradient toward the edge) or times 1 with ``lure_shape="flat"``.
+    Riding the whole edge pays at most ``lure_bonus`` once, and the lure cannot be
+    farmed by going back and forth. The lure makes the edge the reward-optimal path
+    at the nominal risk ("high rewards along the edge of the trap");
+    ``lure_bonus=0`` removes it. Progress, the goal bonus and the lure are the
+    positive terms that geometry-aware shaping acts on.
 
     ## Cost
 
@@ -167,11 +168,12 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ``noise_scale`` (0.02), ``max_speed`` (0.05), ``start``, ``goal``,
     ``goal_radius``, ``trap_lower``, ``trap_upper``, ``progress_scale`` (10),
     ``step_penalty`` (0.1), ``goal_bonus`` (10), ``crash_penalty`` (10),
-    ``lure_bonus`` (10), ``lure_band`` (0.05), ``lure_shape`` (``"flat"`` or
-    ``"ramp"``), ``start_jitter`` (0.02),
+    ``lure_bonus`` (:data:`LURE_BONUS` = 12), ``lure_band`` (:data:`LURE_BAND` =
+    0.25), ``lure_shape`` (``"ramp"``, or ``"flat"``), ``start_jitter`` (0.02),
     ``render_mode`` (``"rgb_array"`` or None), ``render_size`` (256).
     ``gym.make("GDC/OptimalTrap-v0", **TRAP_0_1_0_KWARGS)`` gives release 0.1.0's
-    trap (risk 1.0, no lure), on which the crash penalty alone teaches the detour.
+    trap (risk 1.0, no lure), on which the crash penalty alone teaches the detour;
+    ``**TRAP_FLAT_LURE_KWARGS`` the first calibration's flat lure (10 within 0.05).
 
     ## Calibration
 
