@@ -88,6 +88,18 @@ class ShapedBatch:
     cost_ema: float | None
     fallback_share: float
 
+    @property
+    def q_min(self) -> torch.Tensor | None:
+        """``(B,)`` minimum over the critics at the point ``kappa`` was read (``(s', a')``
+        unless ``evaluate_at="current"``), without gradients; ``None`` with one critic.
+
+        With twin target critics this is the ``min Q_tgt(s', a')`` of the SAC target, so a
+        training loop that passes its own ``a'`` can reuse it instead of evaluating the
+        target critics a second time.
+        """
+        values = self.risk.values
+        return None if values is None else values.min(dim=0).values
+
 
 def _flat_q(value: Any, name: str) -> torch.Tensor:
     if isinstance(value, tuple | list):
@@ -145,7 +157,9 @@ def _check_batch(name: str, value: Any, batch: int | None) -> torch.Tensor:
     return value
 
 
-def _merge(parts: list[tuple[torch.Tensor, RiskEstimate]], batch: int) -> RiskEstimate:
+def _merge(
+    parts: list[tuple[torch.Tensor, RiskEstimate]], batch: int, values: torch.Tensor
+) -> RiskEstimate:
     first = parts[0][1]
     out: dict[str, Any] = {}
     for name in ("kappa", "grad_norm", "lambda_min", "curvature", "fallback"):
@@ -165,6 +179,7 @@ def _merge(parts: list[tuple[torch.Tensor, RiskEstimate]], batch: int) -> RiskEs
         **out,
         n_fallback=sum(est.n_fallback for _, est in parts),
         horizontal_dim=horizontal,
+        values=values,
     )
 
 
@@ -183,6 +198,8 @@ def min_critic_risk(
     the critic that is smallest there (the first on a tie), so the cost is about that of
     differentiating one critic. ``c`` may be per sample; ``risk_kwargs`` go to
     ``geometric_risk`` (``feature_std``, ``action_low``, ``action_high``, ``generator``).
+    With two or more critics the estimate's ``values`` holds their ``(K, B)`` values, so a
+    SAC target at the same ``(s', a')`` needs no second evaluation.
 
     Example:
         >>> import torch
@@ -243,7 +260,7 @@ def min_critic_risk(
         chain = None if chains[k] is None else chains[k].take(rows)
         est = geometric_risk(q, obs[rows], actions[rows], config, c=ck, chain=chain, **risk_kwargs)
         parts.append((rows, est))
-    return _merge(parts, batch)
+    return _merge(parts, batch, values)
 
 
 def _parsed(q: Critic, obs: torch.Tensor, actions: torch.Tensor) -> ParsedChain | None:

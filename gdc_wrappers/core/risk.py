@@ -112,6 +112,10 @@ class RiskEstimate:
         method: ``"exact"``, ``"lanczos"`` or ``"none"`` (curvature skipped, ``c == 0``).
         mollifier: the smoothing actually used (``"auto"`` resolved: ``"none"``,
             ``"softplus"``, ``"gaussian"`` or ``"gaussian_zero_order"``).
+        values: ``(K, B)`` values of the ``K`` critics at the evaluation point, when
+            :func:`~gdc_wrappers.core.hook.min_critic_risk` evaluated ``K >= 2`` of them to
+            pick each sample's minimum (the values a SAC target needs at ``(s', a')``);
+            ``None`` otherwise.
     """
 
     kappa: torch.Tensor
@@ -123,6 +127,7 @@ class RiskEstimate:
     horizontal_dim: torch.Tensor | None
     method: str
     mollifier: str = "none"
+    values: torch.Tensor | None = None
 
 
 # --------------------------------------------------------------------- validation
