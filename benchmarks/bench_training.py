@@ -4,12 +4,15 @@ Both agents get the same networks (Table 8: ``[256, 256]`` ReLU actor and twin
 critics), batch 256, and a replay buffer filled with the same random-action
 transitions of ``GDC/OptimalTrap-v0``. Then ``model.train(gradient_steps, 256)``
 is timed for plain SAC and for each A-GDC configuration, interleaved round by
-round in this one process (after a warm-up round), and the ratio of the median
-times per gradient step is printed. The goal is at most 1.25x plain SAC.
+round in this one process (after a warm-up round), and the ratios of the median
+times per gradient step are printed, of CPU time (the process's own, which other
+jobs on a shared machine disturb far less) and of wall time. The goal is at most 1.25x plain SAC.
 
-The A-GDC step adds, per batch: one actor forward for ``a' ~ pi(s')``, the risk of
-the minimum of the twin target critics (gradient and curvature in the action), the
-controller update and the shaping. Which risk configuration is used decides the
+The A-GDC step adds, per batch: the risk of the minimum of the twin target critics
+(gradient and curvature in the action), the controller update and the shaping. The
+draw ``a' ~ pi(s')`` and the target critics' values at ``(s', a')`` that the risk needs
+are the ones the SAC target needs too (``AGDCSAC.train`` shares them); the row timed
+with SB3's own ``SAC.train`` shows what that sharing saves. Which risk configuration is used decides the
 cost; the rows show the choices (ReLU critics need smoothing for a nonzero curvature
 term, ERRATA.md, item 3: the deterministic softplus surrogate, the default for them,
 or the Gaussian mollifier's Stein estimators).
@@ -36,7 +39,7 @@ from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.lab.agents import PAPER_NET
 from gdc_wrappers.sb3 import make_agdc_sac
 
-__all__ = ["CONFIGS", "main"]
+__all__ = ["CONFIGS", "UNSHARED", "main"]
 
 #: name -> GDC configuration timed against plain SAC.
 CONFIGS: dict[str, GDCConfig] = {
@@ -53,6 +56,13 @@ CONFIGS: dict[str, GDCConfig] = {
     ),
     "Stein first-order, 16 pairs ('relu' preset)": GDCConfig.preset("relu", warmup_steps=10),
 }
+#: Rows timed with SB3's own ``SAC.train`` (``shared_target=False``): the target draws a
+#: second ``a'`` and evaluates the target critics again, as before the shared target.
+UNSHARED: dict[str, GDCConfig] = {
+    "softplus, SB3's SAC.train (no shared target)": CONFIGS[
+        "softplus surrogate ('softplus' preset, default for ReLU)"
+    ],
+}
 
 
 def _fill(model: Any, n: int) -> Any:
@@ -62,10 +72,11 @@ def _fill(model: Any, n: int) -> Any:
     return model
 
 
-def _time_train(model: Any, steps: int) -> float:
-    start = time.perf_counter()
+def _time_train(model: Any, steps: int) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of this process) per gradient step."""
+    wall, cpu = time.perf_counter(), time.process_time()
     model.train(gradient_steps=steps, batch_size=256)
-    return (time.perf_counter() - start) / steps
+    return (time.perf_counter() - wall) / steps, (time.process_time() - cpu) / steps
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -104,23 +115,39 @@ def main(argv: list[str] | None = None) -> None:
     }
     for name, cfg in configs.items():
         models[name] = _fill(make_agdc_sac(gym.make("GDC/OptimalTrap-v0"), cfg, **common), fill)
+    for name, cfg in UNSHARED.items():
+        if args.only is None or args.only in name:
+            env = gym.make("GDC/OptimalTrap-v0")
+            model = make_agdc_sac(env, cfg, shared_target=False, **common)
+            models[name] = _fill(model, fill)
 
     for model in models.values():  # warm-up round (allocations, first-call overheads)
         _time_train(model, max(5, steps // 5))
-    times: dict[str, list[float]] = {name: [] for name in models}
+    walls: dict[str, list[float]] = {name: [] for name in models}
+    cpus: dict[str, list[float]] = {name: [] for name in models}
     for _ in range(rounds):
         for name, model in models.items():
-            times[name].append(_time_train(model, steps))
+            wall, cpu = _time_train(model, steps)
+            walls[name].append(wall)
+            cpus[name].append(cpu)
 
-    base = statistics.median(times["plain SAC"])
+    base_wall = statistics.median(walls["plain SAC"])
+    base_cpu = statistics.median(cpus["plain SAC"])
     print(
         f"gradient steps/s, batch 256, net {PAPER_NET} ReLU, {rounds} rounds x {steps} steps, "
-        f"{args.threads} torch thread(s)"
+        f"{args.threads} torch thread(s); medians over rounds"
     )
-    print(f"{'variant':48s} {'ms/step':>8s} {'steps/s':>8s} {'ratio':>6s}")
-    for name, ts in times.items():
-        med = statistics.median(ts)
-        print(f"{name:48s} {1e3 * med:8.2f} {1.0 / med:8.1f} {med / base:6.2f}x")
+    print(f"{'variant':56s} {'cpu ms':>7s} {'ratio':>6s} {'wall ms':>8s} {'ratio':>6s}")
+    for name in models:
+        cpu, wall = statistics.median(cpus[name]), statistics.median(walls[name])
+        print(
+            f"{name:56s} {1e3 * cpu:7.2f} {cpu / base_cpu:5.2f}x {1e3 * wall:8.2f} "
+            f"{wall / base_wall:5.2f}x"
+        )
+    print(
+        "cpu: this process's CPU time (robust to other load on a shared machine); "
+        "wall: elapsed time"
+    )
     print("goal: A-GDC <= 1.25x plain SAC per update (the source reports 1.56x)")
 
     if args.profile:

@@ -16,13 +16,27 @@ Saving and loading: ``save`` also writes plain (JSON) copies of everything SB3 p
 rebuilds those entries from the plain copies, so loading never unpickles (runs code
 from) the file; ``load(..., trusted=True)`` is SB3's own loading, for files you made
 yourself (and zips saved before the plain copies existed, e.g. by 0.1.0).
+
+Training step: ``train`` is SAC's update (critic, actor, temperature, Polyak target) with
+the target of Algorithm 1, line 8: one draw ``a' ~ pi(s')`` serves both the risk
+``kappa(s', a')`` and the soft target ``min Q_tgt(s', a') - alpha log pi(a'|s')``, and the
+twin target critics' values at ``(s', a')`` that the risk evaluated to pick each sample's
+smaller critic are the target's values (:meth:`GDCReplayBuffer.sample_with_target`).
+SB3's ``SAC.train`` would draw a second ``a'`` and evaluate the target critics again: an
+extra actor and twin-critic forward per update, for a target with the same expectation.
+``shared_target=False`` keeps SB3's own ``SAC.train`` (the buffer then shapes at sample
+time, as with any SB3 SAC).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
+import numpy as np
+import torch
+import torch.nn.functional as F
 from stable_baselines3 import SAC
+from stable_baselines3.common.utils import polyak_update
 
 from ..config import GDCConfig
 from .buffers import GDCReplayBuffer, NextAction, _as_config
@@ -42,6 +56,8 @@ class AGDCSAC(PlainSaveLoad, SAC):
             ``GDCConfig()``).
         adaptive: A-GDC controller (``True``) or a fixed ``gdc_config.kappa0``.
         next_action: ``"sample"`` (``a' ~ pi(s')``) or ``"mean"``; see the buffer.
+        shared_target: the update's target reuses the risk's ``a'`` and target-critic
+            values (default); ``False`` runs SB3's ``SAC.train`` unchanged.
 
     ``replay_buffer_class`` is always :class:`GDCReplayBuffer` (another class, n-step
     returns, HER and ``Dict`` observations are refused); ``replay_buffer_kwargs`` may add
@@ -67,8 +83,12 @@ class AGDCSAC(PlainSaveLoad, SAC):
         gdc_config: GDCConfig | dict[str, Any] | None = None,
         adaptive: bool = True,
         next_action: NextAction = "sample",
+        shared_target: bool = True,
         **sac_kwargs: Any,
     ) -> None:
+        if not isinstance(shared_target, bool):
+            raise TypeError(f"shared_target must be True or False, received {shared_target!r}")
+        self.shared_target = shared_target
         config = _as_config(gdc_config)
         _refuse_unsupported(env, sac_kwargs)
         rb_kwargs = dict(sac_kwargs.pop("replay_buffer_kwargs", None) or {})
@@ -94,3 +114,73 @@ class AGDCSAC(PlainSaveLoad, SAC):
         """SB3's ``load_replay_buffer``, then the loaded buffer is attached (no callback needed)."""
         super().load_replay_buffer(path, truncate_last_traj)
         attach_gdc(self)
+
+    # ------------------------------------------------------------------ train
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """``gradient_steps`` SAC updates on GDC-shaped targets (see the module docstring).
+
+        Logs what SB3's ``SAC.train`` logs (``train/actor_loss``, ``train/critic_loss``,
+        ``train/ent_coef``, ``train/ent_coef_loss``, ``train/n_updates``).
+        """
+        if not getattr(self, "shared_target", True):
+            return super().train(gradient_steps, batch_size)
+        buffer = cast(GDCReplayBuffer, self.replay_buffer)
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        logs: dict[str, list[float]] = {"actor": [], "critic": [], "alpha": [], "alpha_loss": []}
+        for step in range(gradient_steps):
+            batch = buffer.sample_with_target(batch_size, env=self._vec_normalize_env)
+            data = batch.samples
+            if self.use_sde:
+                self.actor.reset_noise()
+            # The policy's action at s first, as SB3 does (the same use of torch's global RNG).
+            actions_pi, log_prob = self.actor.action_log_prob(data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+            alpha = self._temperature_step(log_prob, logs)
+            with torch.no_grad():
+                assert batch.next_q is not None and batch.next_log_prob is not None
+                soft_next = batch.next_q - alpha * batch.next_log_prob
+                target = data.rewards + (1.0 - data.dones) * self.gamma * soft_next
+            q_now = self.critic(data.observations, data.actions)
+            critic_loss = 0.5 * sum(F.mse_loss(q, target) for q in q_now)
+            self.critic.optimizer.zero_grad()
+            cast(torch.Tensor, critic_loss).backward()
+            self.critic.optimizer.step()
+            logs["critic"].append(cast(torch.Tensor, critic_loss).item())
+
+            q_pi = torch.cat(self.critic(data.observations, actions_pi), dim=1)
+            actor_loss = (alpha * log_prob - q_pi.min(dim=1, keepdim=True).values).mean()
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            logs["actor"].append(actor_loss.item())
+
+            if step % self.target_update_interval == 0:
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", float(np.mean(logs["alpha"])))
+        self.logger.record("train/actor_loss", float(np.mean(logs["actor"])))
+        self.logger.record("train/critic_loss", float(np.mean(logs["critic"])))
+        if logs["alpha_loss"]:
+            self.logger.record("train/ent_coef_loss", float(np.mean(logs["alpha_loss"])))
+
+    def _temperature_step(
+        self, log_prob: torch.Tensor, logs: dict[str, list[float]]
+    ) -> torch.Tensor:
+        """The entropy temperature of this update (detached), after its own step when learned."""
+        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
+            alpha = self.ent_coef_tensor
+        else:
+            alpha = torch.exp(self.log_ent_coef.detach())
+            loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()
+            self.ent_coef_optimizer.zero_grad()
+            loss.backward()
+            self.ent_coef_optimizer.step()
+            logs["alpha_loss"].append(loss.item())
+        logs["alpha"].append(float(alpha))
+        return alpha

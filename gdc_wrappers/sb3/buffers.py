@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch
@@ -77,7 +77,7 @@ from ..config import GDCConfig
 from ..core.hook import ShapedBatch, gdc_shaped_rewards
 from .state import GDCState
 
-__all__ = ["GDCReplayBuffer", "critic_heads", "sample_arrays"]
+__all__ = ["GDCReplayBuffer", "TargetBatch", "critic_heads", "sample_arrays"]
 
 
 def critic_heads(critic: Any) -> Any:
@@ -102,6 +102,24 @@ def critic_heads(critic: Any) -> Any:
 
 
 NextAction = str  # "sample" | "mean"
+
+
+class TargetBatch(NamedTuple):
+    """One sampled batch with what the A-GDC SAC target needs (:meth:`GDCReplayBuffer.sample_with_target`).
+
+    Attributes:
+        samples: SB3 ``ReplayBufferSamples`` whose ``rewards`` are the shaped ``R_G``.
+        shaped: the :class:`~gdc_wrappers.core.hook.ShapedBatch` of the risk switch.
+        next_actions: ``(B, d)`` the ``a'`` of the target (the risk's, for ``"sample"``).
+        next_log_prob: ``(B, 1)`` ``log pi(a'|s')`` (``None`` unless the target was asked for).
+        next_q: ``(B, 1)`` ``min_i Q_tgt,i(s', a')`` (``None`` unless asked for).
+    """
+
+    samples: ReplayBufferSamples
+    shaped: ShapedBatch
+    next_actions: torch.Tensor
+    next_log_prob: torch.Tensor | None
+    next_q: torch.Tensor | None
 
 
 def _as_config(config: GDCConfig | dict[str, Any] | None) -> GDCConfig:
@@ -216,6 +234,10 @@ class GDCReplayBuffer(ReplayBuffer):
         self._actor: Any = None
         self.last_batch: ShapedBatch | None = None
         self.last_next_actions: torch.Tensor | None = None
+        #: ``(B,)`` ``log pi(a'|s')`` of the last ``a'`` (``None`` for ``next_action="mean"``).
+        self.last_next_log_prob: torch.Tensor | None = None
+        self._target_requested = False
+        self._last_target: TargetBatch | None = None
         self._stats: dict[str, float] = {}
         self._n_stats = 0
 
@@ -236,7 +258,8 @@ class GDCReplayBuffer(ReplayBuffer):
         # ``save_replay_buffer`` must not pickle the model's networks through this buffer.
         state = self.__dict__.copy()
         state["_critic"] = state["_actor"] = None
-        state["last_batch"] = state["last_next_actions"] = None
+        for name in ("last_batch", "last_next_actions", "last_next_log_prob", "_last_target"):
+            state[name] = None
         return state
 
     # ------------------------------------------------------------------- add
@@ -261,18 +284,53 @@ class GDCReplayBuffer(ReplayBuffer):
         """SB3's sample layout (same RNG use as ``ReplayBuffer._get_samples``) plus the costs."""
         return sample_arrays(self, self.costs, batch_inds, env)
 
-    def _next_actions(self, next_obs: torch.Tensor) -> torch.Tensor:
+    def _next_actions(
+        self, next_obs: torch.Tensor, *, with_log_prob: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``a'`` for the risk and, with ``with_log_prob`` and ``next_action="sample"``, its
+        ``(B,)`` log-probability under the actor's squashed Gaussian (SB3's own formula)."""
         actor = self._actor
         if self.next_action == "mean":
-            return actor(next_obs, deterministic=True)
+            return actor(next_obs, deterministic=True), None
         mean, log_std, _ = actor.get_action_dist_params(next_obs)
         gen = self.gdc_state.generator_for(mean.device)  # type: ignore[union-attr]
         noise = torch.randn(mean.shape, generator=gen, device=mean.device, dtype=mean.dtype)
-        return torch.tanh(mean + log_std.exp() * noise)
+        gaussian = mean + log_std.exp() * noise
+        actions = torch.tanh(gaussian)
+        if not with_log_prob:
+            return actions, None
+        dist = actor.action_dist.proba_distribution(mean, log_std)
+        return actions, dist.log_prob(actions, gaussian)
 
     def _get_samples(
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> ReplayBufferSamples:
+        # ``getattr``: a buffer pickled by an earlier version has no such attribute.
+        requested = getattr(self, "_target_requested", False)
+        return self._shaped_samples(batch_inds, env, with_target=requested).samples
+
+    def sample_with_target(self, batch_size: int, env: VecNormalize | None = None) -> TargetBatch:
+        """``sample`` (same indices, same controller update) plus the pieces of the SAC target.
+
+        The returned :class:`TargetBatch` holds the shaped samples and, at one draw
+        ``a' ~ pi(s')`` (the one the risk was read at, Algorithm 1 line 8),
+        ``log pi(a'|s')`` and ``min Q_tgt(s', a')``; the latter comes from the values the
+        twin-critic risk already computed, so the target critics are not evaluated again.
+        With ``next_action="mean"`` the risk's ``a'`` is deterministic, so the target draws
+        its own sample (SB3's ``action_log_prob``) and evaluates the target critics.
+        """
+        self._target_requested = True
+        try:
+            self.sample(batch_size, env=env)
+        finally:
+            self._target_requested = False
+        target, self._last_target = self._last_target, None
+        assert target is not None  # set by _shaped_samples for this sample
+        return target
+
+    def _shaped_samples(
+        self, batch_inds: np.ndarray, env: VecNormalize | None, *, with_target: bool
+    ) -> TargetBatch:
         if not self.attached:
             raise RuntimeError(
                 "GDCReplayBuffer is not attached to a model: call attach_gdc(model) or train with "
@@ -282,7 +340,7 @@ class GDCReplayBuffer(ReplayBuffer):
         obs, actions, next_obs, dones, rewards = (self.to_torch(x) for x in data)
         state = cast(GDCState, self.gdc_state)  # not None: checked by `attached`
         with torch.no_grad():
-            next_actions = self._next_actions(next_obs)
+            next_actions, next_log_prob = self._next_actions(next_obs, with_log_prob=True)
             c = None
             if self.curvature_schedule is not None:
                 history = torch.stack([obs, next_obs], dim=1)
@@ -303,8 +361,37 @@ class GDCReplayBuffer(ReplayBuffer):
                 action_high=torch.ones(actions.shape[1], device=actions.device),
             )
         self.last_batch, self.last_next_actions = shaped, next_actions
+        self.last_next_log_prob = next_log_prob
         self._accumulate(shaped, rewards, costs)
-        return ReplayBufferSamples(obs, actions, next_obs, dones, shaped.rewards)
+        samples = ReplayBufferSamples(obs, actions, next_obs, dones, shaped.rewards)
+        target = TargetBatch(samples, shaped, next_actions, None, None)
+        if with_target:
+            target = self._target_pieces(target, next_log_prob)
+            self._last_target = target
+        return target
+
+    def _target_pieces(
+        self, target: TargetBatch, next_log_prob: torch.Tensor | None
+    ) -> TargetBatch:
+        next_obs = target.samples.next_observations
+        with torch.no_grad():
+            next_actions = target.next_actions
+            if next_log_prob is None:  # next_action="mean": the target samples its own a'
+                next_actions, next_log_prob = self._actor.action_log_prob(next_obs)
+                next_q = None
+            else:
+                same_point = self.config.evaluate_at == "next"
+                next_q = target.shaped.q_min if same_point else None
+            if next_q is None:
+                values = self._critic(next_obs, next_actions)  # type: ignore[misc]
+                next_q = torch.cat(tuple(values), dim=1).min(dim=1).values
+        return TargetBatch(
+            target.samples,
+            target.shaped,
+            next_actions,
+            next_log_prob.reshape(-1, 1),
+            next_q.reshape(-1, 1),
+        )
 
     # ------------------------------------------------------------------ stats
     def _accumulate(self, shaped: ShapedBatch, rewards: torch.Tensor, costs: np.ndarray) -> None:
