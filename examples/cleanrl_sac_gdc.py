@@ -278,9 +278,6 @@ def main(args: Args) -> dict[str, float]:
         data = rb.sample(args.batch_size)  # rewards, dones, costs: (B,)
         with torch.no_grad():
             next_actions, next_log_pi, _ = actor.get_action(data.next_observations)
-            q1_next = qf1_target(data.next_observations, next_actions)
-            q2_next = qf2_target(data.next_observations, next_actions)
-            min_q_next = (torch.min(q1_next, q2_next) - alpha * next_log_pi).view(-1)
             rewards_t = data.rewards
             if controller is not None:
                 shaped = gdc_shaped_rewards(
@@ -293,7 +290,14 @@ def main(args: Args) -> dict[str, float]:
                     costs=data.costs,
                 )
                 rewards_t = shaped.rewards  # <- the GDC change
+                # min(Q1_tgt, Q2_tgt)(s', a'): the values the risk evaluated, no second pass
+                q_next = shaped.q_min
                 stats = {"kappa0": shaped.kappa0, "sigma_mean": float(shaped.sigma.mean())}
+            else:
+                q1_next = qf1_target(data.next_observations, next_actions)
+                q2_next = qf2_target(data.next_observations, next_actions)
+                q_next = torch.min(q1_next, q2_next).view(-1)
+            min_q_next = q_next - alpha * next_log_pi.view(-1)
             next_q = rewards_t + (1 - data.dones) * args.gamma * min_q_next
 
         q1 = qf1(data.observations, data.actions).view(-1)
