@@ -200,6 +200,23 @@ def _critic(obs_dim: int, act_dim: int, activation: str, device: torch.device) -
     return critic
 
 
+def softplus_mac_ratio(obs_dim: int, act_dim: int, hidden: int = 256) -> float:
+    """Multiply-accumulates of the softplus closed form over those of one f+b (per sample).
+
+    The closed form (``surrogate.chain_derivatives``) on the critic
+    ``[obs + act, hidden, hidden, 1]`` does: the critic's own forward (the parse, which also
+    gives the values), the surrogate's forward, the second layer's action Jacobian (``d``
+    columns pushed through the ``hidden x hidden`` layer), the backward of the output
+    through that layer (the gradient), and the Hessian's ``d x d`` assembly per layer.
+    One f+b is a forward plus a backward into parameters and inputs (about twice the
+    forward). Elementwise work is left out, so the ratio is a floor for the time ratio.
+    """
+    d, h = act_dim, hidden
+    forward = (obs_dim + d) * h + h * h + h
+    closed_form = 2 * forward + d * h * h + h * h + 2 * h * d * d
+    return closed_form / (3 * forward)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats and sample counts")
@@ -304,6 +321,11 @@ def main(argv: list[str] | None = None) -> int:
                         row(f"risk {label} n={n} ({method})", timing)
     print("relu + mollifier none: the Hessian is exactly 0, so Lanczos (batched and looped)")
     print("stops after one step; the tanh rows show the cost when all m steps run.")
+    floors = ", ".join(f"{softplus_mac_ratio(args.obs_dim, d):.2f}x at d={d}" for d in (2, 17))
+    print(
+        f"multiply-accumulates of the softplus closed form / f+b: {floors} "
+        "(a floor for its time ratio; the d columns of the second layer's Jacobian dominate)"
+    )
     return 0
 
 
