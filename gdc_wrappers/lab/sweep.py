@@ -173,12 +173,51 @@ def make_grid(
 def _environment() -> dict[str, Any]:
     from .. import __version__
 
-    versions = {"gdc": __version__, "python": platform.python_version()}
+    versions: dict[str, Any] = {"gdc": __version__, "python": platform.python_version()}
     for lib in ("numpy", "torch", "gymnasium", "stable_baselines3"):
         module = sys.modules.get(lib)
         if module is not None:
             versions[lib] = getattr(module, "__version__", "?")
+    source = source_revision()
+    if source is not None:
+        versions["gdc_source"] = source
     return versions
+
+
+_SOURCE_REVISION: list[str | None] = []
+
+
+def source_revision() -> str | None:
+    """The git commit of the source tree this package was imported from, ``+dirty`` when
+    its tracked files differ from it, or ``None`` (an installed wheel, no git).
+
+    Recorded with every job result (``versions["gdc_source"]``), so a result says which
+    code produced it even when the package version did not change. Computed once per
+    process.
+    """
+    if not _SOURCE_REVISION:
+        import subprocess
+
+        root = Path(__file__).resolve().parents[2]
+        value: str | None = None
+        if (root / ".git").exists():
+            try:
+                git = ["git", "-C", str(root)]
+                commit = subprocess.run(
+                    [*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
+                )
+                dirty = subprocess.run(
+                    [*git, "status", "--porcelain", "--untracked-files=no"],
+                    capture_output=True,
+                    text=True,
+                    timeout=10,
+                )
+                if commit.returncode == 0:
+                    value = commit.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+            except (OSError, subprocess.SubprocessError):
+                value = None
+        _SOURCE_REVISION.append(value)
+    return _SOURCE_REVISION[0]
 
 
 def _execute(

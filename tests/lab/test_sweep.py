@@ -82,3 +82,21 @@ def test_ray_backend_gives_the_serial_results(tmp_path):
     assert not ray.is_initialized()
     assert [r["result"] for r in on_ray] == [r["result"] for r in serial]
     assert len(load_results(tmp_path, "scripted")) == 2
+
+
+def test_records_name_the_source_commit_of_a_git_checkout(tmp_path):
+    import subprocess
+    from pathlib import Path
+
+    import gdc_wrappers
+
+    root = Path(gdc_wrappers.__file__).resolve().parents[1]
+    record = run_sweep(grid()[:1], tmp_path, backend="serial", progress=False)[0]
+    source = record["versions"].get("gdc_source")
+    if not (root / ".git").exists():  # an installed wheel: nothing to name
+        assert source is None
+        return
+    head = subprocess.run(
+        ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    assert source in (head, f"{head}+dirty")
