@@ -59,6 +59,7 @@ __all__ = [
     "EXPERIMENTS",
     "SCRIPTED_POLICIES",
     "Budget",
+    "Experiment",
     "run_experiment",
     "scripted_job",
     "trap_job",
@@ -640,16 +641,56 @@ def _estimator_jobs(b: Budget) -> list[Job]:
     return jobs
 
 
-EXPERIMENTS: dict[str, Callable[[Budget], list[Job]]] = {
-    "table3": _table3_jobs,
-    "sensitivity": _sensitivity_jobs,
-    "dynamic": _dynamic_jobs,
-    "horizon": _horizon_jobs,
-    "estimator": _estimator_jobs,
-    # The source's Safety-Gymnasium tables (lab/safety_tasks.py): one shared set of runs.
-    "table1": lambda b: safety_jobs("table1", b.name),
-    "table2": lambda b: safety_jobs("table2", b.name),
-    "table4": lambda b: safety_jobs("table4", b.name),
+def _row_label(job: Job) -> str:
+    """The table row a job belongs to: its ablation label, else its variant."""
+    return str(job.setting.get("label") or job.variant)
+
+
+def _summarize_trap(
+    name: str, records: list[dict[str, Any]], out: Path, b: Budget
+) -> dict[str, Any]:
+    from .figures import summarize_experiment
+
+    return summarize_experiment(name, records, out, budget=b)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One runnable experiment: its jobs at a budget, their cache, their summary.
+
+    Calling it with a :class:`Budget` gives the jobs. ``cache`` names the folder under
+    ``<results>/cache/<budget>/`` (default: the experiment's own name; experiments that
+    share runs share a folder), ``row`` the table row a job counts toward in the
+    missing-jobs report, and ``summarize(name, records, out, budget)`` writes the tables
+    and figures and returns the summary.
+    """
+
+    jobs: Callable[[Budget], list[Job]]
+    summarize: Callable[[str, list[dict[str, Any]], Path, Budget], dict[str, Any]] = _summarize_trap
+    cache: str | None = None
+    row: Callable[[Job], str] = _row_label
+
+    def __call__(self, b: Budget) -> list[Job]:
+        return self.jobs(b)
+
+
+def _safety(name: str) -> Experiment:
+    """A Safety-Gymnasium table (lab/safety_tasks.py): one shared set of runs and cache."""
+    return Experiment(
+        jobs=lambda b: safety_jobs(name, b.name),
+        summarize=lambda n, records, out, b: summarize_safety(n, records, out, b.name),
+        cache=SAFETY_CACHE,
+        row=lambda job: f"{job.setting['env_id']} {_row_label(job)}",
+    )
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    "table3": Experiment(_table3_jobs),
+    "sensitivity": Experiment(_sensitivity_jobs),
+    "dynamic": Experiment(_dynamic_jobs),
+    "horizon": Experiment(_horizon_jobs),
+    "estimator": Experiment(_estimator_jobs),
+    **{name: _safety(name) for name in SAFETY_EXPERIMENTS},
 }
 
 
@@ -671,19 +712,17 @@ def run_experiment(
     (``missing_jobs``, ``missing_by_row``), so a long experiment can be reported while
     it is still being run.
     """
-    from .figures import summarize_experiment
-
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; known: {sorted(EXPERIMENTS)}")
     if budget not in BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; known: {sorted(BUDGETS)}")
     b = BUDGETS[budget]
     out = Path(results_dir)
-    jobs = EXPERIMENTS[name](b)
+    spec = EXPERIMENTS[name]
+    jobs = spec(b)
     command = f"gdc experiment {name} --budget {budget} --results {results_dir}"
     start = time.perf_counter()
-    safety = name in SAFETY_EXPERIMENTS
-    cache = out / "cache" / budget / (SAFETY_CACHE if safety else name)
+    cache = out / "cache" / budget / (spec.cache or name)
     if cached_only:
         from .sweep import load_results
 
@@ -711,14 +750,9 @@ def run_experiment(
     missing: dict[str, int] = {}
     for job in jobs:
         if job.key not in done:
-            row = str(job.setting.get("label") or job.variant)
-            if safety:
-                row = f"{job.setting['env_id']} {row}"
+            row = spec.row(job)
             missing[row] = missing.get(row, 0) + 1
-    if safety:
-        summary = summarize_safety(name, records, out, budget)
-    else:
-        summary = summarize_experiment(name, records, out, budget=b)
+    summary = spec.summarize(name, records, out, b)
     summary.update(
         {
             "experiment": name,
