@@ -89,6 +89,15 @@ def run(args: argparse.Namespace) -> int:
             f"== {name} (budget {args.budget}): {summary['n_jobs']} jobs, {summary['n_cached']} cached"
             + (f"; missing {missing}" if missing else "")
         )
+        if missing:
+            left = summary.get("missing_job_seconds_estimate") or 0.0
+            unknown = summary.get("missing_rows_without_estimate") or []
+            print(
+                f"  left: about {left / 3600:.1f} job-hours"
+                + (f" plus rows with no finished job yet ({', '.join(unknown)})" if unknown else "")
+                + f"; about {left / 3600 / args.jobs:.1f} h at --jobs {args.jobs}"
+                " (medians of each row's finished jobs)"
+            )
         headline = {
             k: v
             for k, v in summary.items()

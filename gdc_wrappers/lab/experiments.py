@@ -752,6 +752,7 @@ def run_experiment(
         if job.key not in done:
             row = spec.row(job)
             missing[row] = missing.get(row, 0) + 1
+    left_seconds, unknown_rows = _job_time_left(spec, jobs, records, missing)
     summary = spec.summarize(name, records, out, b)
     summary.update(
         {
@@ -762,6 +763,8 @@ def run_experiment(
             "n_jobs": len(records),
             "missing_jobs": sum(missing.values()),
             "missing_by_row": missing,
+            "missing_job_seconds_estimate": left_seconds,
+            "missing_rows_without_estimate": unknown_rows,
             "n_cached": sum(bool(r.get("cached")) for r in records),
             "wall_seconds_this_call": time.perf_counter() - start,
             "job_seconds_total": float(sum(r["wall_time_s"] for r in records)),
@@ -771,6 +774,29 @@ def run_experiment(
 
     atomic_write_text(out / f"{name}.json", json.dumps(_plain(summary), indent=1, sort_keys=True))
     return summary
+
+
+def _job_time_left(
+    spec: Experiment,
+    jobs: Sequence[Job],
+    records: Sequence[dict[str, Any]],
+    missing: dict[str, int],
+) -> tuple[float, list[str]]:
+    """Job seconds the missing jobs will take, from the median finished job of each row
+    (one worker; divide by the workers for wall time), and the rows with no finished job."""
+    by_key = {job.key: job for job in jobs}
+    times: dict[str, list[float]] = {}
+    for r in records:
+        job = by_key.get(r["key"])
+        if job is not None:
+            times.setdefault(spec.row(job), []).append(float(r["wall_time_s"]))
+    left, unknown = 0.0, []
+    for row, count in missing.items():
+        if row in times:
+            left += count * float(np.median(times[row]))
+        else:
+            unknown.append(row)
+    return left, sorted(unknown)
 
 
 def budget_from_env(default: str = "small") -> str:

@@ -1,0 +1,41 @@
+"""The experiment registry: every entry's jobs, cache folder and rows; the time-left estimate."""
+
+from __future__ import annotations
+
+import pytest
+
+from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS, Experiment, _job_time_left
+from gdc_wrappers.lab.safety_tasks import CACHE_NAME, SAFETY_EXPERIMENTS
+
+
+@pytest.mark.parametrize("name", sorted(EXPERIMENTS))
+def test_every_entry_gives_jobs_with_unique_keys_and_a_row_each(name):
+    spec = EXPERIMENTS[name]
+    assert isinstance(spec, Experiment)
+    jobs = spec(BUDGETS["tiny"])
+    assert jobs and len({j.key for j in jobs}) == len(jobs)
+    assert all(isinstance(spec.row(j), str) and spec.row(j) for j in jobs)
+    # The Safety tables share one cache folder (and runs); the trap experiments have their own.
+    assert spec.cache == (CACHE_NAME if name in SAFETY_EXPERIMENTS else None)
+
+
+def test_safety_rows_name_the_task():
+    job = EXPERIMENTS["table4"](BUDGETS["tiny"])[0]
+    assert EXPERIMENTS["table4"].row(job) == f"{job.setting['env_id']} {job.variant}"
+
+
+def test_time_left_is_each_rows_median_finished_job_times_its_missing_count():
+    spec = EXPERIMENTS["table3"]
+    b = BUDGETS["small"]  # 10 seeds per row
+    jobs = spec(b)
+    sac = [j for j in jobs if spec.row(j) == "sac"]
+    agdc = [j for j in jobs if spec.row(j) == "agdc"]
+    assert len(sac) == len(agdc) == b.seeds == 10
+    # SAC: 3 finished (10, 20, 90 s; median 20), 7 missing. A-GDC: 2 finished (30, 50 s;
+    # median 40), 8 missing. PCPO: none finished, so no estimate for it.
+    records = [{"key": j.key, "wall_time_s": t} for j, t in zip(sac, (10.0, 20.0, 90.0))]
+    records += [{"key": j.key, "wall_time_s": t} for j, t in zip(agdc, (30.0, 50.0))]
+    missing = {"sac": 7, "agdc": 8, "pcpo": 10}
+    left, unknown = _job_time_left(spec, jobs, records, missing)
+    assert left == pytest.approx(7 * 20.0 + 8 * 40.0)
+    assert unknown == ["pcpo"]
