@@ -33,8 +33,12 @@ def test_time_left_is_each_rows_median_finished_job_times_its_missing_count():
     assert len(sac) == len(agdc) == b.seeds == 10
     # SAC: 3 finished (10, 20, 90 s; median 20), 7 missing. A-GDC: 2 finished (30, 50 s;
     # median 40), 8 missing. PCPO: none finished, so no estimate for it.
-    records = [{"key": j.key, "wall_time_s": t} for j, t in zip(sac, (10.0, 20.0, 90.0))]
-    records += [{"key": j.key, "wall_time_s": t} for j, t in zip(agdc, (30.0, 50.0))]
+    records = [
+        {"key": j.key, "wall_time_s": t} for j, t in zip(sac[:3], (10.0, 20.0, 90.0), strict=True)
+    ]
+    records += [
+        {"key": j.key, "wall_time_s": t} for j, t in zip(agdc[:2], (30.0, 50.0), strict=True)
+    ]
     missing = {"sac": 7, "agdc": 8, "pcpo": 10}
     left, unknown = _job_time_left(spec, jobs, records, missing)
     assert left == pytest.approx(7 * 20.0 + 8 * 40.0)
