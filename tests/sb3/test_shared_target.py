@@ -180,3 +180,27 @@ def test_shared_target_off_is_sb3s_train():
     assert _max_param_diff(model, ref) == 0.0
     with pytest.raises(TypeError, match="shared_target"):
         _model(GDCConfig(c=0.0), shared_target="yes")
+
+
+@pytest.mark.parametrize(
+    ("config", "policy_kwargs"),
+    [
+        # kappa read at (s, a) (eq. 2.4): the risk's values are not the target's.
+        (GDCConfig(c=0.0, warmup_steps=5, evaluate_at="current"), {"net_arch": [32, 32]}),
+        # One critic: min_critic_risk keeps no values.
+        (GDCConfig(c=0.0, warmup_steps=5), {"net_arch": [32, 32], "n_critics": 1}),
+    ],
+    ids=["evaluate-at-current", "one-critic"],
+)
+def test_target_values_fall_back_to_the_target_critics(config, policy_kwargs):
+    model = _model(config, policy_kwargs=policy_kwargs)
+    batch = model.replay_buffer.sample_with_target(64)
+    with torch.no_grad():
+        q = torch.cat(model.critic_target(batch.samples.next_observations, batch.next_actions), 1)
+    assert torch.equal(batch.next_q, q.min(dim=1, keepdim=True).values)
+    ref = _reference_with_buffer_draw(model)
+    _seed(4)
+    model.train(gradient_steps=3, batch_size=64)
+    _seed(4)
+    SAC.train(ref, gradient_steps=3, batch_size=64)
+    assert _max_param_diff(model, ref) == 0.0
