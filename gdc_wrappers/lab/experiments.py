@@ -25,8 +25,10 @@ Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experi
       (``gdc setup safety-gymnasium``).
 
 Budgets (:data:`BUDGETS`): ``tiny`` (a smoke run, used by CI through the notebooks),
-``small`` (the reproduced numbers of ``RESULTS.md``; the three source experiments
-take about two hours on two CPU cores, ``horizon`` under an hour more) and
+``small`` (the reproduced numbers of ``RESULTS.md``; with the calibrated protocol's
+12,000 steps, estimated from finished jobs on two CPU cores: ``table3`` about 3.5 h,
+``sensitivity`` about 3 h, ``dynamic`` about 1 h, ``horizon`` about 2.5 h;
+``--cached-only`` prints the estimate for the jobs still missing) and
 ``paper`` (the source's scale: Table 8 networks, 30 seeds). Every result records its budget and the exact command.
 """
 
