@@ -12,8 +12,8 @@ The A-GDC step adds, per batch: the risk of the minimum of the twin target criti
 (gradient and curvature in the action), the controller update and the shaping. The
 draw ``a' ~ pi(s')`` and the target critics' values at ``(s', a')`` that the risk needs
 are the ones the SAC target needs too (``AGDCSAC.train`` shares them); the row timed
-with SB3's own ``SAC.train`` shows what that sharing saves. Which risk configuration is used decides the
-cost; the rows show the choices (ReLU critics need smoothing for a nonzero curvature
+with SB3's own ``SAC.train`` shows what that sharing saves. Which risk configuration is
+used decides the cost; the rows show the choices (ReLU critics need smoothing for a nonzero curvature
 term, ERRATA.md, item 3: the deterministic softplus surrogate, the default for them,
 or the Gaussian mollifier's Stein estimators).
 

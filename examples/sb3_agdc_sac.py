@@ -1,8 +1,9 @@
 """Stable-Baselines3 SAC with A-GDC: train on a vector env, log, save, load and resume.
 
-No fork of ``SAC.train()``: :func:`~gdc_wrappers.sb3.make_agdc_sac` builds a plain SB3
-``SAC`` whose replay buffer stores ``info["cost"]`` beside the raw reward and relabels the
-rewards of every sampled batch with the model's current target critics and actor; the
+:func:`~gdc_wrappers.sb3.make_agdc_sac` builds an ``AGDCSAC``, SB3's ``SAC`` whose replay
+buffer stores ``info["cost"]`` beside the raw reward and relabels the rewards of every
+sampled batch with the model's current target critics and actor (its update shares the
+risk's ``a'`` and target-critic values with the SAC target); the
 A-GDC controller lives in the buffer's state (created once, updated once per gradient
 step) and is saved with the model. SB3's ``VecEnv`` hands the buffer one info dict per env,
 the final step's own on the step an episode ends, so the cost of a crash is kept.

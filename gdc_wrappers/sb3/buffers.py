@@ -28,8 +28,11 @@ How it hooks in. SB3's SAC target is
 3. the batch's costs update the :class:`~gdc_wrappers.core.controller.AdaptiveThreshold`,
    then ``sigma`` and ``R_G`` replace ``rewards`` in the returned samples.
 
-SAC then draws its own ``a'`` for ``next_q``; the risk is read at an independent draw
-of the same policy, which is what Algorithm 1 asks of ``a'`` (a sample of ``pi(s')``).
+SB3's ``SAC.train`` then draws its own ``a'`` for ``next_q``, so the risk is read at an
+independent draw of the same policy (a sample of ``pi(s')``, as Algorithm 1 asks).
+``AGDCSAC.train`` instead calls :meth:`GDCReplayBuffer.sample_with_target`, which also
+returns ``log pi(a'|s')`` and ``min Q_tgt(s', a')`` at the risk's own draw, so one ``a'``
+serves both (Algorithm 1, line 8) and the target critics are evaluated once.
 
 ``VecNormalize``: the buffer keeps the raw reward (SB3 stores the original reward);
 at sample time it is normalised exactly as SB3 would (``env.normalize_reward``) and the
