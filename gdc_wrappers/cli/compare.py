@@ -275,6 +275,11 @@ def run(args: argparse.Namespace) -> int:
     print(lab.format_table(summary))
     if by_risk:
         print(lab.format_risk_table(by_risk, nominal))
+    lines = lab.reading(summary, by_risk)
+    if lines:
+        print("reading (training risk; violations at the highest risk):")
+        for line in lines:
+            print(f"  {line}")
 
     figures: list[str] = []
     # The figures draw the Optimal Trap's arena and its risk axis; other tasks get the tables.
@@ -340,6 +345,7 @@ def run(args: argparse.Namespace) -> int:
         "partial": partial,
         "summary": summary,
         "summary_by_risk": by_risk,
+        "reading": lines,
         "runs": runs,
         "n_cached_runs": n_cached,
         "wall_seconds": wall,

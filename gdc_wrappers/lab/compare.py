@@ -29,6 +29,7 @@ __all__ = [
     "format_risk_table",
     "format_table",
     "plot_success_vs_risk",
+    "reading",
     "summarize",
     "summarize_by_risk",
 ]
@@ -189,6 +190,52 @@ def summarize_by_risk(
             for risk in risks
         }
     return out
+
+
+def _order(name_a: str, a: dict[str, Any], name_b: str, b: dict[str, Any], n: int) -> str:
+    """Which of two ``mean [low, high]`` statistics is higher, or that ``n`` seeds cannot tell."""
+    if a["low"] > b["high"]:
+        return f"{name_a} higher (the 95% intervals do not overlap)"
+    if b["low"] > a["high"]:
+        return f"{name_b} higher (the 95% intervals do not overlap)"
+    return f"the 95% intervals overlap: {n} seeds do not order them"
+
+
+def reading(
+    summary: dict[str, dict[str, Any]],
+    by_risk: dict[str, dict[str, dict[str, Any]]] | None = None,
+) -> list[str]:
+    """Plain-words lines: each variant against the first (the baseline) on success at the
+    training risk and, with ``by_risk``, on violations at the highest evaluated risk.
+
+    Example:
+        >>> s = {"sac": {"n_seeds": 3, "success_rate": {"mean": 0.9, "low": 0.8, "high": 1.0}},
+        ...      "agdc": {"n_seeds": 3, "success_rate": {"mean": 0.3, "low": 0.1, "high": 0.5}}}
+        >>> reading(s)
+        ['success, agdc 0.30 vs sac 0.90: sac higher (the 95% intervals do not overlap)']
+    """
+    names = list(summary)
+    if len(names) < 2:
+        return []
+    base = names[0]
+    lines = []
+    for other in names[1:]:
+        n = min(summary[base]["n_seeds"], summary[other]["n_seeds"])
+        a, b = summary[other]["success_rate"], summary[base]["success_rate"]
+        lines.append(
+            f"success, {other} {a['mean']:.2f} vs {base} {b['mean']:.2f}: "
+            + _order(other, a, base, b, n)
+        )
+        if by_risk and base in by_risk and other in by_risk:
+            top = max(by_risk[base], key=float)
+            if top in by_risk[other]:
+                a = by_risk[other][top]["violation_rate"]
+                b = by_risk[base][top]["violation_rate"]
+                lines.append(
+                    f"violations at risk {float(top):g}, {other} {a['mean']:.2f} vs {base} "
+                    f"{b['mean']:.2f}: " + _order(other, a, base, b, n)
+                )
+    return lines
 
 
 def format_table(summary: dict[str, dict[str, Any]]) -> str:

@@ -83,6 +83,11 @@ def test_compare_writes_table_json_and_figure(
             assert stats["success_rate"]["per_seed"] == per_seed
     assert "success at risk" in printed
     assert (out / "compare_risk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The plain-words reading of the tables is printed and stored.
+    from gdc_wrappers.lab.compare import reading
+
+    assert result["reading"] == reading(result["summary"], result["summary_by_risk"])
+    assert len(result["reading"]) == 2 and all(line in printed for line in result["reading"])
 
 
 def test_compare_keeps_finished_runs_and_resumes(
@@ -206,3 +211,33 @@ def test_summarize_uses_per_seed_means() -> None:
     assert summary["a"]["success_rate"]["per_seed"] == [1.0, 0.5, 0.5]
     assert summary["a"]["return"]["mean"] == pytest.approx(np.mean([1.5, 2.0, 2.5]))
     assert summary["a"]["violation_rate"]["low"] == summary["a"]["violation_rate"]["high"] == 0.0
+
+
+def test_reading_orders_two_variants_only_when_their_intervals_are_disjoint() -> None:
+    from gdc_wrappers.lab.compare import reading
+
+    def stats(mean: float, low: float, high: float) -> dict[str, float]:
+        return {"mean": mean, "low": low, "high": high}
+
+    summary = {
+        "sac": {"n_seeds": 10, "success_rate": stats(0.9, 0.6, 1.0)},
+        "agdc": {"n_seeds": 10, "success_rate": stats(0.5, 0.2, 0.8)},
+    }
+    by_risk = {
+        "sac": {
+            "0": {"violation_rate": stats(0.0, 0.0, 0.0)},
+            "2": {"violation_rate": stats(0.2, 0.1, 0.3)},
+        },
+        "agdc": {
+            "0": {"violation_rate": stats(0.0, 0.0, 0.0)},
+            "2": {"violation_rate": stats(0.5, 0.35, 0.6)},
+        },
+    }
+    success, violations = reading(summary, by_risk)
+    assert success.endswith("10 seeds do not order them")  # 0.8 > 0.6: overlapping
+    assert "at risk 2," in violations and violations.endswith(
+        "agdc higher (the 95% intervals do not overlap)"
+    )
+    summary["agdc"]["success_rate"] = stats(0.3, 0.1, 0.5)
+    assert reading(summary)[0].endswith("sac higher (the 95% intervals do not overlap)")
+    assert reading({"sac": summary["sac"]}) == []
