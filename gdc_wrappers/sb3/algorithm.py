@@ -132,10 +132,10 @@ class AGDCSAC(PlainSaveLoad, SAC):
         self._update_learning_rate(optimizers)
         logs: dict[str, list[float]] = {"actor": [], "critic": [], "alpha": [], "alpha_loss": []}
         for step in range(gradient_steps):
+            if self.use_sde:  # fresh gSDE noise before any draw of this update (also a')
+                self.actor.reset_noise()
             batch = buffer.sample_with_target(batch_size, env=self._vec_normalize_env)
             data = batch.samples
-            if self.use_sde:
-                self.actor.reset_noise()
             # The policy's action at s first, as SB3 does (the same use of torch's global RNG).
             actions_pi, log_prob = self.actor.action_log_prob(data.observations)
             log_prob = log_prob.reshape(-1, 1)

@@ -204,3 +204,13 @@ def test_target_values_fall_back_to_the_target_critics(config, policy_kwargs):
     _seed(4)
     SAC.train(ref, gradient_steps=3, batch_size=64)
     assert _max_param_diff(model, ref) == 0.0
+
+
+def test_gsde_with_the_mean_next_action_trains_on_fresh_noise():
+    model = _model(GDCConfig(c=0.0, warmup_steps=5), next_action="mean", use_sde=True)
+    before = [p.detach().clone() for p in model.actor.parameters()]
+    noise = model.actor.action_dist.exploration_mat.clone()
+    model.train(gradient_steps=2, batch_size=64)
+    assert model._n_updates == 2
+    assert not torch.equal(model.actor.action_dist.exploration_mat, noise)
+    assert any(not torch.equal(p, q) for p, q in zip(model.actor.parameters(), before, strict=True))
