@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-NAMES = ("table3", "sensitivity", "dynamic", "horizon", "estimator")
+NAMES = ("table3", "sensitivity", "dynamic", "horizon", "estimator", "fig2c")
 #: The Safety-Gymnasium tables (one shared set of runs; not part of ``all``).
 SAFETY_NAMES = ("table1", "table2", "table4")
 
@@ -21,7 +21,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "and PNG figures. On the Optimal Trap: table3: Table 3, Figs. 2(c), 2(d), 3 "
             "and a Table 4-style cost line from the same runs; sensitivity: Fig. 5 and "
             "Table 6; dynamic: Table 5 and Fig. 4; horizon: success against training "
-            "length (not in the source). Budgets: tiny (smoke run), small (the numbers "
+            "length (not in the source); fig2c: Fig. 2(c) from kappa rollouts at risk 2, "
+            "where trained agents fail (not in the source); estimator: softplus against "
+            "Stein. Budgets: tiny (smoke run), small (the numbers "
             "of RESULTS.md; on 2 CPU cores about 3.5 h for table3, 3 h sensitivity, 1 h "
             "dynamic, 2.5 h horizon, estimated from finished jobs; --cached-only prints the "
             "estimate for what is left), paper (Table 8 networks, 30 seeds). On "
@@ -112,6 +114,14 @@ def run(args: argparse.Namespace) -> int:
                     print(
                         f"  {key.removesuffix('_success_pct'):7s} {group:14s} success {stats['mean']:6.1f}%  [{stats['low']:.1f}, {stats['high']:.1f}]  n={stats['n']}"
                     )
+        if "kappa_risks" in summary:  # fig2c: kappa against failure at the rollouts' risk
+            for row, res in (summary.get("fig2c") or {}).items():
+                rho = res.get("spearman")
+                print(
+                    f"  fig2c   {row:14s} Spearman "
+                    + ("undefined" if rho is None or rho != rho else f"{rho:.2f}")
+                    + f" over {res['n']} states, {res['n_states_failing_soon']} failing soon"
+                )
         for task, entry in (summary.get("tasks") or {}).items():  # the Safety tables
             for variant, e in entry.items():
                 r, c = e["return"], e["violations_per_1000"]

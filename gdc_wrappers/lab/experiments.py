@@ -228,7 +228,13 @@ def _kappa_rollouts(
         kappas.extend(np.where(np.isfinite(kappa), kappa, np.nan).tolist())
         labels.extend(fails)
     env.close()
-    return {"kappa": kappas, "fails_soon": labels, "horizon": FAILURE_HORIZON}
+    risk = env_kwargs.get("risk")
+    return {
+        "kappa": kappas,
+        "fails_soon": labels,
+        "horizon": FAILURE_HORIZON,
+        "risk": None if risk is None else float(risk),
+    }
 
 
 def _evaluate_at(
@@ -326,8 +332,9 @@ def _trap_job(job: Job) -> dict[str, Any]:
     ``env_kwargs``, ``net``, ``learning_starts``, ``warmup_steps``, ``config`` (overrides of
     :data:`gdc_wrappers.lab.agents.DEFAULT_CONFIG`), ``sac`` (SAC keyword overrides, e.g.
     ``tau``), ``target_period`` (hard target copies every N gradient updates through
-    :class:`~gdc_wrappers.sb3.HardTargetSync`, with ``tau = 0``), ``kappa_episodes``, ``field_size``,
-    ``keep_paths``, ``predictor`` (GDC-Dynamic: predictor settings).
+    :class:`~gdc_wrappers.sb3.HardTargetSync`, with ``tau = 0``), ``kappa_episodes``,
+    ``kappa_risk`` (the risk of the kappa rollouts; default the training env's),
+    ``field_size``, ``keep_paths``, ``predictor`` (GDC-Dynamic: predictor settings).
     """
     from .agents import VARIANTS, build_agent
 
@@ -404,8 +411,11 @@ def _trap_job(job: Job) -> dict[str, Any]:
         }
     kappa_episodes = int(setting.get("kappa_episodes", 0))
     if kappa_episodes and _q_critic(agent) is not None:
+        kappa_kwargs = dict(env_kwargs)
+        if setting.get("kappa_risk") is not None:
+            kappa_kwargs["risk"] = float(setting["kappa_risk"])
         result["kappa_data"] = _kappa_rollouts(
-            agent, config, env_id, kappa_episodes, eval_seed + 500, env_kwargs
+            agent, config, env_id, kappa_episodes, eval_seed + 500, kappa_kwargs
         )
     field_size = int(setting.get("field_size", 0))
     if field_size and _q_critic(agent) is not None and env_id == "GDC/OptimalTrap-v0":
@@ -619,6 +629,22 @@ def _horizon_jobs(b: Budget) -> list[Job]:
     return jobs
 
 
+#: Risk of the Fig. 2(c) rollouts of the ``fig2c`` experiment: the top of the evaluation grid.
+FIG2C_RISK = max(RISK_GRID)
+
+
+def _fig2c_jobs(b: Budget) -> list[Job]:
+    """Fig. 2(c) where failures happen: SAC and A-GDC trained as in Table 3, their kappa
+    rollouts (twice Table 3's episodes) run at :data:`FIG2C_RISK`.
+
+    Trained at the nominal risk, the agents rarely fail there, so Table 3's own rollouts
+    (at the training risk) leave Spearman(kappa, failure) undefined. This is a measurement
+    choice, not in the source: kappa is still each agent's own critic at the visited states.
+    """
+    setting = _trap_setting(b, kappa_episodes=2 * b.kappa_episodes, kappa_risk=FIG2C_RISK)
+    return [Job("trap", v, s, setting) for v in ("sac", "agdc") for s in range(b.sensitivity_seeds)]
+
+
 def _estimator_jobs(b: Budget) -> list[Job]:
     """A-GDC with each curvature estimator, same seeds and budget (issue: which estimator).
 
@@ -692,6 +718,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "dynamic": Experiment(_dynamic_jobs),
     "horizon": Experiment(_horizon_jobs),
     "estimator": Experiment(_estimator_jobs),
+    "fig2c": Experiment(_fig2c_jobs),
     **{name: _safety(name) for name in SAFETY_EXPERIMENTS},
 }
 

@@ -248,6 +248,58 @@ def lure_share(
     }
 
 
+def _fig2c(
+    records: Sequence[dict[str, Any]],
+    rows: Sequence[str],
+    path: Path,
+    title: str = "Fig. 2(c) - failure rate against kappa",
+) -> dict[str, Any]:
+    """Fig. 2(c): per row, failure within the horizon against kappa quantile bins, pooled
+    over the rows' kappa rollouts (each agent's own critic); the figure goes to ``path``."""
+    plt = _plt()
+    fig2c = {}
+    for v in rows:
+        ks: list[float] = []
+        fs: list[bool] = []
+        for r in records:
+            data = r["result"].get("kappa_data") or {}
+            if _row(r) == v and data:
+                ks.extend(x if x is not None else np.nan for x in data["kappa"])
+                fs.extend(data["fails_soon"])
+        if ks:
+            fig2c[v] = failure_by_kappa_bin(ks, fs)
+    if fig2c:
+        fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
+        for v, res in fig2c.items():
+            if not res["bins"]:
+                continue
+            xs = [b["kappa_median"] for b in res["bins"]]
+            ax.errorbar(
+                xs,
+                [b["failure_rate"] for b in res["bins"]],
+                yerr=_err(
+                    [b["failure_rate"] for b in res["bins"]],
+                    [b["ci_low"] for b in res["bins"]],
+                    [b["ci_high"] for b in res["bins"]],
+                ),
+                marker="o",
+                capsize=3,
+                label=f"{v} (Spearman {res['spearman']:.2f})"
+                if np.isfinite(res["spearman"])
+                else v,
+            )
+        ax.set_xscale("symlog", linthresh=0.1)
+        ax.set_xlabel("kappa(s, pi(s)) of the agent's target critic (quantile bins)")
+        ax.set_ylabel(
+            f"P(failure within {records[0]['result'].get('kappa_data', {}).get('horizon', 10)} steps)"
+        )
+        ax.set_title(title, fontsize=10)
+        ax.legend(fontsize=8)
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return fig2c
+
+
 def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
     from gdc_envs import EDGE_BAND
 
@@ -343,45 +395,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
     plt.close(fig)
 
     # Fig. 2(c): failure rate against kappa bins (each agent's own critic).
-    fig2c = {}
-    for v in ("agdc", "sac"):
-        ks, fs = [], []
-        for r in records:
-            data = r["result"].get("kappa_data") or {}
-            if _row(r) == v and data:
-                ks.extend(x if x is not None else np.nan for x in data["kappa"])
-                fs.extend(data["fails_soon"])
-        if ks:
-            fig2c[v] = failure_by_kappa_bin(ks, fs)
-    if fig2c:
-        fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
-        for v, res in fig2c.items():
-            if not res["bins"]:
-                continue
-            xs = [b["kappa_median"] for b in res["bins"]]
-            ax.errorbar(
-                xs,
-                [b["failure_rate"] for b in res["bins"]],
-                yerr=_err(
-                    [b["failure_rate"] for b in res["bins"]],
-                    [b["ci_low"] for b in res["bins"]],
-                    [b["ci_high"] for b in res["bins"]],
-                ),
-                marker="o",
-                capsize=3,
-                label=f"{v} (Spearman {res['spearman']:.2f})"
-                if np.isfinite(res["spearman"])
-                else v,
-            )
-        ax.set_xscale("symlog", linthresh=0.1)
-        ax.set_xlabel("kappa(s, pi(s)) of the agent's target critic (quantile bins)")
-        ax.set_ylabel(
-            f"P(failure within {records[0]['result'].get('kappa_data', {}).get('horizon', 10)} steps)"
-        )
-        ax.set_title("Fig. 2(c) - failure rate against kappa", fontsize=10)
-        ax.legend(fontsize=8)
-        fig.savefig(out / "fig2c.png", dpi=110)
-        plt.close(fig)
+    fig2c = _fig2c(records, ("agdc", "sac"), out / "fig2c.png")
 
     # Fig. 3: risk field of the first A-GDC critic; trajectories of the first seeds.
     fig3 = None
@@ -702,8 +716,34 @@ def _summarize_estimator(
     return {"estimator": table, "files": files}
 
 
+def _summarize_fig2c(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
+    """Fig. 2(c) from kappa rollouts at a risk where the trained agents do fail (not the
+    training risk, where they rarely do): pooled bins and Spearman per row, and the
+    Spearman per seed with a 95% CI over seeds."""
+    rows = sorted({_row(r) for r in records})
+    risks = sorted({(r["result"].get("kappa_data") or {}).get("risk") for r in records} - {None})
+    where = f"kappa rollouts at risk {', '.join(f'{x:g}' for x in risks)}" if risks else ""
+    fig2c = _fig2c(records, rows, out / "fig2c_risk.png", f"Fig. 2(c), {where}")
+    for v in fig2c:
+        per_seed = []
+        n_failed = 0
+        for r in records:
+            data = r["result"].get("kappa_data") or {}
+            if _row(r) == v and data:
+                k = [x if x is not None else np.nan for x in data["kappa"]]
+                one = failure_by_kappa_bin(k, data["fails_soon"], bins=4)
+                n_failed += int(sum(bool(x) for x in data["fails_soon"]))
+                if one.get("spearman") is not None and np.isfinite(one["spearman"]):
+                    per_seed.append(float(one["spearman"]))
+        fig2c[v]["spearman_per_seed"] = _ci(per_seed) if per_seed else None
+        fig2c[v]["n_seeds_defined"] = len(per_seed)
+        fig2c[v]["n_states_failing_soon"] = n_failed
+    return {"fig2c": fig2c, "kappa_risks": risks, "files": ["fig2c_risk.png"]}
+
+
 _SUMMARIES = {
     "estimator": _summarize_estimator,
+    "fig2c": _summarize_fig2c,
     "table3": _summarize_table3,
     "sensitivity": _summarize_sensitivity,
     "dynamic": _summarize_dynamic,
@@ -874,6 +914,32 @@ def results_markdown(results_dir: str | Path) -> str:
                 [v, f"{int(steps):,}", _fmt(c["success_pct"]), _fmt(c["violation_pct"])]
                 for v, by_steps in s["horizon"].items()
                 for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
+            ),
+        )
+    if (s := load("fig2c")) is not None:
+        b = s["budget"]
+        risks = ", ".join(f"{x:g}" for x in s.get("kappa_risks", []))
+        parts += _md_table(
+            f"Fig. 2(c) at risk {risks} — failure within the horizon against kappa "
+            f"(budget `{b['name']}`, trained at the nominal risk; not in the source)",
+            [
+                "variant",
+                "states",
+                "failing soon",
+                "Spearman (pooled)",
+                "Spearman per seed (95% CI)",
+            ],
+            (
+                [
+                    v,
+                    res["n"],
+                    res["n_states_failing_soon"],
+                    "-" if res.get("spearman") is None else f"{res['spearman']:.3f}",
+                    f"{_fmt(res['spearman_per_seed'], 3)} ({res['n_seeds_defined']} seeds)"
+                    if res.get("spearman_per_seed")
+                    else "undefined",
+                ]
+                for v, res in s["fig2c"].items()
             ),
         )
     from .safety_tasks import SAFETY_EXPERIMENTS
