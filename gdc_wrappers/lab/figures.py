@@ -805,6 +805,7 @@ def results_markdown(results_dir: str | Path) -> str:
             f"seeds, {b['eval_episodes']} evaluation episodes; {where})",
             [
                 "variant",
+                "seeds",
                 "success % (95% CI)",
                 "success % at risk 1",
                 "violation %",
@@ -816,6 +817,7 @@ def results_markdown(results_dir: str | Path) -> str:
             (
                 [
                     v,
+                    st.get("n", "-"),
                     _fmt(st),
                     _fmt(fig2d.get(v, {}).get("1"), 0),
                     _fmt(t3["violation_pct"][v]),
