@@ -82,7 +82,7 @@ def test_table3_summary_and_markdown_report_the_seed_means(tmp_path):
         json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
     )
     md = results_markdown(tmp_path)
-    assert "| sac | 50.0 [" in md and "| agdc | 83.3 [" in md and "5.2" in md
+    assert "| sac | 3 | 50.0 [" in md and "| agdc | 3 | 83.3 [" in md and "5.2" in md
 
 
 def test_horizon_jobs_differ_from_table3_only_in_steps_and_extras():
