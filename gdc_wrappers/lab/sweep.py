@@ -192,8 +192,8 @@ def source_revision() -> str | None:
     its tracked files differ from it, or ``None`` (an installed wheel, no git).
 
     Recorded with every job result (``versions["gdc_source"]``), so a result says which
-    code produced it even when the package version did not change. Computed once per
-    process.
+    code produced it even when the package version did not change. Read once per process,
+    at its first call (a job's worker calls it when its first record is written).
     """
     if not _SOURCE_REVISION:
         import subprocess

@@ -86,17 +86,32 @@ def test_ray_backend_gives_the_serial_results(tmp_path):
 
 def test_records_name_the_source_commit_of_a_git_checkout(tmp_path):
     import subprocess
+    import sys
     from pathlib import Path
 
     import gdc_wrappers
+    from gdc_wrappers.lab.sweep import source_revision
 
     root = Path(gdc_wrappers.__file__).resolve().parents[1]
     record = run_sweep(grid()[:1], tmp_path, backend="serial", progress=False)[0]
-    source = record["versions"].get("gdc_source")
+    # The record carries this process's value (computed once per process) ...
+    assert record["versions"].get("gdc_source") == source_revision()
+    # ... which a fresh interpreter computes as the checkout's HEAD right now.
+    fresh = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from gdc_wrappers.lab.sweep import source_revision as s; print(s())",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tmp_path,
+    ).stdout.strip()
     if not (root / ".git").exists():  # an installed wheel: nothing to name
-        assert source is None
+        assert fresh == "None"
         return
     head = subprocess.run(
         ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
     ).stdout.strip()
-    assert source in (head, f"{head}+dirty")
+    assert fresh in (head, f"{head}+dirty")

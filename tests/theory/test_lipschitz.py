@@ -149,9 +149,14 @@ def test_theory_sampled_le_certified_le_product(seed, width, depth, act):
 @pytest.mark.parametrize(("act", "depth"), [("relu", 2), ("silu", 2), ("sigmoid", 1)])
 def test_theory_reduced_lipsdp_matches_the_full_lmi(act, depth):
     # The Schur-reduced LMI is an exact reformulation: both optima agree, both verify on the full LMI.
+    # An interior-point solver, so that the optima are compared and not SCS's accuracy: with SCS
+    # 3.4 the reduced problem's rho at relu-2 fails the numpy check and is raised by 1% until it
+    # verifies (a valid but looser bound).
     layers = _random_layers(21 + depth, [10] * depth, act)
-    full = lipsdp_certificate(layers, action_slice=SLICE, formulation="full")
-    reduced = lipsdp_certificate(layers, action_slice=SLICE, formulation="reduced")
+    full = lipsdp_certificate(layers, action_slice=SLICE, formulation="full", solver="CLARABEL")
+    reduced = lipsdp_certificate(
+        layers, action_slice=SLICE, formulation="reduced", solver="CLARABEL"
+    )
     assert full.certified and reduced.certified
     for res in (full, reduced):
         assert verify_lipsdp(layers, res.rho, res.multipliers, SLICE)[0]
