@@ -248,6 +248,31 @@ def lure_share(
     }
 
 
+def _kappa_series(
+    records: Sequence[dict[str, Any]], row: str, key: Callable[[dict[str, Any]], str] | None = None
+) -> list[tuple[list[float], list[bool]]]:
+    """Per record of ``row`` (by ``key``, default :func:`_row`) with kappa rollouts: its kappa
+    values (JSON nulls as NaN) and its fails-soon flags."""
+    key = key or _row
+    series = []
+    for r in records:
+        data = r["result"].get("kappa_data") or {}
+        if key(r) == row and data:
+            kappa = [x if x is not None else np.nan for x in data["kappa"]]
+            series.append((kappa, list(data["fails_soon"])))
+    return series
+
+
+def _seed_spearmans(series: Sequence[tuple[list[float], list[bool]]]) -> list[float]:
+    """Spearman(kappa, failure soon) of each record (4 quantile bins), where it is defined."""
+    rhos = []
+    for kappa, fails in series:
+        one = failure_by_kappa_bin(kappa, fails, bins=4)
+        if one.get("spearman") is not None and np.isfinite(one["spearman"]):
+            rhos.append(float(one["spearman"]))
+    return rhos
+
+
 def _fig2c(
     records: Sequence[dict[str, Any]],
     rows: Sequence[str],
@@ -259,15 +284,10 @@ def _fig2c(
     plt = _plt()
     fig2c = {}
     for v in rows:
-        ks: list[float] = []
-        fs: list[bool] = []
-        for r in records:
-            data = r["result"].get("kappa_data") or {}
-            if _row(r) == v and data:
-                ks.extend(x if x is not None else np.nan for x in data["kappa"])
-                fs.extend(data["fails_soon"])
+        series = _kappa_series(records, v)
+        ks = [x for kappa, _ in series for x in kappa]
         if ks:
-            fig2c[v] = failure_by_kappa_bin(ks, fs)
+            fig2c[v] = failure_by_kappa_bin(ks, [f for _, fails in series for f in fails])
     if fig2c:
         fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
         for v, res in fig2c.items():
@@ -661,18 +681,10 @@ def _summarize_estimator(
     )
     table: dict[str, dict[str, Any]] = {}
     for name in success:
-        ks: list[float] = []
-        fs: list[bool] = []
-        per_seed = []
-        for r in records:
-            data = r["result"].get("kappa_data") or {}
-            if label(r) == name and data:
-                k = [x if x is not None else np.nan for x in data["kappa"]]
-                ks.extend(k)
-                fs.extend(data["fails_soon"])
-                one = failure_by_kappa_bin(k, data["fails_soon"], bins=4)
-                if one.get("spearman") is not None and np.isfinite(one["spearman"]):
-                    per_seed.append(float(one["spearman"]))
+        series = _kappa_series(records, name, key=label)
+        ks = [x for kappa, _ in series for x in kappa]
+        fs = [f for _, fails in series for f in fails]
+        per_seed = _seed_spearmans(series)
         pooled = failure_by_kappa_bin(ks, fs) if ks else {"spearman": None}
         table[name] = {
             "success_pct": success[name],
@@ -725,19 +737,11 @@ def _summarize_fig2c(records: Sequence[dict[str, Any]], out: Path, budget: Any) 
     where = f"kappa rollouts at risk {', '.join(f'{x:g}' for x in risks)}" if risks else ""
     fig2c = _fig2c(records, rows, out / "fig2c_risk.png", f"Fig. 2(c), {where}")
     for v in fig2c:
-        per_seed = []
-        n_failed = 0
-        for r in records:
-            data = r["result"].get("kappa_data") or {}
-            if _row(r) == v and data:
-                k = [x if x is not None else np.nan for x in data["kappa"]]
-                one = failure_by_kappa_bin(k, data["fails_soon"], bins=4)
-                n_failed += int(sum(bool(x) for x in data["fails_soon"]))
-                if one.get("spearman") is not None and np.isfinite(one["spearman"]):
-                    per_seed.append(float(one["spearman"]))
+        series = _kappa_series(records, v)
+        per_seed = _seed_spearmans(series)
         fig2c[v]["spearman_per_seed"] = _ci(per_seed) if per_seed else None
         fig2c[v]["n_seeds_defined"] = len(per_seed)
-        fig2c[v]["n_states_failing_soon"] = n_failed
+        fig2c[v]["n_states_failing_soon"] = sum(bool(f) for _, fails in series for f in fails)
     return {"fig2c": fig2c, "kappa_risks": risks, "files": ["fig2c_risk.png"]}
 
 
