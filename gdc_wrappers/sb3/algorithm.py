@@ -141,15 +141,14 @@ class AGDCSAC(PlainSaveLoad, SAC):
             log_prob = log_prob.reshape(-1, 1)
             alpha = self._temperature_step(log_prob, logs)
             with torch.no_grad():
-                assert batch.next_q is not None and batch.next_log_prob is not None
                 soft_next = batch.next_q - alpha * batch.next_log_prob
                 target = data.rewards + (1.0 - data.dones) * self.gamma * soft_next
             q_now = self.critic(data.observations, data.actions)
-            critic_loss = 0.5 * sum(F.mse_loss(q, target) for q in q_now)
+            critic_loss = cast(torch.Tensor, 0.5 * sum(F.mse_loss(q, target) for q in q_now))
             self.critic.optimizer.zero_grad()
-            cast(torch.Tensor, critic_loss).backward()
+            critic_loss.backward()
             self.critic.optimizer.step()
-            logs["critic"].append(cast(torch.Tensor, critic_loss).item())
+            logs["critic"].append(critic_loss.item())
 
             q_pi = torch.cat(self.critic(data.observations, actions_pi), dim=1)
             actor_loss = (alpha * log_prob - q_pi.min(dim=1, keepdim=True).values).mean()

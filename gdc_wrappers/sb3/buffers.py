@@ -114,15 +114,15 @@ class TargetBatch(NamedTuple):
         samples: SB3 ``ReplayBufferSamples`` whose ``rewards`` are the shaped ``R_G``.
         shaped: the :class:`~gdc_wrappers.core.hook.ShapedBatch` of the risk switch.
         next_actions: ``(B, d)`` the ``a'`` of the target (the risk's, for ``"sample"``).
-        next_log_prob: ``(B, 1)`` ``log pi(a'|s')`` (``None`` unless the target was asked for).
-        next_q: ``(B, 1)`` ``min_i Q_tgt,i(s', a')`` (``None`` unless asked for).
+        next_log_prob: ``(B, 1)`` ``log pi(a'|s')``.
+        next_q: ``(B, 1)`` ``min_i Q_tgt,i(s', a')``.
     """
 
     samples: ReplayBufferSamples
     shaped: ShapedBatch
     next_actions: torch.Tensor
-    next_log_prob: torch.Tensor | None
-    next_q: torch.Tensor | None
+    next_log_prob: torch.Tensor
+    next_q: torch.Tensor
 
 
 def _as_config(config: GDCConfig | dict[str, Any] | None) -> GDCConfig:
@@ -239,8 +239,6 @@ class GDCReplayBuffer(ReplayBuffer):
         self.last_next_actions: torch.Tensor | None = None
         #: ``(B,)`` ``log pi(a'|s')`` of the last ``a'`` (``None`` for ``next_action="mean"``).
         self.last_next_log_prob: torch.Tensor | None = None
-        self._target_requested = False
-        self._last_target: TargetBatch | None = None
         self._stats: dict[str, float] = {}
         self._n_stats = 0
 
@@ -261,7 +259,7 @@ class GDCReplayBuffer(ReplayBuffer):
         # ``save_replay_buffer`` must not pickle the model's networks through this buffer.
         state = self.__dict__.copy()
         state["_critic"] = state["_actor"] = None
-        for name in ("last_batch", "last_next_actions", "last_next_log_prob", "_last_target"):
+        for name in ("last_batch", "last_next_actions", "last_next_log_prob"):
             state[name] = None
         return state
 
@@ -287,11 +285,9 @@ class GDCReplayBuffer(ReplayBuffer):
         """SB3's sample layout (same RNG use as ``ReplayBuffer._get_samples``) plus the costs."""
         return sample_arrays(self, self.costs, batch_inds, env)
 
-    def _next_actions(
-        self, next_obs: torch.Tensor, *, with_log_prob: bool = False
-    ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """``a'`` for the risk and, with ``with_log_prob`` and ``next_action="sample"``, its
-        ``(B,)`` log-probability under the actor's squashed Gaussian (SB3's own formula)."""
+    def _next_actions(self, next_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``a'`` for the risk and, for ``next_action="sample"``, its ``(B,)``
+        log-probability under the actor's squashed Gaussian (SB3's own formula)."""
         actor = self._actor
         if self.next_action == "mean":
             return actor(next_obs, deterministic=True), None
@@ -300,17 +296,8 @@ class GDCReplayBuffer(ReplayBuffer):
         noise = torch.randn(mean.shape, generator=gen, device=mean.device, dtype=mean.dtype)
         gaussian = mean + log_std.exp() * noise
         actions = torch.tanh(gaussian)
-        if not with_log_prob:
-            return actions, None
         dist = actor.action_dist.proba_distribution(mean, log_std)
         return actions, dist.log_prob(actions, gaussian)
-
-    def _get_samples(
-        self, batch_inds: np.ndarray, env: VecNormalize | None = None
-    ) -> ReplayBufferSamples:
-        # ``getattr``: a buffer pickled by an earlier version has no such attribute.
-        requested = getattr(self, "_target_requested", False)
-        return self._shaped_samples(batch_inds, env, with_target=requested).samples
 
     def sample_with_target(self, batch_size: int, env: VecNormalize | None = None) -> TargetBatch:
         """``sample`` (same indices, same controller update) plus the pieces of the SAC target.
@@ -322,18 +309,27 @@ class GDCReplayBuffer(ReplayBuffer):
         With ``next_action="mean"`` the risk's ``a'`` is deterministic, so the target draws
         its own sample (SB3's ``action_log_prob``) and evaluates the target critics.
         """
-        self._target_requested = True
-        try:
-            self.sample(batch_size, env=env)
-        finally:
-            self._target_requested = False
-        target, self._last_target = self._last_target, None
-        assert target is not None  # set by _shaped_samples for this sample
-        return target
+        samples = self.sample(batch_size, env=env)  # sets last_batch, last_next_* for it
+        shaped, next_actions = cast(ShapedBatch, self.last_batch), self.last_next_actions
+        next_log_prob = self.last_next_log_prob
+        next_obs = samples.next_observations
+        with torch.no_grad():
+            next_q = None
+            if next_log_prob is None:  # next_action="mean": the target samples its own a'
+                next_actions, next_log_prob = self._actor.action_log_prob(next_obs)
+            elif self.config.evaluate_at == "next":  # the risk read the critics at (s', a')
+                next_q = shaped.q_min
+            if next_q is None:
+                values = self._critic(next_obs, next_actions)  # type: ignore[misc]
+                next_q = torch.cat(tuple(values), dim=1).min(dim=1).values
+        assert next_actions is not None
+        return TargetBatch(
+            samples, shaped, next_actions, next_log_prob.reshape(-1, 1), next_q.reshape(-1, 1)
+        )
 
-    def _shaped_samples(
-        self, batch_inds: np.ndarray, env: VecNormalize | None, *, with_target: bool
-    ) -> TargetBatch:
+    def _get_samples(
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> ReplayBufferSamples:
         if not self.attached:
             raise RuntimeError(
                 "GDCReplayBuffer is not attached to a model: call attach_gdc(model) or train with "
@@ -343,7 +339,7 @@ class GDCReplayBuffer(ReplayBuffer):
         obs, actions, next_obs, dones, rewards = (self.to_torch(x) for x in data)
         state = cast(GDCState, self.gdc_state)  # not None: checked by `attached`
         with torch.no_grad():
-            next_actions, next_log_prob = self._next_actions(next_obs, with_log_prob=True)
+            next_actions, next_log_prob = self._next_actions(next_obs)
             c = None
             if self.curvature_schedule is not None:
                 history = torch.stack([obs, next_obs], dim=1)
@@ -366,35 +362,7 @@ class GDCReplayBuffer(ReplayBuffer):
         self.last_batch, self.last_next_actions = shaped, next_actions
         self.last_next_log_prob = next_log_prob
         self._accumulate(shaped, rewards, costs)
-        samples = ReplayBufferSamples(obs, actions, next_obs, dones, shaped.rewards)
-        target = TargetBatch(samples, shaped, next_actions, None, None)
-        if with_target:
-            target = self._target_pieces(target, next_log_prob)
-            self._last_target = target
-        return target
-
-    def _target_pieces(
-        self, target: TargetBatch, next_log_prob: torch.Tensor | None
-    ) -> TargetBatch:
-        next_obs = target.samples.next_observations
-        with torch.no_grad():
-            next_actions = target.next_actions
-            if next_log_prob is None:  # next_action="mean": the target samples its own a'
-                next_actions, next_log_prob = self._actor.action_log_prob(next_obs)
-                next_q = None
-            else:
-                same_point = self.config.evaluate_at == "next"
-                next_q = target.shaped.q_min if same_point else None
-            if next_q is None:
-                values = self._critic(next_obs, next_actions)  # type: ignore[misc]
-                next_q = torch.cat(tuple(values), dim=1).min(dim=1).values
-        return TargetBatch(
-            target.samples,
-            target.shaped,
-            next_actions,
-            next_log_prob.reshape(-1, 1),
-            next_q.reshape(-1, 1),
-        )
+        return ReplayBufferSamples(obs, actions, next_obs, dones, shaped.rewards)
 
     # ------------------------------------------------------------------ stats
     def _accumulate(self, shaped: ShapedBatch, rewards: torch.Tensor, costs: np.ndarray) -> None:
