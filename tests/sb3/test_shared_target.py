@@ -62,6 +62,15 @@ def _seed(n: int) -> None:
     torch.manual_seed(n)
 
 
+def _train_both(model: AGDCSAC, ref: AGDCSAC, seed: int, steps: int) -> None:
+    """``steps`` updates of ``model`` by its own ``train`` and of ``ref`` by SB3's
+    ``SAC.train``, each from the same global RNG state."""
+    _seed(seed)
+    model.train(gradient_steps=steps, batch_size=64)
+    _seed(seed)
+    SAC.train(ref, gradient_steps=steps, batch_size=64)
+
+
 def _max_param_diff(a: AGDCSAC, b: AGDCSAC) -> float:
     return max(
         float((p - q).detach().abs().max())
@@ -84,10 +93,7 @@ def _max_param_diff(a: AGDCSAC, b: AGDCSAC) -> float:
 def test_update_equals_sb3_train_at_the_same_next_action(config, policy_kwargs, ent_coef):
     model = _model(config, policy_kwargs=policy_kwargs, ent_coef=ent_coef)
     ref = _reference_with_buffer_draw(model)
-    _seed(3)
-    model.train(gradient_steps=6, batch_size=64)
-    _seed(3)
-    SAC.train(ref, gradient_steps=6, batch_size=64)
+    _train_both(model, ref, seed=3, steps=6)
 
     assert _max_param_diff(model, ref) == 0.0
     if ent_coef == "auto":
@@ -108,10 +114,7 @@ def test_update_differs_from_sb3_train_with_its_own_draw():
     model = _model(config)
     ref = copy.deepcopy(model)
     attach_gdc(ref)
-    _seed(3)
-    model.train(gradient_steps=3, batch_size=64)
-    _seed(3)
-    SAC.train(ref, gradient_steps=3, batch_size=64)
+    _train_both(model, ref, seed=3, steps=3)
     assert _max_param_diff(model, ref) > 0.0
 
 
@@ -173,10 +176,7 @@ def test_shared_target_off_is_sb3s_train():
     model = _model(GDCConfig(c=0.0, warmup_steps=5), shared_target=False)
     ref = copy.deepcopy(model)
     attach_gdc(ref)
-    _seed(5)
-    model.train(gradient_steps=3, batch_size=64)
-    _seed(5)
-    SAC.train(ref, gradient_steps=3, batch_size=64)
+    _train_both(model, ref, seed=5, steps=3)
     assert _max_param_diff(model, ref) == 0.0
     with pytest.raises(TypeError, match="shared_target"):
         _model(GDCConfig(c=0.0), shared_target="yes")
@@ -199,10 +199,7 @@ def test_target_values_fall_back_to_the_target_critics(config, policy_kwargs):
         q = torch.cat(model.critic_target(batch.samples.next_observations, batch.next_actions), 1)
     assert torch.equal(batch.next_q, q.min(dim=1, keepdim=True).values)
     ref = _reference_with_buffer_draw(model)
-    _seed(4)
-    model.train(gradient_steps=3, batch_size=64)
-    _seed(4)
-    SAC.train(ref, gradient_steps=3, batch_size=64)
+    _train_both(model, ref, seed=4, steps=3)
     assert _max_param_diff(model, ref) == 0.0
 
 
