@@ -47,6 +47,7 @@ __all__ = [
     "JOB_FUNCTIONS",
     "Job",
     "JobFunction",
+    "cpu_identity",
     "job_reference",
     "load_results",
     "make_grid",
@@ -181,7 +182,51 @@ def _environment() -> dict[str, Any]:
     source = source_revision()
     if source is not None:
         versions["gdc_source"] = source
+    versions["cpu"] = cpu_identity()
     return versions
+
+
+def cpu_identity() -> dict[str, str | None]:
+    """The processor a record was computed on, and the kernel paths torch takes on it.
+
+    A seeded run is bit-reproducible on one kind of CPU, not across kinds: torch's
+    matrix products go through oneMKL, which picks its code path by processor (AVX2,
+    AVX-512, ...) and rounds differently on each, and an RL run amplifies a last-bit
+    difference into another trajectory. ``MKL_CBWR`` (oneMKL's conditional numerical
+    reproducibility setting, read when MKL starts) pins the path; it is recorded as set.
+
+    Example:
+        >>> sorted(cpu_identity())
+        ['cpu', 'machine', 'mkl_cbwr', 'torch_cpu_capability']
+    """
+    model = platform.processor() or None
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            fields = dict(
+                (k.strip(), v.strip())
+                for k, _, v in (line.partition(":") for line in f)
+                if k.strip() in ("vendor_id", "model name", "cpu family", "model")
+            )
+        if "model name" in fields:
+            model = (
+                f"{fields['model name']} ({fields.get('vendor_id', '?')}, family "
+                f"{fields.get('cpu family', '?')}, model {fields.get('model', '?')})"
+            )
+    except OSError:  # not Linux
+        pass
+    capability = None
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        try:
+            capability = str(torch.backends.cpu.get_cpu_capability())
+        except (AttributeError, RuntimeError):  # pragma: no cover - older torch
+            capability = None
+    return {
+        "machine": platform.machine() or None,
+        "cpu": model,
+        "torch_cpu_capability": capability,
+        "mkl_cbwr": os.environ.get("MKL_CBWR"),
+    }
 
 
 _SOURCE_REVISION: list[str | None] = []

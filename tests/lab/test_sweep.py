@@ -115,3 +115,21 @@ def test_records_name_the_source_commit_of_a_git_checkout(tmp_path):
         ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
     ).stdout.strip()
     assert fresh in (head, f"{head}+dirty")
+
+
+def test_records_name_the_cpu_and_the_kernel_path(tmp_path, monkeypatch):
+    """Bit-reproducibility holds per kind of CPU, so a record says which one it ran on."""
+    import platform
+
+    import torch
+
+    monkeypatch.setenv("MKL_CBWR", "AVX2")
+    record = run_sweep(grid()[:1], tmp_path, backend="serial", progress=False)[0]
+    cpu = record["versions"]["cpu"]
+    assert cpu["machine"] == platform.machine()
+    assert cpu["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert cpu["mkl_cbwr"] == "AVX2"
+    assert cpu["cpu"]  # a non-empty processor description
+    # ... and the record file on disk carries the same.
+    stored = load_results(tmp_path, grid()[0].experiment)[0]
+    assert stored["versions"]["cpu"] == cpu
