@@ -617,8 +617,10 @@ def _horizon_jobs(b: Budget) -> list[Job]:
     """Does the Table 3 picture change with training length? ``steps x factor`` per variant.
 
     The ``x1`` jobs train exactly as Table 3's jobs of the same seeds (only the
-    evaluation extras differ), so their success at risk 1.0 must match Table 3's;
-    the longer ones differ only in ``steps``.
+    evaluation extras differ), so on the CPU kind of Table 3's records their success
+    must match Table 3's (records of another CPU kind are other draws, see
+    :func:`gdc_wrappers.lab.sweep.cpu_identity`); the longer ones differ only in
+    ``steps``.
     """
     jobs = []
     for factor in b.horizon_factors:
