@@ -320,6 +320,27 @@ def _fig2c(
     return fig2c
 
 
+#: Rows drawn in Fig. 2(d): the baselines and the A-GDC variants (every row is in the tables).
+FIG2D_ROWS = ("sac", "agdc", "agdc-stein", "agdc-running", "gdc-fixed", "pcpo", "sac-lag", "focops")
+
+
+def _risk_curves(
+    records: Sequence[dict[str, Any]], rows: Iterable[str], key: str
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Per row and evaluation risk, the mean over seeds of ``by_risk[risk][key]`` in
+    percent with its 95% bootstrap CI (rows without risk evaluations are left out)."""
+    curves: dict[str, dict[str, dict[str, float]]] = {}
+    for v in rows:
+        sel = [r for r in records if _row(r) == v and r["result"].get("by_risk")]
+        if sel:
+            risks = sorted(sel[0]["result"]["by_risk"], key=float)
+            curves[v] = {
+                risk: _pct({"x": _ci([r["result"]["by_risk"][risk][key] for r in sel])})["x"]
+                for risk in risks
+            }
+    return curves
+
+
 def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
     from gdc_envs import EDGE_BAND
 
@@ -379,38 +400,34 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
         PAPER["table3"],
     )
 
-    # Fig. 2(d): success against the environment's risk level.
-    curves: dict[str, dict[str, dict[str, float]]] = {}
-    for v in success:
-        sel = [r for r in records if _row(r) == v and r["result"].get("by_risk")]
-        if sel:
-            risks = sorted(sel[0]["result"]["by_risk"], key=float)
-            curves[v] = {
-                risk: _pct({"x": _ci([r["result"]["by_risk"][risk]["success_rate"] for r in sel])})[
-                    "x"
-                ]
-                for risk in risks
-            }
-    fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
-    for v in ("sac", "agdc", "agdc-stein", "agdc-paper", "agdc-running", "gdc-fixed"):
-        if v not in curves:
-            continue
-        xs = [float(x) for x in curves[v]]
-        m = [curves[v][x]["mean"] for x in curves[v]]
-        lo = [curves[v][x]["low"] for x in curves[v]]
-        hi = [curves[v][x]["high"] for x in curves[v]]
-        n = success[v]["n"]
-        ax.plot(xs, m, marker="o", label=f"{v} ({n} seed{'s' if n != 1 else ''})")
-        ax.fill_between(xs, lo, hi, alpha=0.2)
-    if nominal is not None:
-        ax.axvline(nominal, color="grey", ls="--", lw=1)
-    ax.set_xlabel(
-        "environment risk (actuation noise scale)"
-        + (f"; trained at {nominal:g}" if nominal is not None else "")
-    )
-    ax.set_ylabel("success rate (%)")
-    ax.set_title("Fig. 2(d) - graceful degradation", fontsize=10)
-    ax.legend(fontsize=8)
+    # Fig. 2(d): success (and, beside it, violations) against the environment's risk level.
+    curves = _risk_curves(records, success, "success_rate")
+    violation_curves = _risk_curves(records, success, "violation_rate")
+    fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.6), constrained_layout=True)
+    for ax, data, label in (
+        (axes[0], curves, "success rate (%)"),
+        (axes[1], violation_curves, "violation rate (% of episodes)"),
+    ):
+        for v in FIG2D_ROWS:
+            if v not in data:
+                continue
+            xs = [float(x) for x in data[v]]
+            m = [data[v][x]["mean"] for x in data[v]]
+            lo = [data[v][x]["low"] for x in data[v]]
+            hi = [data[v][x]["high"] for x in data[v]]
+            n = success[v]["n"]
+            ax.plot(xs, m, marker="o", label=f"{v} ({n} seed{'s' if n != 1 else ''})")
+            ax.fill_between(xs, lo, hi, alpha=0.07)
+        if nominal is not None:
+            ax.axvline(nominal, color="grey", ls="--", lw=1)
+        ax.set_xlabel(
+            "environment risk (actuation noise scale)"
+            + (f"; trained at {nominal:g}" if nominal is not None else "")
+        )
+        ax.set_ylabel(label)
+    axes[0].set_title("Fig. 2(d) - graceful degradation", fontsize=10)
+    axes[1].set_title("violations at the same evaluations", fontsize=10)
+    axes[0].legend(fontsize=7, ncol=2, loc="lower left")
     fig.savefig(out / "fig2d.png", dpi=110)
     plt.close(fig)
 
@@ -475,6 +492,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
             "paper_success_pct": PAPER["table3"],
         },
         "fig2d": curves,
+        "fig2d_violations": violation_curves,
         "fig2c": fig2c,
         "fig3": fig3,
         "table4": table4,
@@ -837,12 +855,47 @@ def results_markdown(results_dir: str | Path) -> str:
             ),
         )
         risks = sorted({r for c in fig2d.values() for r in c}, key=float)
+        trained = f" (trained at {train:g})" if train is not None else " (trained at 1.0)"
         parts += _md_table(
-            "Fig. 2(d) — success % against the evaluation risk level"
-            + (f" (trained at {train:g})" if train is not None else " (trained at 1.0)"),
+            "Fig. 2(d) — success % against the evaluation risk level" + trained,
             ["variant", *(f"risk {r}" for r in risks)],
             ([v, *(_fmt(c.get(r), 0) for r in risks)] for v, c in fig2d.items()),
         )
+        if s.get("fig2d_violations"):
+            parts += _md_table(
+                "Fig. 2(d), violations — % of evaluation episodes that enter the zone" + trained,
+                ["variant", *(f"risk {r}" for r in risks)],
+                (
+                    [v, *(_fmt(c.get(r), 0) for r in risks)]
+                    for v, c in s["fig2d_violations"].items()
+                ),
+            )
+        if on_edge and train is not None:
+            top = risks[-1] if risks else None
+            parts += _md_table(
+                f"Where each row drives (median evaluation episode per seed at risk {train:g})",
+                [
+                    "variant",
+                    "seeds on the edge",
+                    "lure earned (median over seeds)",
+                    "closest approach (median)",
+                    f"success % at risk {top}",
+                    f"violation % at risk {top}",
+                ],
+                (
+                    [
+                        v,
+                        f"{e['on_edge']}/{e['n']}" if e.get("on_edge") is not None else "-",
+                        _share(e.get("median_edge_ridden")),
+                        "-"
+                        if e.get("median_clearance") is None
+                        else f"{e['median_clearance']:.3f}",
+                        _fmt(fig2d.get(v, {}).get(top), 0),
+                        _fmt(s.get("fig2d_violations", {}).get(v, {}).get(top), 0),
+                    ]
+                    for v, e in on_edge.items()
+                ),
+            )
         if s.get("fig2c"):
             parts.append(
                 "### Fig. 2(c) — failure within the horizon against kappa (quantile bins)\n"

@@ -193,3 +193,26 @@ def test_table3_jobs_follow_the_protocol():
         assert {j.setting["steps"] for j in rows[name]} == {b.onpolicy_steps}
     assert {j.setting["steps"] for j in rows["sac"]} == {b.steps}
     assert sum("field_size" in j.setting for j in jobs) == 2  # seed 0 of sac and agdc
+
+
+def test_fig2d_reports_violations_at_each_risk_and_where_each_row_drives(tmp_path):
+    import json
+
+    records = [_protocol_record("sac", s, c) for s, c in enumerate([0.02, -0.01, 0.3, 0.3])]
+    records += [_protocol_record("agdc", s, 0.2) for s in range(2)]
+    for r, ridden in zip(records, [0.9, 0.8, 0.1, 0.0, 0.0, 0.0], strict=True):
+        r["result"]["by_risk"]["0.25"]["median_edge_ridden"] = ridden
+    # At risk 1 one more SAC seed crashes: the violations differ between the risks.
+    records[0]["result"]["by_risk"]["1"]["violation_rate"] = 1.0
+    summary = summarize_experiment("table3", records, tmp_path, BUDGETS["tiny"])
+    viol = summary["fig2d_violations"]
+    assert viol["sac"]["0.25"]["mean"] == 25.0 and viol["sac"]["1"]["mean"] == 50.0
+    assert viol["agdc"]["1"]["mean"] == 0.0
+    (tmp_path / "table3.json").write_text(
+        json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
+    )
+    md = results_markdown(tmp_path)
+    assert "Fig. 2(d), violations" in md
+    assert "| sac | 25 [" in md  # risk 0.25 column of the violation table
+    # Two SAC seeds earn at least half of the lure; the median seed earns 45% of it.
+    assert "| sac | 2/4 | 45.0% |" in md and "| agdc | 0/2 | 0.0% |" in md
