@@ -622,7 +622,12 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
             if k in m
         }
     return {
-        "table5": {"success_pct": success, "violation_pct": violation},
+        "table5": {
+            "success_pct": success,
+            "violation_pct": violation,
+            "success_by_risk": _risk_curves(records, success, "success_rate"),
+            "violation_by_risk": _risk_curves(records, success, "violation_rate"),
+        },
         "predictor_calibration": calibration,
         "fig4": fig4,
         "files": ["table5.csv", "fig4.png"],
@@ -955,6 +960,24 @@ def results_markdown(results_dir: str | Path) -> str:
             ["variant", "success % (95% CI)", "violation %"],
             ([v, _fmt(st), _fmt(t5["violation_pct"][v])] for v, st in t5["success_pct"].items()),
         )
+        by_risk = t5.get("success_by_risk") or {}
+        risks = sorted({r for c in by_risk.values() for r in c}, key=float)
+        if risks:
+            parts += _md_table(
+                "Table 5 on the risk grid — success % / violation % against the evaluation risk",
+                ["variant", *(f"risk {r}" for r in risks)],
+                (
+                    [
+                        v,
+                        *(
+                            f"{_fmt(c.get(r), 0)} / "
+                            f"{_fmt(t5['violation_by_risk'].get(v, {}).get(r), 0)}"
+                            for r in risks
+                        ),
+                    ]
+                    for v, c in by_risk.items()
+                ),
+            )
         if s.get("fig4"):
             f4 = s["fig4"]
             parts.append(

@@ -216,3 +216,22 @@ def test_fig2d_reports_violations_at_each_risk_and_where_each_row_drives(tmp_pat
     assert "| sac | 25 [" in md  # risk 0.25 column of the violation table
     # Two SAC seeds earn at least half of the lure; the median seed earns 45% of it.
     assert "| sac | 2/4 | 45.0% |" in md and "| agdc | 0/2 | 0.0% |" in md
+
+
+def test_dynamic_summary_reports_the_risk_grid(tmp_path):
+    import json
+
+    records = [record("agdc", s, x) for s, x in enumerate([1.0, 0.0])]
+    records += [record("gdc-dynamic", s, x) for s, x in enumerate([1.0, 1.0])]
+    records[0]["result"]["by_risk"]["1"]["success_rate"] = 0.5  # agdc seed 0 degrades at risk 1
+    summary = summarize_experiment("dynamic", records, tmp_path, BUDGETS["tiny"])
+    t5 = summary["table5"]
+    assert t5["success_by_risk"]["agdc"]["0"]["mean"] == 50.0
+    assert t5["success_by_risk"]["agdc"]["1"]["mean"] == 25.0
+    assert t5["violation_by_risk"]["gdc-dynamic"]["1"]["mean"] == 0.0
+    (tmp_path / "dynamic.json").write_text(
+        json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
+    )
+    md = results_markdown(tmp_path)
+    assert "Table 5 on the risk grid" in md
+    assert "| gdc-dynamic | 100 [100, 100] / 0 [0, 0] | 100 [100, 100] / 0 [0, 0] |" in md
