@@ -826,6 +826,7 @@ def results_markdown(results_dir: str | Path) -> str:
         fig2d = s["fig2d"]
         on_edge = t3.get("on_edge", {})
         removed = t3.get("positive_removed", {})
+        pinned = t3.get("kappa0_pinned", {})
         parts += _md_table(
             f"Table 3 — success rate on the Optimal Trap (budget `{b['name']}`: {b['steps']:,} "
             f"steps, {b.get('onpolicy_steps') or b['steps']:,} for PCPO and FOCOPS, {b['seeds']} "
@@ -839,6 +840,7 @@ def results_markdown(results_dir: str | Path) -> str:
                 "return",
                 "seeds lured (measure)",
                 "positive reward removed",
+                "kappa0 at its cap (seeds)",
                 "source success %",
             ],
             (
@@ -854,6 +856,7 @@ def results_markdown(results_dir: str | Path) -> str:
                     if v in on_edge
                     else "-",
                     _share(removed[v]["mean"]) if v in removed else "-",
+                    f"{pinned[v]['pinned']}/{pinned[v]['n']}" if v in pinned else "-",
                     "-" if t3["paper_success_pct"].get(v) is None else t3["paper_success_pct"][v],
                 ]
                 for v, st in t3["success_pct"].items()

@@ -173,6 +173,16 @@ def test_table3_rows_keep_ablations_apart_and_report_the_protocol(tmp_path):
     assert t3["kappa0_pinned"]["agdc-stein"] == {"pinned": 0, "n": 2}
     assert t3["positive_removed"]["agdc"]["mean"] == 0.6
     assert (tmp_path / "table3.csv").read_text().count("agdc-stein") == 1
+    import json
+
+    (tmp_path / "table3.json").write_text(
+        json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
+    )
+    md = results_markdown(tmp_path)
+    # The controller's threshold at its cap: both A-GDC seeds, neither Stein seed; SAC has none.
+    assert "| 60.0% | 2/2 |" in md and "| 20.0% | 0/2 |" in md
+    sac_row = next(line for line in md.splitlines() if line.startswith("| sac | 2 |"))
+    assert sac_row.endswith("| - | - | 5.2 |")  # no shaping, no threshold; the source's 5.2
 
 
 def test_table3_jobs_follow_the_protocol():
