@@ -30,8 +30,8 @@ from ..lab.evaluation import evaluate
 __all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "summarize"]
 
 #: The built-in default run: plain SAC and A-GDC-SAC, 3 seeds, 12,000 steps, trained at
-#: the Optimal Trap's nominal risk and evaluated on the risk grid 0..2; measured 782 s
-#: wall on 2 idle CPU cores (A-GDC runs ~4.7 min each, SAC ~2.8 min).
+#: the Optimal Trap's nominal risk and evaluated on the risk grid 0..2; measured 420 s
+#: wall on 2 idle CPU cores (training: A-GDC runs ~147 s each, SAC ~94 s).
 DEFAULTS: dict[str, Any] = {
     "variants": "sac,agdc",
     "seeds": "0-2",
@@ -74,7 +74,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "<out>/runs/: an interrupted comparison resumes when run again. The default run - "
             f"plain SAC and A-GDC-SAC on {d['env']}, seeds {d['seeds']}, {d['steps']} steps "
             f"each, [64, 64] ReLU networks, {d['eval_episodes']} evaluation episodes per risk, "
-            f"{d['jobs']} parallel jobs - took 13 minutes (782 s) on 2 idle CPU cores."
+            f"{d['jobs']} parallel jobs - took 7 minutes (420 s) on 2 idle CPU cores."
         ),
     )
     p.add_argument(
