@@ -75,7 +75,11 @@ class GDCConfig:
         eta: controller step size (eq. 2.7).
         beta: cost EMA rate (eq. 2.6).
         cost_target: target violation rate ``C_target``.
-        warmup_steps: controller updates with ``kappa0 = 0`` that collect kappa statistics.
+        warmup_steps: controller updates with ``kappa0 = warmup_kappa0`` that collect kappa
+            statistics.
+        warmup_kappa0: the threshold held during warm-up (>= 0). The source's recipe is 0,
+            i.e. ``sigma >= 1/2`` at every state while the critic first learns; a positive
+            value is an ablation of that (the ``warmstart`` experiment).
         kappa_max_quantile: quantile of warm-up kappa that caps ``kappa0``.
         kappa_max_mode: ``"warmup"`` (Table 10: the cap is fixed at the end of warm-up) or
             ``"running"`` (an ablation: after warm-up the cap follows an EMA, rate ``beta``,
@@ -109,6 +113,7 @@ class GDCConfig:
     beta: float = 0.05
     cost_target: float = 0.01
     warmup_steps: int = 1000
+    warmup_kappa0: float = 0.0
     kappa_max_quantile: float = 0.95
     kappa_max_mode: KappaMaxMode = "warmup"
     controller_direction: Direction = "cautious"
@@ -120,6 +125,7 @@ class GDCConfig:
         _positive(self, "k", strict=True)
         _positive(self, "c")
         _positive(self, "kappa0")
+        _positive(self, "warmup_kappa0")
         _positive(self, "eps", strict=True)
         _positive(self, "delta")
         _positive(self, "horizontal_tol")

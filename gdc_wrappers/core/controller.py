@@ -120,7 +120,7 @@ class AdaptiveThreshold:
     1. updates the cost EMA, ``C <- (1 - beta) C + beta * mean(cost)``
        (eq. 2.6; ``C`` starts at 0 as in Algorithm 1, line 2);
     2. during the first ``config.warmup_steps`` calls (*warm-up*), keeps
-       ``kappa0 = 0`` and collects the finite kappa values into a bounded
+       ``kappa0 = config.warmup_kappa0`` (the source's recipe: 0) and collects the finite kappa values into a bounded
        reservoir (Algorithm R uniform reservoir sampling of at most
        ``reservoir_size`` values, seeded by ``config.seed``; the quantile is
        exact while fewer values than that were seen). At the end of the last
@@ -185,7 +185,7 @@ class AdaptiveThreshold:
         self.reservoir_size = reservoir_size
         self._n_updates = 0
         self._cost_ema = 0.0
-        self._kappa0 = 0.0
+        self._kappa0 = float(config.warmup_kappa0)
         self._kappa_max: float | None = None
         self._reservoir: list[float] = []
         self._n_kappa_seen = 0
@@ -338,9 +338,13 @@ class AdaptiveThreshold:
             raise ValueError(
                 f"state_dict['kappa_max'] must be a number >= 0 or 'inf', received {kappa_max!r}"
             )
-        upper = 0.0 if kappa_max is None else kappa_max
-        if not 0.0 <= kappa0 <= upper:
-            where = "0 during warm-up" if kappa_max is None else f"in [0, kappa_max={kappa_max!r}]"
+        if kappa_max is None:
+            ok = kappa0 == float(self.config.warmup_kappa0)
+            where = f"config.warmup_kappa0 = {self.config.warmup_kappa0!r} during warm-up"
+        else:
+            ok = 0.0 <= kappa0 <= kappa_max
+            where = f"in [0, kappa_max={kappa_max!r}]"
+        if not ok:
             raise ValueError(f"state_dict['kappa0'] must be {where}, received {kappa0!r}")
         rng = np.random.default_rng()
         try:

@@ -319,3 +319,34 @@ def test_closed_loop_shows_the_sign_trap() -> None:
     # Starting below it, the printed sign pins kappa0 at 0 and never meets the target.
     cost_down, kappa0_down, _ = closed_loop("paper", 0.0)
     assert kappa0_down == 0.0 and cost_down < 0.06
+
+
+@given(start=st.floats(0.0, 5.0), kappa0=st.floats(0.0, 5.0), n=st.integers(1, 6))
+def test_warmup_holds_warmup_kappa0_then_control_starts_at_the_clipped_kappa0(
+    start: float, kappa0: float, n: int
+) -> None:
+    """The warm-up threshold is ``warmup_kappa0`` (the source: 0); control starts at
+    ``min(kappa0, kappa_max)`` whatever it was, and a saved warm-up state round-trips."""
+    cfg = GDCConfig(warmup_steps=n, warmup_kappa0=start, kappa0=kappa0, eta=0.0)
+    ctl = AdaptiveThreshold(cfg)
+    seen = []
+    for i in range(n - 1):
+        seen.append(ctl.update([0.0], kappa=[1.0 + i]))
+        assert ctl.in_warmup
+    assert all(v == start for v in seen) and ctl.kappa0 == start
+    again = AdaptiveThreshold(cfg)
+    again.load_state_dict(json.loads(json.dumps(ctl.state_dict())))
+    assert again.kappa0 == start
+    ctl.update([0.0], kappa=[float(n)])  # the last warm-up call fixes the cap
+    assert not ctl.in_warmup
+    assert ctl.kappa0 == min(kappa0, ctl.kappa_max)
+
+
+def test_warmup_kappa0_is_validated_and_checked_on_load() -> None:
+    with pytest.raises(ValueError, match="warmup_kappa0"):
+        GDCConfig(warmup_kappa0=-0.1)
+    warm = AdaptiveThreshold(GDCConfig(warmup_steps=3, warmup_kappa0=1.0))
+    warm.update([0.0], kappa=[1.0])
+    state = warm.state_dict()
+    with pytest.raises(ValueError, match=r"warmup_kappa0 = 0.0 during warm-up, received 1.0"):
+        AdaptiveThreshold(GDCConfig(warmup_steps=3)).load_state_dict(state)

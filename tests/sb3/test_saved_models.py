@@ -13,6 +13,7 @@ import gymnasium as gym
 import pytest
 
 import gdc_envs  # noqa: F401
+from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.sb3 import GDCReplayBuffer, load_agdc_sac
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -28,7 +29,13 @@ def test_a_0_1_0_zip_loads_trusted_with_its_controller_and_trains_on():
     state = model.gdc_state.controller.state_dict()
     for key in ("kappa0", "kappa_max", "cost_ema", "n_updates", "n_kappa_seen"):
         assert state[key] == saved["controller"][key], key
-    assert model.gdc_state.config.to_dict() == saved["config"]
+    loaded = model.gdc_state.config.to_dict()
+    assert {k: loaded[k] for k in saved["config"]} == saved["config"]
+    # Fields newer than the saved file take their defaults.
+    defaults = GDCConfig().to_dict()
+    assert {k: loaded[k] for k in set(loaded) - set(saved["config"])} == {
+        k: defaults[k] for k in set(loaded) - set(saved["config"])
+    }
     before = model.gdc_state.controller.n_updates
     model.learn(60, reset_num_timesteps=False)
     assert model.gdc_state.controller.n_updates > before  # the buffer is attached and shaping
