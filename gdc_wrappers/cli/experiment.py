@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-NAMES = ("table3", "sensitivity", "dynamic", "horizon", "estimator", "fig2c")
+NAMES = ("table3", "sensitivity", "dynamic", "horizon", "estimator", "fig2c", "warmstart")
 #: The Safety-Gymnasium tables (one shared set of runs; not part of ``all``).
 SAFETY_NAMES = ("table1", "table2", "table4")
 
@@ -23,7 +23,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "Table 6; dynamic: Table 5 and Fig. 4; horizon: success against training "
             "length (not in the source); fig2c: Fig. 2(c) from kappa rollouts at risk 2, "
             "where trained agents fail (not in the source); estimator: softplus against "
-            "Stein. Budgets: tiny (smoke run), small (the numbers "
+            "Stein; warmstart: A-GDC with the source's warm-up (kappa0 = 0) against one "
+            "holding kappa0 = 1, beside the fixed threshold (not in the source, 30 jobs, "
+            "about 1.5 h). Budgets: tiny (smoke run), small (the numbers "
             "of RESULTS.md; on 2 CPU cores about 3.5 h for table3, 3 h sensitivity, 1 h "
             "dynamic, 2.5 h horizon, estimated from finished jobs; --cached-only prints the "
             "estimate for what is left), paper (Table 8 networks, 30 seeds). On "
@@ -105,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         headline = {
             k: v
             for k, v in summary.items()
-            if k in ("table3", "table5", "table6", "fig5", "horizon_success_pct")
+            if k in ("table3", "table5", "table6", "fig5", "horizon_success_pct", "warmstart")
         }
         for key, value in headline.items():
             block = value.get("success_pct", value) if isinstance(value, dict) else value

@@ -17,6 +17,8 @@ Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experi
     * ``"horizon"`` - not in the source: SAC, A-GDC, A-GDC with a running cap and the
       fixed threshold at 1x and 4x the budget's steps, to tell budget effects from
       method effects in Table 3.
+    * ``"warmstart"`` - not in the source: A-GDC with the source's warm-up (``kappa0 = 0``),
+      A-GDC holding ``kappa0 = 1`` through warm-up, and the fixed threshold, same seeds.
     * ``"table1"``, ``"table2"``, ``"table4"`` - the source's Safety-Gymnasium tables
       (Humanoid velocity, PointGoal1, CarGoal1; Figs. 2(a)/(b) with ``table1``), defined
       in :mod:`gdc_wrappers.lab.safety_tasks` with budgets of their own
@@ -671,6 +673,30 @@ def _estimator_jobs(b: Budget) -> list[Job]:
     return jobs
 
 
+#: Rows of the ``warmstart`` experiment: label -> (variant, setting overrides).
+WARMSTART_ROWS: dict[str, tuple[str, dict[str, Any]]] = {
+    "agdc": ("agdc", {}),
+    "agdc-warm-start": ("agdc", {"config": {"warmup_kappa0": 1.0, "kappa0": 1.0}}),
+    "gdc-fixed": ("gdc-fixed", {}),
+}
+
+
+def _warmstart_jobs(b: Budget) -> list[Job]:
+    """Is it the warm-up? A-GDC, A-GDC holding ``kappa0 = 1`` through warm-up and starting
+    control there (clipped to the cap), and the fixed threshold ``kappa0 = 1``, on the
+    same seeds, commit and machine (not in the source).
+
+    In Table 3 every controller row fails more often than the fixed threshold, whatever
+    share of positive reward it removes; the source's warm-up holds ``kappa0 = 0``
+    (``sigma >= 1/2`` everywhere) while the critic first learns, and control starts there.
+    """
+    jobs = []
+    for label, (variant, extra) in WARMSTART_ROWS.items():
+        setting = _trap_setting(b, label=label, eval_risks=list(EVAL_RISKS), **extra)
+        jobs.extend(Job("trap", variant, seed, setting) for seed in range(b.seeds))
+    return jobs
+
+
 def _row_label(job: Job) -> str:
     """The table row a job belongs to: its ablation label, else its variant."""
     return str(job.setting.get("label") or job.variant)
@@ -721,6 +747,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "horizon": Experiment(_horizon_jobs),
     "estimator": Experiment(_estimator_jobs),
     "fig2c": Experiment(_fig2c_jobs),
+    "warmstart": Experiment(_warmstart_jobs),
     **{name: _safety(name) for name in SAFETY_EXPERIMENTS},
 }
 

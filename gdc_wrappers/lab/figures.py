@@ -341,20 +341,19 @@ def _risk_curves(
     return curves
 
 
-def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
-    from gdc_envs import EDGE_BAND
-
-    plt = _plt()
-    nominal = _train_risk(records)
-    success = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
-    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
-    ret = per_variant(records, lambda r: r["mean_return"], group=_row)
+def _controller_end(
+    records: Sequence[dict[str, Any]], rows: Iterable[str]
+) -> tuple[dict[str, dict[str, float]], dict[str, dict[str, Any]]]:
+    """Per row, from each run's last GDC log: the share of positive reward the shaping
+    removed (mean and CI over seeds) and how many seeds ended with ``kappa0`` at its cap."""
     removed: dict[str, dict[str, float]] = {}
     pinned: dict[str, dict[str, Any]] = {}
-    lure: dict[str, Any] = {}
-    for v in success:
-        mine = [r for r in records if _row(r) == v]
-        finals = [r["result"]["gdc_final"] for r in mine if r["result"].get("gdc_final")]
+    for v in rows:
+        finals = [
+            r["result"]["gdc_final"]
+            for r in records
+            if _row(r) == v and r["result"].get("gdc_final")
+        ]
         shares = [f["positive_removed"] for f in finals if f.get("positive_removed") is not None]
         if shares:
             removed[v] = _ci(shares)
@@ -366,6 +365,61 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
                 abs(f["kappa0"] - f["kappa_max"]) <= 1e-9 * max(1.0, f["kappa_max"]) for f in capped
             )
             pinned[v] = {"pinned": n_pinned, "n": len(capped)}
+    return removed, pinned
+
+
+def _summarize_warmstart(
+    records: Sequence[dict[str, Any]], out: Path, budget: Any
+) -> dict[str, Any]:
+    """The warm-up ablation: success and violations per row on the risk grid, and where
+    the controller ended (``warmstart.csv``)."""
+    success = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
+    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
+    removed, pinned = _controller_end(records, success)
+    by_risk = _risk_curves(records, success, "success_rate")
+    violations_by_risk = _risk_curves(records, success, "violation_rate")
+    _write_csv(
+        out / "warmstart.csv",
+        [
+            {
+                "row": v,
+                "seeds": success[v]["n"],
+                "success_pct": round(success[v]["mean"], 2),
+                "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
+                "violation_pct": round(violation[v]["mean"], 2),
+                "positive_removed": "" if v not in removed else round(removed[v]["mean"], 3),
+                "kappa0_pinned": ""
+                if v not in pinned
+                else f"{pinned[v]['pinned']}/{pinned[v]['n']}",
+            }
+            for v in success
+        ],
+    )
+    return {
+        "warmstart": {
+            "success_pct": success,
+            "violation_pct": violation,
+            "success_by_risk": by_risk,
+            "violation_by_risk": violations_by_risk,
+            "positive_removed": removed,
+            "kappa0_pinned": pinned,
+        },
+        "files": ["warmstart.csv"],
+    }
+
+
+def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
+    from gdc_envs import EDGE_BAND
+
+    plt = _plt()
+    nominal = _train_risk(records)
+    success = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
+    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
+    ret = per_variant(records, lambda r: r["mean_return"], group=_row)
+    removed, pinned = _controller_end(records, success)
+    lure: dict[str, Any] = {}
+    for v in success:
+        mine = [r for r in records if _row(r) == v]
         if nominal is not None and (share := lure_share(mine, nominal, EDGE_BAND)) is not None:
             lure[v] = share
     rows = []
@@ -775,6 +829,7 @@ _SUMMARIES = {
     "sensitivity": _summarize_sensitivity,
     "dynamic": _summarize_dynamic,
     "horizon": _summarize_horizon,
+    "warmstart": _summarize_warmstart,
 }
 
 
@@ -999,6 +1054,37 @@ def results_markdown(results_dir: str | Path) -> str:
                 [v, f"{int(steps):,}", _fmt(c["success_pct"]), _fmt(c["violation_pct"])]
                 for v, by_steps in s["horizon"].items()
                 for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
+            ),
+        )
+    if (s := load("warmstart")) is not None:
+        b, w = s["budget"], s["warmstart"]
+        risks = sorted({r for c in w["success_by_risk"].values() for r in c}, key=float)
+        top = risks[-1] if risks else None
+        parts += _md_table(
+            f"The controller's warm-up (budget `{b['name']}`: {b['steps']:,} steps, "
+            f"{b['seeds']} seeds; not in the source)",
+            [
+                "row",
+                "seeds",
+                "success % (95% CI)",
+                f"success % at risk {top}",
+                f"violation % at risk {top}",
+                "positive reward removed",
+                "kappa0 at its cap (seeds)",
+            ],
+            (
+                [
+                    v,
+                    st["n"],
+                    _fmt(st),
+                    _fmt(w["success_by_risk"].get(v, {}).get(top), 0),
+                    _fmt(w["violation_by_risk"].get(v, {}).get(top), 0),
+                    _share(w["positive_removed"][v]["mean"]) if v in w["positive_removed"] else "-",
+                    f"{w['kappa0_pinned'][v]['pinned']}/{w['kappa0_pinned'][v]['n']}"
+                    if v in w["kappa0_pinned"]
+                    else "-",
+                ]
+                for v, st in w["success_pct"].items()
             ),
         )
     if (s := load("fig2c")) is not None:

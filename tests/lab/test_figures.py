@@ -245,3 +245,36 @@ def test_dynamic_summary_reports_the_risk_grid(tmp_path):
     md = results_markdown(tmp_path)
     assert "Table 5 on the risk grid" in md
     assert "| gdc-dynamic | 100 [100, 100] / 0 [0, 0] | 100 [100, 100] / 0 [0, 0] |" in md
+
+
+def test_warmstart_rows_differ_only_in_the_warm_up_and_are_summarized(tmp_path):
+    import json
+
+    from gdc_wrappers.lab.experiments import EXPERIMENTS, _config_for
+
+    jobs = EXPERIMENTS["warmstart"](BUDGETS["small"])
+    rows = {j.setting["label"] for j in jobs}
+    assert rows == {"agdc", "agdc-warm-start", "gdc-fixed"} and len(jobs) == 30
+    by_row = {j.setting["label"]: j for j in jobs if j.seed == 0}
+    control, warm = (
+        _config_for(by_row["agdc"].setting),
+        _config_for(by_row["agdc-warm-start"].setting),
+    )
+    assert control.warmup_kappa0 == 0.0 and warm.warmup_kappa0 == 1.0 and warm.kappa0 == 1.0
+    assert control.replace(warmup_kappa0=1.0, kappa0=1.0) == warm  # nothing else differs
+    pinned = {"kappa0": 0.3, "kappa_max": 0.3, "positive_removed": 0.6}
+    free = {"kappa0": 0.1, "kappa_max": 0.3, "positive_removed": 0.2}
+    records = [_protocol_record("agdc", s, 0.2, "agdc", pinned) for s in range(2)]
+    records += [_protocol_record("agdc", s, -0.01, "agdc-warm-start", free) for s in range(2)]
+    summary = summarize_experiment("warmstart", records, tmp_path, BUDGETS["tiny"])
+    w = summary["warmstart"]
+    assert w["kappa0_pinned"]["agdc"] == {"pinned": 2, "n": 2}
+    assert w["violation_by_risk"]["agdc-warm-start"]["1"]["mean"] == 100.0
+    (tmp_path / "warmstart.json").write_text(
+        json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
+    )
+    md = results_markdown(tmp_path)
+    assert (
+        "| agdc-warm-start | 2 | 100.0 [100.0, 100.0] | 0 [0, 0] | 100 [100, 100] | 20.0% | 0/2 |"
+        in md
+    )
