@@ -23,6 +23,7 @@ the ``"module:function"`` reference the parent resolved).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import itertools
@@ -199,21 +200,6 @@ def cpu_identity() -> dict[str, str | None]:
         >>> sorted(cpu_identity())
         ['cpu', 'machine', 'mkl_cbwr', 'torch_cpu_capability']
     """
-    model = platform.processor() or None
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            fields = dict(
-                (k.strip(), v.strip())
-                for k, _, v in (line.partition(":") for line in f)
-                if k.strip() in ("vendor_id", "model name", "cpu family", "model")
-            )
-        if "model name" in fields:
-            model = (
-                f"{fields['model name']} ({fields.get('vendor_id', '?')}, family "
-                f"{fields.get('cpu family', '?')}, model {fields.get('model', '?')})"
-            )
-    except OSError:  # not Linux
-        pass
     capability = None
     torch = sys.modules.get("torch")
     if torch is not None:
@@ -223,10 +209,32 @@ def cpu_identity() -> dict[str, str | None]:
             capability = None
     return {
         "machine": platform.machine() or None,
-        "cpu": model,
+        "cpu": _processor(),
         "torch_cpu_capability": capability,
         "mkl_cbwr": os.environ.get("MKL_CBWR"),
     }
+
+
+@functools.cache
+def _processor() -> str | None:
+    """The processor's model, vendor, family and model number (``/proc/cpuinfo`` on
+    Linux, else :func:`platform.processor`); read once per process, like the source."""
+    model = platform.processor() or None
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            fields = dict(
+                (k.strip(), v.strip())
+                for k, _, v in (line.partition(":") for line in f)
+                if k.strip() in ("vendor_id", "model name", "cpu family", "model")
+            )
+    except OSError:  # not Linux
+        return model
+    if "model name" in fields:
+        model = (
+            f"{fields['model name']} ({fields.get('vendor_id', '?')}, family "
+            f"{fields.get('cpu family', '?')}, model {fields.get('model', '?')})"
+        )
+    return model
 
 
 _SOURCE_REVISION: list[str | None] = []
