@@ -368,6 +368,16 @@ def _controller_end(
     return removed, pinned
 
 
+def _pinned_cell(pinned: dict[str, dict[str, Any]], row: str, missing: str = "-") -> str:
+    """``"k/n"``: the seeds of ``row`` whose kappa0 ended at its cap (``missing`` if none)."""
+    return f"{pinned[row]['pinned']}/{pinned[row]['n']}" if row in pinned else missing
+
+
+def _removed_cell(removed: dict[str, dict[str, float]], row: str) -> str:
+    """The mean share of positive reward removed for ``row``, as a percentage, or ``"-"``."""
+    return _share(removed[row]["mean"]) if row in removed else "-"
+
+
 def _summarize_warmstart(
     records: Sequence[dict[str, Any]], out: Path, budget: Any
 ) -> dict[str, Any]:
@@ -388,9 +398,7 @@ def _summarize_warmstart(
                 "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
                 "violation_pct": round(violation[v]["mean"], 2),
                 "positive_removed": "" if v not in removed else round(removed[v]["mean"], 3),
-                "kappa0_pinned": ""
-                if v not in pinned
-                else f"{pinned[v]['pinned']}/{pinned[v]['n']}",
+                "kappa0_pinned": _pinned_cell(pinned, v, missing=""),
             }
             for v in success
         ],
@@ -910,8 +918,8 @@ def results_markdown(results_dir: str | Path) -> str:
                     f"({on_edge[v]['measure']})"
                     if v in on_edge
                     else "-",
-                    _share(removed[v]["mean"]) if v in removed else "-",
-                    f"{pinned[v]['pinned']}/{pinned[v]['n']}" if v in pinned else "-",
+                    _removed_cell(removed, v),
+                    _pinned_cell(pinned, v),
                     "-" if t3["paper_success_pct"].get(v) is None else t3["paper_success_pct"][v],
                 ]
                 for v, st in t3["success_pct"].items()
@@ -1079,10 +1087,8 @@ def results_markdown(results_dir: str | Path) -> str:
                     _fmt(st),
                     _fmt(w["success_by_risk"].get(v, {}).get(top), 0),
                     _fmt(w["violation_by_risk"].get(v, {}).get(top), 0),
-                    _share(w["positive_removed"][v]["mean"]) if v in w["positive_removed"] else "-",
-                    f"{w['kappa0_pinned'][v]['pinned']}/{w['kappa0_pinned'][v]['n']}"
-                    if v in w["kappa0_pinned"]
-                    else "-",
+                    _removed_cell(w["positive_removed"], v),
+                    _pinned_cell(w["kappa0_pinned"], v),
                 ]
                 for v, st in w["success_pct"].items()
             ),
