@@ -120,9 +120,9 @@ class AdaptiveThreshold:
     1. updates the cost EMA, ``C <- (1 - beta) C + beta * mean(cost)``
        (eq. 2.6; ``C`` starts at 0 as in Algorithm 1, line 2);
     2. during the first ``config.warmup_steps`` calls (*warm-up*), keeps
-       ``kappa0 = config.warmup_kappa0`` (the source's recipe: 0) and collects the finite kappa values into a bounded
-       reservoir (Algorithm R uniform reservoir sampling of at most
-       ``reservoir_size`` values, seeded by ``config.seed``; the quantile is
+       ``kappa0 = config.warmup_kappa0`` (the source's recipe: 0) and collects the
+       finite kappa values into a bounded reservoir (Algorithm R uniform reservoir
+       sampling of at most ``reservoir_size`` values, seeded by ``config.seed``; the quantile is
        exact while fewer values than that were seen). At the end of the last
        warm-up call, ``kappa_max`` is fixed to the ``config.kappa_max_quantile``
        quantile of the reservoir (Table 10: the 95th percentile), the
