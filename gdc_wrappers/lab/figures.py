@@ -623,6 +623,7 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
     plt = _plt()
     success = _pct(per_variant(records, lambda r: r["success_rate"]))
     violation = _pct(per_variant(records, lambda r: r["violation_rate"]))
+    removed, pinned = _controller_end(records, success)
     rows = [
         {
             "variant": v,
@@ -630,6 +631,8 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
             "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
             "violation_pct": round(violation[v]["mean"], 2),
             "seeds": success[v]["n"],
+            "positive_removed": "" if v not in removed else round(removed[v]["mean"], 3),
+            "kappa0_pinned": _pinned_cell(pinned, v, missing=""),
         }
         for v in success
     ]
@@ -689,6 +692,8 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
             "violation_pct": violation,
             "success_by_risk": _risk_curves(records, success, "success_rate"),
             "violation_by_risk": _risk_curves(records, success, "violation_rate"),
+            "positive_removed": removed,
+            "kappa0_pinned": pinned,
         },
         "predictor_calibration": calibration,
         "fig4": fig4,
@@ -1023,8 +1028,25 @@ def results_markdown(results_dir: str | Path) -> str:
         parts += _md_table(
             f"Table 5 — the dynamic trap (budget `{b['name']}`: {b['dynamic_steps']} steps, "
             f"{b['dynamic_seeds']} seeds; the source prints no numbers)",
-            ["variant", "success % (95% CI)", "violation %"],
-            ([v, _fmt(st), _fmt(t5["violation_pct"][v])] for v, st in t5["success_pct"].items()),
+            [
+                "variant",
+                "seeds",
+                "success % (95% CI)",
+                "violation %",
+                "positive reward removed",
+                "kappa0 at its cap (seeds)",
+            ],
+            (
+                [
+                    v,
+                    st.get("n", "-"),
+                    _fmt(st),
+                    _fmt(t5["violation_pct"][v]),
+                    _removed_cell(t5.get("positive_removed", {}), v),
+                    _pinned_cell(t5.get("kappa0_pinned", {}), v),
+                ]
+                for v, st in t5["success_pct"].items()
+            ),
         )
         by_risk = t5.get("success_by_risk") or {}
         risks = sorted({r for c in by_risk.values() for r in c}, key=float)

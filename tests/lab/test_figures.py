@@ -234,8 +234,20 @@ def test_dynamic_summary_reports_the_risk_grid(tmp_path):
     records = [record("agdc", s, x) for s, x in enumerate([1.0, 0.0])]
     records += [record("gdc-dynamic", s, x) for s, x in enumerate([1.0, 1.0])]
     records[0]["result"]["by_risk"]["1"]["success_rate"] = 0.5  # agdc seed 0 degrades at risk 1
+    # Where the controller ended: both A-GDC seeds at the cap, one GDC-Dynamic seed below it.
+    records[0]["result"]["gdc_final"] = {"kappa0": 0.4, "kappa_max": 0.4, "positive_removed": 0.5}
+    records[1]["result"]["gdc_final"] = {"kappa0": 0.3, "kappa_max": 0.3, "positive_removed": 0.7}
+    records[2]["result"]["gdc_final"] = {"kappa0": 0.5, "kappa_max": 0.5, "positive_removed": 0.2}
+    records[3]["result"]["gdc_final"] = {"kappa0": 0.1, "kappa_max": 0.5, "positive_removed": 0.4}
     summary = summarize_experiment("dynamic", records, tmp_path, BUDGETS["tiny"])
     t5 = summary["table5"]
+    assert t5["kappa0_pinned"] == {
+        "agdc": {"pinned": 2, "n": 2},
+        "gdc-dynamic": {"pinned": 1, "n": 2},
+    }
+    assert abs(t5["positive_removed"]["gdc-dynamic"]["mean"] - 0.3) < 1e-12
+    csv = (tmp_path / "table5.csv").read_text()
+    assert "positive_removed,kappa0_pinned" in csv.splitlines()[0] and ",0.6,2/2" in csv
     assert t5["success_by_risk"]["agdc"]["0"]["mean"] == 50.0
     assert t5["success_by_risk"]["agdc"]["1"]["mean"] == 25.0
     assert t5["violation_by_risk"]["gdc-dynamic"]["1"]["mean"] == 0.0
@@ -244,6 +256,8 @@ def test_dynamic_summary_reports_the_risk_grid(tmp_path):
     )
     md = results_markdown(tmp_path)
     assert "Table 5 on the risk grid" in md
+    assert "| agdc | 2 | 50.0 [0.0, 100.0] | 50.0 [0.0, 100.0] | 60.0% | 2/2 |" in md
+    assert "| gdc-dynamic | 2 | 100.0 [100.0, 100.0] | 0.0 [0.0, 0.0] | 30.0% | 1/2 |" in md
     assert "| gdc-dynamic | 100 [100, 100] / 0 [0, 0] | 100 [100, 100] / 0 [0, 0] |" in md
 
 
