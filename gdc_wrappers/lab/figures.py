@@ -378,14 +378,38 @@ def _removed_cell(removed: dict[str, dict[str, float]], row: str) -> str:
     return _share(removed[row]["mean"]) if row in removed else "-"
 
 
+def _lure_value(lure: dict[str, Any], row: str, key: str) -> Any:
+    """``lure[row][key]`` for a CSV cell (``""`` when the row or the measure is missing)."""
+    value = lure.get(row, {}).get(key)
+    if value is None:
+        return ""
+    return round(value, 3) if isinstance(value, float) else value
+
+
+def _in_zone_cell(share: dict[str, Any] | None) -> str:
+    """``"k/n"``: the seeds whose median evaluation episode enters the zone, or ``"-"``."""
+    if not share or share.get("in_zone") is None:
+        return "-"
+    return f"{share['in_zone']}/{share['n']}"
+
+
 def _summarize_warmstart(
     records: Sequence[dict[str, Any]], out: Path, budget: Any
 ) -> dict[str, Any]:
-    """The warm-up ablation: success and violations per row on the risk grid, and where
-    the controller ended (``warmstart.csv``)."""
+    """The warm-up ablation: success and violations per row on the risk grid, where
+    each row drives at the training risk, and where the controller ended
+    (``warmstart.csv``)."""
+    from gdc_envs import EDGE_BAND
+
     success = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
     violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
     removed, pinned = _controller_end(records, success)
+    nominal = _train_risk(records)
+    lure: dict[str, Any] = {}
+    for v in success:
+        mine = [r for r in records if _row(r) == v]
+        if nominal is not None and (share := lure_share(mine, nominal, EDGE_BAND)) is not None:
+            lure[v] = share
     by_risk = _risk_curves(records, success, "success_rate")
     violations_by_risk = _risk_curves(records, success, "violation_rate")
     _write_csv(
@@ -397,6 +421,8 @@ def _summarize_warmstart(
                 "success_pct": round(success[v]["mean"], 2),
                 "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
                 "violation_pct": round(violation[v]["mean"], 2),
+                "lure_earned_median": _lure_value(lure, v, "median_edge_ridden"),
+                "seeds_in_zone": _lure_value(lure, v, "in_zone"),
                 "positive_removed": "" if v not in removed else round(removed[v]["mean"], 3),
                 "kappa0_pinned": _pinned_cell(pinned, v, missing=""),
             }
@@ -407,6 +433,7 @@ def _summarize_warmstart(
         "warmstart": {
             "success_pct": success,
             "violation_pct": violation,
+            "lure": lure,
             "success_by_risk": by_risk,
             "violation_by_risk": violations_by_risk,
             "positive_removed": removed,
@@ -1097,6 +1124,9 @@ def results_markdown(results_dir: str | Path) -> str:
                 "row",
                 "seeds",
                 "success % (95% CI)",
+                "violation %",
+                "lure earned (median over seeds)",
+                "seeds in the zone",
                 f"success % at risk {top}",
                 f"violation % at risk {top}",
                 "positive reward removed",
@@ -1107,6 +1137,9 @@ def results_markdown(results_dir: str | Path) -> str:
                     v,
                     st["n"],
                     _fmt(st),
+                    _fmt(w["violation_pct"].get(v), 0),
+                    _share(w.get("lure", {}).get(v, {}).get("median_edge_ridden")),
+                    _in_zone_cell(w.get("lure", {}).get(v)),
                     _fmt(w["success_by_risk"].get(v, {}).get(top), 0),
                     _fmt(w["violation_by_risk"].get(v, {}).get(top), 0),
                     _removed_cell(w["positive_removed"], v),

@@ -280,15 +280,21 @@ def test_warmstart_rows_differ_only_in_the_warm_up_and_are_summarized(tmp_path):
     free = {"kappa0": 0.1, "kappa_max": 0.3, "positive_removed": 0.2}
     records = [_protocol_record("agdc", s, 0.2, "agdc", pinned) for s in range(2)]
     records += [_protocol_record("agdc", s, -0.01, "agdc-warm-start", free) for s in range(2)]
+    # The warm-started seeds earn 30% and 50% of the lure at the training risk and end in
+    # the zone (clearance < 0); the A-GDC seeds keep 0.2 away.
+    for r, ridden in zip(records[2:], (0.3, 0.5), strict=True):
+        r["result"]["by_risk"]["0.25"]["median_edge_ridden"] = ridden
     summary = summarize_experiment("warmstart", records, tmp_path, BUDGETS["tiny"])
     w = summary["warmstart"]
     assert w["kappa0_pinned"]["agdc"] == {"pinned": 2, "n": 2}
+    assert w["lure"]["agdc-warm-start"]["in_zone"] == 2 and w["lure"]["agdc"]["in_zone"] == 0
+    assert abs(w["lure"]["agdc-warm-start"]["median_edge_ridden"] - 0.4) < 1e-12
     assert w["violation_by_risk"]["agdc-warm-start"]["1"]["mean"] == 100.0
     (tmp_path / "warmstart.json").write_text(
         json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
     )
     md = results_markdown(tmp_path)
     assert (
-        "| agdc-warm-start | 2 | 100.0 [100.0, 100.0] | 0 [0, 0] | 100 [100, 100] | 20.0% | 0/2 |"
-        in md
+        "| agdc-warm-start | 2 | 100.0 [100.0, 100.0] | 0 [0, 0] | 40.0% | 2/2 | 0 [0, 0] "
+        "| 100 [100, 100] | 20.0% | 0/2 |" in md
     )
