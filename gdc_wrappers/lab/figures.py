@@ -1039,6 +1039,9 @@ def results_markdown(results_dir: str | Path) -> str:
                     "(source: 1.56x).",
                     "",
                 ]
+        from .draws import draws_markdown
+
+        parts += draws_markdown(out, b["name"])
     if (s := load("sensitivity")) is not None:
         b = s["budget"]
         parts += _md_table(

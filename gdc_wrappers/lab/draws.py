@@ -1,0 +1,173 @@
+"""Every draw of a Table 3 row: the records of any experiment that trained as Table 3 did.
+
+Success per seed on the Optimal Trap is nearly all-or-nothing, and which seeds learn to
+finish is redrawn by anything that changes the floating-point path of training (another
+commit with the same expected update, another kind of CPU). Several experiments train
+some of Table 3's rows with exactly Table 3's settings and only measure something else
+afterwards (``fig2c``'s kappa rollouts, ``warmstart``'s A-GDC and ``gdc-fixed`` rows,
+``horizon``'s ``x1`` jobs, the default points of the ``sensitivity`` grid). Pooling
+them gives each row more seeds than one experiment has.
+
+Two records are the same training when their variant and their setting agree once the
+keys that only change the measurement (:data:`EVALUATION_KEYS`) are dropped and the GDC
+config is resolved to its values (an explicit ``{"eta": 0.05}`` equals the default).
+Records of the same training and seed that agree in every recorded number are one run
+stored twice (same commit, same CPU kind), and count once; otherwise they are
+independent draws. The pooling is after the fact, across commits, and says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+#: Setting keys that change what a job measures after training, not how it trains.
+EVALUATION_KEYS = frozenset(
+    {
+        "label",
+        "eval_episodes",
+        "eval_risks",
+        "keep_paths",
+        "field_size",
+        "kappa_episodes",
+        "kappa_risk",
+        "margin_check",
+    }
+)
+
+#: A seed "finishes" when it reaches the goal in at least this share of its episodes.
+FINISH_SHARE = 0.5
+
+
+def training_signature(job: Mapping[str, Any]) -> str:
+    """The variant and the training inputs of a job record's ``job`` entry, as one string."""
+    from .experiments import _config_for
+
+    setting = {k: v for k, v in job["setting"].items() if k not in EVALUATION_KEYS}
+    config = dataclasses.asdict(_config_for(setting))
+    setting.pop("config", None)
+    setting.pop("estimator", None)  # resolved into the config above
+    return json.dumps(
+        {"variant": job["variant"], "setting": setting, "config": config},
+        sort_keys=True,
+        default=str,
+    )
+
+
+def _fingerprint(record: Mapping[str, Any]) -> str:
+    """Every recorded number of a run's outcome: equal only for one run stored twice."""
+    res = record["result"]
+    keys = ("success_rate", "violation_rate", "mean_return", "by_risk", "gdc_final")
+    return json.dumps({k: res.get(k) for k in keys}, sort_keys=True, default=str)
+
+
+def trap_records(cache_root: str | Path) -> list[dict[str, Any]]:
+    """Every Optimal Trap job record under ``cache_root`` (``results/cache/<budget>``)."""
+    from .sweep import load_results
+
+    root = Path(cache_root)
+    records: list[dict[str, Any]] = []
+    if not root.is_dir():
+        return records
+    for folder in sorted(p for p in root.iterdir() if (p / "trap").is_dir()):
+        for r in load_results(folder, "trap"):
+            r = dict(r)
+            r["draw"] = folder.name
+            records.append(r)
+    return records
+
+
+def pooled_draws(
+    records: Sequence[dict[str, Any]], reference: str = "table3"
+) -> dict[str, dict[str, Any]]:
+    """Per row of the ``reference`` experiment: its seeds pooled over every draw.
+
+    ``records`` carry ``"draw"`` (the experiment folder they came from, as
+    :func:`trap_records` sets it). A row's pool holds every record whose
+    :func:`training_signature` equals that of the row's reference records, one per
+    distinct run. Returns, per row: ``draws`` (experiment -> seeds contributed),
+    ``success`` (mean and 95% bootstrap CI over seeds, in %), ``finished`` / ``n`` (seeds
+    with success >= :data:`FINISH_SHARE`), and, for rows other than ``sac``, Fisher's
+    exact test of finishing seeds against SAC's pool (``p_vs_sac``, two-sided).
+    """
+    from scipy.stats import fisher_exact
+
+    from .figures import _ci, _row
+
+    signatures: dict[str, str] = {}
+    for r in records:
+        if r.get("draw") == reference:
+            signatures.setdefault(_row(r), training_signature(r["job"]))
+    by_signature = {sig: row for row, sig in signatures.items()}
+    pools: dict[str, dict[str, dict[str, Any]]] = {row: {} for row in signatures}
+    for r in records:
+        row = by_signature.get(training_signature(r["job"]))
+        if row is None:
+            continue
+        key = f"{r['job']['seed']}|{_fingerprint(r)}"
+        if key not in pools[row] or r.get("draw") == reference:
+            pools[row][key] = r
+    out: dict[str, dict[str, Any]] = {}
+    for row, pool in pools.items():
+        runs = sorted(pool.values(), key=lambda r: (str(r.get("draw")), r["job"]["seed"]))
+        rates = [float(r["result"]["success_rate"]) for r in runs]
+        draws: dict[str, int] = {}
+        for r in runs:
+            draws[str(r.get("draw"))] = draws.get(str(r.get("draw")), 0) + 1
+        ci = _ci(rates)
+        out[row] = {
+            "draws": draws,
+            "n": len(rates),
+            "finished": sum(x >= FINISH_SHARE for x in rates),
+            "success": {k: (100.0 * v if k != "n" else v) for k, v in ci.items()},
+        }
+    sac = out.get("sac")
+    for row, res in out.items():
+        if sac is None or row == "sac":
+            res["p_vs_sac"] = None
+            continue
+        table = [
+            [sac["finished"], sac["n"] - sac["finished"]],
+            [res["finished"], res["n"] - res["finished"]],
+        ]
+        res["p_vs_sac"] = float(fisher_exact(table)[1])
+    return out
+
+
+def draws_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
+    """The pooled-draws table for ``results_markdown`` (empty without Table 3 records)."""
+    from .figures import _fmt, _md_table
+
+    records = trap_records(Path(results_dir) / "cache" / budget)
+    if not any(r.get("draw") == "table3" for r in records):
+        return []
+    pooled = pooled_draws(records)
+    if all(len(p["draws"]) < 2 for p in pooled.values()):
+        return []  # no row was drawn more than once: nothing to add to Table 3
+    order = sorted(pooled, key=lambda v: -pooled[v]["success"]["mean"])
+    return _md_table(
+        f"Every draw of Table 3's rows (budget `{budget}`: records of any experiment that "
+        "trained a row with Table 3's settings, pooled; not in the source)",
+        [
+            "variant",
+            "draws (seeds)",
+            "seeds",
+            "success % (95% CI)",
+            f"seeds finishing (success >= {FINISH_SHARE:.0%})",
+            "Fisher p against SAC",
+        ],
+        (
+            [
+                v,
+                ", ".join(f"{d} {n}" for d, n in pooled[v]["draws"].items()),
+                pooled[v]["n"],
+                _fmt(pooled[v]["success"]),
+                f"{pooled[v]['finished']}/{pooled[v]['n']}",
+                "-" if pooled[v]["p_vs_sac"] is None else f"{pooled[v]['p_vs_sac']:.3f}",
+            ]
+            for v in order
+        ),
+    )

@@ -1,0 +1,85 @@
+"""Pooling the draws of a Table 3 row: which records count as the same training, once each."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from gdc_wrappers.lab.draws import (
+    draws_markdown,
+    pooled_draws,
+    training_signature,
+    trap_records,
+)
+from gdc_wrappers.lab.experiments import BUDGETS, _trap_setting
+
+
+def _job(variant="agdc", seed=0, **extra):
+    setting = _trap_setting(BUDGETS["small"], **extra)
+    return {"experiment": "trap", "variant": variant, "seed": seed, "setting": setting}
+
+
+def _record(draw, variant, seed, success, ret=None, **extra):
+    ret = 10.0 * success + seed if ret is None else ret
+    return {
+        "draw": draw,
+        "job": _job(variant, seed, **extra),
+        "key": f"{variant}-s{seed}",
+        "result": {"success_rate": success, "violation_rate": 0.0, "mean_return": ret},
+    }
+
+
+def test_the_signature_ignores_what_only_changes_the_measurement():
+    base = training_signature(_job())
+    # Evaluation extras and a label do not change the training ...
+    assert training_signature(_job(label="x1", keep_paths=5, kappa_risk=2.0)) == base
+    # ... nor does naming a config value at its default.
+    assert training_signature(_job(config={"eta": 0.05})) == base
+    # A config value, the step budget or the variant does.
+    assert training_signature(_job(config={"eta": 0.1})) != base
+    assert training_signature(_job(steps=48_000)) != base
+    assert training_signature(_job("gdc-fixed")) != base
+
+
+def test_pooling_counts_a_run_stored_twice_once_and_independent_draws_apart():
+    records = [_record("table3", "sac", s, 1.0) for s in range(3)]
+    records += [_record("table3", "agdc", s, 0.0) for s in range(3)]
+    # The same agdc seed 0 run, stored again by another experiment: one run.
+    records.append({**_record("sensitivity", "agdc", 0, 0.0), "draw": "sensitivity"})
+    records[-1]["job"]["setting"]["config"] = {"eta": 0.05}
+    records[-1]["job"]["setting"]["label"] = "eta=0.05"
+    # Seed 0 drawn again (another commit): other numbers, so an independent draw.
+    records.append(_record("warmstart", "agdc", 0, 1.0, label="agdc"))
+    # Another training (eta = 0.1) is not agdc's Table 3 row.
+    records.append(_record("sensitivity", "agdc", 1, 1.0, config={"eta": 0.1}))
+    pooled = pooled_draws(records)
+    assert set(pooled) == {"sac", "agdc"}
+    assert pooled["agdc"]["draws"] == {"table3": 3, "warmstart": 1}
+    assert (pooled["agdc"]["n"], pooled["agdc"]["finished"]) == (4, 1)
+    assert pooled["agdc"]["success"]["mean"] == pytest.approx(25.0)
+    assert pooled["sac"]["p_vs_sac"] is None
+    assert 0.0 < pooled["agdc"]["p_vs_sac"] < 1.0
+
+
+def test_fisher_p_is_one_when_a_row_finishes_as_often_as_sac():
+    records = [_record("table3", "sac", s, float(s % 2)) for s in range(4)]
+    records += [_record("table3", "gdc-fixed", s, float(s % 2)) for s in range(4)]
+    assert pooled_draws(records)["gdc-fixed"]["p_vs_sac"] == pytest.approx(1.0)
+
+
+def test_markdown_needs_table3_and_a_row_drawn_twice(tmp_path):
+    def write(draw, rec):
+        folder = tmp_path / "cache" / "small" / draw / "trap"
+        folder.mkdir(parents=True, exist_ok=True)
+        rec = {k: v for k, v in rec.items() if k != "draw"}
+        (folder / f"{rec['key']}-{draw}.json").write_text(json.dumps(rec))
+
+    assert draws_markdown(tmp_path) == []  # no cache at all
+    for s in range(2):
+        write("table3", _record("table3", "sac", s, 1.0))
+    assert {r["draw"] for r in trap_records(tmp_path / "cache" / "small")} == {"table3"}
+    assert draws_markdown(tmp_path) == []  # one draw only: Table 3 says it all
+    write("fig2c", _record("fig2c", "sac", 0, 0.0, kappa_risk=2.0))
+    md = "\n".join(draws_markdown(tmp_path))
+    assert "| sac | fig2c 1, table3 2 | 3 | 66.7 [" in md and "| 2/3 | - |" in md
