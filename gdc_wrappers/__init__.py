@@ -63,6 +63,7 @@ _LAZY: dict[str, str] = {
     "GDCReplayBuffer": ".sb3",
     "GDCCallback": ".sb3",
     "HardTargetSync": ".sb3",
+    "EpisodeOutcomes": ".sb3",
     "attach_gdc": ".sb3",
     "load_agdc_sac": ".sb3",
     "make_agdc_sac": ".sb3",

@@ -365,6 +365,18 @@ def _trap_job(job: Job) -> dict[str, Any]:
 
             callback = GDCCallback()
     learn_callback, sync = _callbacks(setting, callback)
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    outcomes = None
+    if isinstance(agent, BaseAlgorithm):  # SB3 callbacks: SAC and its variants
+        from stable_baselines3.common.callbacks import CallbackList
+
+        from ..sb3 import EpisodeOutcomes
+
+        outcomes = EpisodeOutcomes()
+        learn_callback = (
+            outcomes if learn_callback is None else CallbackList([learn_callback, outcomes])
+        )
     agent.learn(total_timesteps=steps, callback=learn_callback)
     train_seconds = time.perf_counter() - start
     peak_rss_mb = _peak_rss_mb()
@@ -407,6 +419,8 @@ def _trap_job(job: Job) -> dict[str, Any]:
     }
     if sync is not None:
         result["target_syncs"] = sync.n_syncs
+    if outcomes is not None:
+        result["training_episodes"] = outcomes.summary()
     if callback is not None and getattr(callback, "history", None):
         result["gdc_final"] = {
             k: (v if math.isfinite(v) else None) for k, v in callback.history[-1].items()

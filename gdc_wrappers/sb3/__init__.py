@@ -5,7 +5,8 @@ Modules:
     * :mod:`~gdc_wrappers.sb3.state` - :class:`GDCState` (controller and sampler, saved with the model).
     * :mod:`~gdc_wrappers.sb3.algorithm` - :class:`AGDCSAC`, the SB3 algorithm class.
     * :mod:`~gdc_wrappers.sb3.sac` - :func:`make_agdc_sac`, :func:`attach_gdc`, :func:`load_agdc_sac`.
-    * :mod:`~gdc_wrappers.sb3.callbacks` - :class:`GDCCallback`, :class:`HardTargetSync`.
+    * :mod:`~gdc_wrappers.sb3.callbacks` - :class:`GDCCallback`, :class:`HardTargetSync`,
+      :class:`EpisodeOutcomes`.
     * :mod:`~gdc_wrappers.sb3.safe_load` - loading zips without unpickling (the default of
       :meth:`AGDCSAC.load`), :class:`~gdc_wrappers.sb3.safe_load.RefusedModelError`.
 
@@ -17,12 +18,13 @@ from __future__ import annotations
 
 from .algorithm import AGDCSAC
 from .buffers import GDCReplayBuffer, sample_arrays
-from .callbacks import GDCCallback, HardTargetSync
+from .callbacks import EpisodeOutcomes, GDCCallback, HardTargetSync
 from .sac import attach_gdc, load_agdc_sac, make_agdc_sac
 from .state import GDCState
 
 __all__ = [
     "AGDCSAC",
+    "EpisodeOutcomes",
     "GDCCallback",
     "GDCReplayBuffer",
     "GDCState",

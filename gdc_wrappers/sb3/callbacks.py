@@ -4,17 +4,22 @@ Classes:
     * :class:`GDCCallback` - attaches the GDC buffer at training start and logs ``gdc/...``.
     * :class:`HardTargetSync` - hard target copies every N gradient updates (SB3's own
       ``target_update_interval`` has no effect at one gradient step per call).
+    * :class:`EpisodeOutcomes` - counts the training episodes that succeed or crash, and
+      when the first success came.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from ..config import GDCConfig
 from .buffers import GDCReplayBuffer
 from .sac import attach_gdc
 
-__all__ = ["GDCCallback", "HardTargetSync"]
+__all__ = ["EpisodeOutcomes", "GDCCallback", "HardTargetSync"]
 
 
 class GDCCallback(BaseCallback):
@@ -120,3 +125,62 @@ class HardTargetSync(BaseCallback):
         if int(self.model._n_updates) - self._last >= self.period:
             self._sync()
         return True
+
+
+class EpisodeOutcomes(BaseCallback):
+    """Count the training episodes that end in success or a crash (``info`` flags).
+
+    An agent that never reaches the goal while it trains has nothing to learn the goal
+    from; this tells that apart from one that reached it and did not keep it. At every
+    episode end (``dones``) the callback reads ``info[success_key]`` and
+    ``info[crash_key]`` of that environment (missing keys count as ``False``). It reads
+    only what SB3 passes to callbacks, so training is unchanged.
+
+    Attributes:
+        episodes, successes, crashes: counts over all environments.
+        first_success_step: the model's ``num_timesteps`` at the first success
+            (``None`` until one happens).
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import gdc_envs  # noqa: F401
+        >>> from stable_baselines3 import SAC
+        >>> model = SAC("MlpPolicy", gym.make("GDC/OptimalTrap-v0"), learning_starts=50,
+        ...             policy_kwargs={"net_arch": [8]}, seed=0)
+        >>> outcomes = EpisodeOutcomes()
+        >>> _ = model.learn(400, callback=outcomes)
+        >>> outcomes.summary()["episodes"] >= 1
+        True
+    """
+
+    def __init__(
+        self, success_key: str = "success", crash_key: str = "crashed", verbose: int = 0
+    ) -> None:
+        super().__init__(verbose)
+        self.success_key, self.crash_key = success_key, crash_key
+        self.episodes = self.successes = self.crashes = 0
+        self.first_success_step: int | None = None
+
+    def _on_step(self) -> bool:
+        dones = np.asarray(self.locals.get("dones", ()), dtype=bool).reshape(-1)
+        infos = self.locals.get("infos", ())
+        for done, info in zip(dones, infos, strict=False):
+            if not done:
+                continue
+            self.episodes += 1
+            if bool(info.get(self.crash_key, False)):
+                self.crashes += 1
+            if bool(info.get(self.success_key, False)):
+                self.successes += 1
+                if self.first_success_step is None:
+                    self.first_success_step = int(self.num_timesteps)
+        return True
+
+    def summary(self) -> dict[str, Any]:
+        """The counts as plain data (``first_success_step`` may be ``None``)."""
+        return {
+            "episodes": self.episodes,
+            "successes": self.successes,
+            "crashes": self.crashes,
+            "first_success_step": self.first_success_step,
+        }

@@ -38,6 +38,8 @@ def test_kappa_rollouts_run_at_the_requested_risk(kappa_risk):
     if kappa_risk is not None:
         setting["kappa_risk"] = kappa_risk
     result = trap_job(Job("trap", "sac", 0, setting))
+    episodes = result["training_episodes"]  # every SB3 job records its training outcomes
+    assert episodes["successes"] + episodes["crashes"] <= episodes["episodes"]
     data = result["kappa_data"]
     assert data["risk"] == (0.25 if kappa_risk is None else kappa_risk)
     assert len(data["kappa"]) == len(data["fails_soon"]) > 0
