@@ -633,10 +633,12 @@ def _horizon_jobs(b: Budget) -> list[Job]:
     """Does the Table 3 picture change with training length? ``steps x factor`` per variant.
 
     The ``x1`` jobs train exactly as Table 3's jobs of the same seeds (only the
-    evaluation extras differ), so on the CPU kind of Table 3's records their success
-    must match Table 3's (records of another CPU kind are other draws, see
-    :func:`gdc_wrappers.lab.sweep.cpu_identity`); the longer ones differ only in
-    ``steps``.
+    evaluation extras differ), so at the commit and on the CPU kind of Table 3's records
+    their success must match Table 3's (records of another commit or CPU kind are other
+    draws, see :func:`gdc_wrappers.lab.sweep.cpu_identity` and
+    :mod:`gdc_wrappers.lab.draws`); the longer ones differ only in ``steps``. Run at a
+    commit that records ``training_episodes``, the jobs also tell whether a seed that
+    fails at ``x1`` never reached the goal while training, and whether more steps let it.
     """
     jobs = []
     for factor in b.horizon_factors:
