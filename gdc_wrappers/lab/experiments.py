@@ -282,18 +282,25 @@ def _sac_overrides(setting: dict[str, Any]) -> dict[str, Any]:
     return kw
 
 
-def _callbacks(setting: dict[str, Any], gdc: Any) -> tuple[Any, Any]:
-    """``(callback for learn, sync)``: the GDC callback (or ``None``) plus a
-    :class:`~gdc_wrappers.sb3.HardTargetSync` when ``setting["target_period"]`` is set."""
-    period = setting.get("target_period")
-    if not period:
-        return gdc, None
+def _callbacks(setting: dict[str, Any], gdc: Any, agent: Any) -> tuple[Any, Any, Any]:
+    """``(callback for learn, sync, outcomes)`` for an SB3 ``agent``: the GDC callback
+    (or ``None``), a :class:`~gdc_wrappers.sb3.HardTargetSync` when
+    ``setting["target_period"]`` is set, and an :class:`~gdc_wrappers.sb3.EpisodeOutcomes`
+    that records the training episodes. Other agents (the on-policy baselines take a
+    stats callback of their own) get ``(gdc, None, None)``."""
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    if not isinstance(agent, BaseAlgorithm):
+        return gdc, None, None
     from stable_baselines3.common.callbacks import CallbackList
 
-    from ..sb3 import HardTargetSync
+    from ..sb3 import EpisodeOutcomes, HardTargetSync
 
-    sync = HardTargetSync(int(period))
-    return (sync if gdc is None else CallbackList([gdc, sync])), sync
+    period = setting.get("target_period")
+    sync = HardTargetSync(int(period)) if period else None
+    outcomes = EpisodeOutcomes()
+    parts = [c for c in (gdc, sync, outcomes) if c is not None]
+    return (parts[0] if len(parts) == 1 else CallbackList(parts)), sync, outcomes
 
 
 def _peak_rss_mb() -> float | None:
@@ -364,19 +371,7 @@ def _trap_job(job: Job) -> dict[str, Any]:
             from ..sb3 import GDCCallback
 
             callback = GDCCallback()
-    learn_callback, sync = _callbacks(setting, callback)
-    from stable_baselines3.common.base_class import BaseAlgorithm
-
-    outcomes = None
-    if isinstance(agent, BaseAlgorithm):  # SB3 callbacks: SAC and its variants
-        from stable_baselines3.common.callbacks import CallbackList
-
-        from ..sb3 import EpisodeOutcomes
-
-        outcomes = EpisodeOutcomes()
-        learn_callback = (
-            outcomes if learn_callback is None else CallbackList([learn_callback, outcomes])
-        )
+    learn_callback, sync, outcomes = _callbacks(setting, callback, agent)
     agent.learn(total_timesteps=steps, callback=learn_callback)
     train_seconds = time.perf_counter() - start
     peak_rss_mb = _peak_rss_mb()
