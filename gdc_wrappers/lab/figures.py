@@ -368,6 +368,28 @@ def _controller_end(
     return removed, pinned
 
 
+def _lure_by_row(
+    records: Sequence[dict[str, Any]], rows: Iterable[str], risk: float | None
+) -> dict[str, Any]:
+    """Per row, :func:`lure_share` of its records at ``risk`` within the edge band (rows
+    without data, or no ``risk``, are left out)."""
+    from gdc_envs import EDGE_BAND
+
+    lure: dict[str, Any] = {}
+    if risk is None:
+        return lure
+    for v in rows:
+        mine = [r for r in records if _row(r) == v]
+        if (share := lure_share(mine, risk, EDGE_BAND)) is not None:
+            lure[v] = share
+    return lure
+
+
+def _removed_value(removed: dict[str, dict[str, float]], row: str) -> Any:
+    """The mean share of positive reward removed for ``row`` for a CSV cell (``""`` if none)."""
+    return "" if row not in removed else round(removed[row]["mean"], 3)
+
+
 def _pinned_cell(pinned: dict[str, dict[str, Any]], row: str, missing: str = "-") -> str:
     """``"k/n"``: the seeds of ``row`` whose kappa0 ended at its cap (``missing`` if none)."""
     return f"{pinned[row]['pinned']}/{pinned[row]['n']}" if row in pinned else missing
@@ -399,17 +421,12 @@ def _summarize_warmstart(
     """The warm-up ablation: success and violations per row on the risk grid, where
     each row drives at the training risk, and where the controller ended
     (``warmstart.csv``)."""
-    from gdc_envs import EDGE_BAND
 
     success = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
     violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
     removed, pinned = _controller_end(records, success)
     nominal = _train_risk(records)
-    lure: dict[str, Any] = {}
-    for v in success:
-        mine = [r for r in records if _row(r) == v]
-        if nominal is not None and (share := lure_share(mine, nominal, EDGE_BAND)) is not None:
-            lure[v] = share
+    lure = _lure_by_row(records, success, nominal)
     by_risk = _risk_curves(records, success, "success_rate")
     violations_by_risk = _risk_curves(records, success, "violation_rate")
     _write_csv(
@@ -423,7 +440,7 @@ def _summarize_warmstart(
                 "violation_pct": round(violation[v]["mean"], 2),
                 "lure_earned_median": _lure_value(lure, v, "median_edge_ridden"),
                 "seeds_in_zone": _lure_value(lure, v, "in_zone"),
-                "positive_removed": "" if v not in removed else round(removed[v]["mean"], 3),
+                "positive_removed": _removed_value(removed, v),
                 "kappa0_pinned": _pinned_cell(pinned, v, missing=""),
             }
             for v in success
@@ -452,11 +469,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
     violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
     ret = per_variant(records, lambda r: r["mean_return"], group=_row)
     removed, pinned = _controller_end(records, success)
-    lure: dict[str, Any] = {}
-    for v in success:
-        mine = [r for r in records if _row(r) == v]
-        if nominal is not None and (share := lure_share(mine, nominal, EDGE_BAND)) is not None:
-            lure[v] = share
+    lure = _lure_by_row(records, success, nominal)
     rows = []
     for v in success:
         mine = [r for r in records if _row(r) == v]
@@ -474,7 +487,7 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
                 "lured_seeds": ""
                 if v not in lure
                 else f"{round(lure[v]['share'] * lure[v]['n'])}/{lure[v]['n']} ({lure[v]['measure']})",
-                "positive_removed": "" if v not in removed else round(removed[v]["mean"], 3),
+                "positive_removed": _removed_value(removed, v),
                 "steps": int(mine[0]["job"]["setting"].get("steps", 0)),
                 "seeds": success[v]["n"],
                 "paper_success_pct": PAPER["table3"].get(v, ""),
@@ -658,7 +671,7 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
             "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
             "violation_pct": round(violation[v]["mean"], 2),
             "seeds": success[v]["n"],
-            "positive_removed": "" if v not in removed else round(removed[v]["mean"], 3),
+            "positive_removed": _removed_value(removed, v),
             "kappa0_pinned": _pinned_cell(pinned, v, missing=""),
         }
         for v in success
