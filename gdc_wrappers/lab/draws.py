@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -114,12 +115,9 @@ def pooled_draws(
     for row, pool in pools.items():
         runs = sorted(pool.values(), key=lambda r: (str(r.get("draw")), r["job"]["seed"]))
         rates = [float(r["result"]["success_rate"]) for r in runs]
-        draws: dict[str, int] = {}
-        for r in runs:
-            draws[str(r.get("draw"))] = draws.get(str(r.get("draw")), 0) + 1
         ci = _ci(rates)
         out[row] = {
-            "draws": draws,
+            "draws": dict(Counter(str(r.get("draw")) for r in runs)),
             "n": len(rates),
             "finished": sum(x >= FINISH_SHARE for x in rates),
             "success": {k: (100.0 * v if k != "n" else v) for k, v in ci.items()},
