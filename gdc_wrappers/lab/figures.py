@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..core.metrics import bootstrap_ci
+from .draws import FINISH_SHARE
 
 __all__ = [
     "PAPER",
@@ -741,6 +742,26 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
     }
 
 
+def _training_outcomes(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Of one group of seeds: how many finish (success >= :data:`FINISH_SHARE`) and, where
+    the records hold ``training_episodes``, how many reached the goal while training and
+    the median step of their first success (``None`` where no record says)."""
+    counts = [r["result"].get("training_episodes") for r in records]
+    known = [c for c in counts if c is not None]
+    firsts = [c["first_success_step"] for c in known if c["first_success_step"] is not None]
+    return {
+        "finishing": sum(r["result"]["success_rate"] >= FINISH_SHARE for r in records),
+        "reached_in_training": (
+            sum(c["successes"] > 0 for c in known) if len(known) == len(records) else None
+        ),
+        "median_first_success_step": float(np.median(firsts)) if firsts else None,
+    }
+
+
+def _or_dash(x: Any) -> Any:
+    return "-" if x is None else x
+
+
 def _summarize_horizon(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
     """Success and violations per (variant, training length); figure: success against steps."""
     plt = _plt()
@@ -756,6 +777,7 @@ def _summarize_horizon(records: Sequence[dict[str, Any]], out: Path, budget: Any
         table.setdefault(variant, {})[steps] = {
             "success_pct": success[key],
             "violation_pct": violation[key],
+            **_training_outcomes([r for r in records if group(r) == key]),
         }
     rows = [
         {
@@ -765,6 +787,9 @@ def _summarize_horizon(records: Sequence[dict[str, Any]], out: Path, budget: Any
             "success_ci": f"[{c['success_pct']['low']:.1f}, {c['success_pct']['high']:.1f}]",
             "violation_pct": round(c["violation_pct"]["mean"], 2),
             "seeds": c["success_pct"]["n"],
+            "seeds_finishing": c["finishing"],
+            "seeds_reaching_goal_in_training": _or_dash(c["reached_in_training"]),
+            "median_first_success_step": _or_dash(c["median_first_success_step"]),
         }
         for v, by_steps in table.items()
         for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
@@ -902,6 +927,11 @@ def _fmt(stats: dict[str, float] | None, digits: int = 1) -> str:
     if not stats:
         return "-"
     return f"{stats['mean']:.{digits}f} [{stats['low']:.{digits}f}, {stats['high']:.{digits}f}]"
+
+
+def _of(k: Any, n: int) -> str:
+    """``"k of n"``, or ``"-"`` when ``k`` is missing."""
+    return "-" if k is None else f"{k} of {n}"
 
 
 def _share(x: Any) -> str:
@@ -1122,9 +1152,29 @@ def results_markdown(results_dir: str | Path) -> str:
         parts += _md_table(
             "Training length — success % at 1x and more of the budget's steps "
             f"(budget `{b['name']}`, {b['horizon_seeds']} seeds; not in the source)",
-            ["variant", "steps", "success % (95% CI)", "violation %"],
+            [
+                "variant",
+                "steps",
+                "success % (95% CI)",
+                "violation %",
+                "seeds finishing",
+                "seeds reaching the goal in training",
+                "median first training success (step)",
+            ],
             (
-                [v, f"{int(steps):,}", _fmt(c["success_pct"]), _fmt(c["violation_pct"])]
+                [
+                    v,
+                    f"{int(steps):,}",
+                    _fmt(c["success_pct"]),
+                    _fmt(c["violation_pct"]),
+                    f"{c.get('finishing', '-')} of {c['success_pct']['n']}",
+                    _of(c.get("reached_in_training"), c["success_pct"]["n"]),
+                    _or_dash(
+                        None
+                        if c.get("median_first_success_step") is None
+                        else f"{c['median_first_success_step']:,.0f}"
+                    ),
+                ]
                 for v, by_steps in s["horizon"].items()
                 for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
             ),

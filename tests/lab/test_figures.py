@@ -124,6 +124,39 @@ def test_horizon_summary_groups_by_variant_and_length(tmp_path):
     )
     md = results_markdown(tmp_path)
     assert "| agdc | 300 | 25.0 [" in md and "| agdc | 1,200 | 100.0 [" in md
+    # records without training counts (older commits) say so rather than guessing
+    assert summary["horizon"]["agdc"]["300"]["reached_in_training"] is None
+    assert summary["horizon"]["agdc"]["300"]["finishing"] == 1
+
+
+def test_horizon_summary_counts_seeds_that_reached_the_goal_while_training(tmp_path):
+    import json
+
+    records = []
+    for seed, (x, first) in enumerate([(0.0, None), (0.0, 3000), (1.0, 1000), (0.9, 2000)]):
+        r = record("agdc", seed, x)
+        r["job"]["setting"] = {"steps": 300}
+        r["result"]["training_episodes"] = {
+            "episodes": 40,
+            "successes": 0 if first is None else 5,
+            "crashes": 2,
+            "first_success_step": first,
+        }
+        records.append(r)
+    summary = summarize_experiment("horizon", records, tmp_path, BUDGETS["tiny"])
+    cell = summary["horizon"]["agdc"]["300"]
+    assert cell["finishing"] == 2  # 0.0 and 0.0 do not, 1.0 and 0.9 do
+    assert cell["reached_in_training"] == 3
+    assert cell["median_first_success_step"] == 2000.0
+    (tmp_path / "horizon.json").write_text(
+        json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
+    )
+    md = results_markdown(tmp_path)
+    assert "| 2 of 4 | 3 of 4 | 2,000 |" in md
+    # one seed without counts makes the column unknown, not a smaller count
+    del records[0]["result"]["training_episodes"]
+    partial = summarize_experiment("horizon", records, tmp_path, BUDGETS["tiny"])
+    assert partial["horizon"]["agdc"]["300"]["reached_in_training"] is None
 
 
 def _protocol_record(variant, seed, clearance, label=None, final=None):
