@@ -608,17 +608,18 @@ def _summarize_sensitivity(
     records: Sequence[dict[str, Any]], out: Path, budget: Any
 ) -> dict[str, Any]:
     plt = _plt()
-    stats = _pct(
-        per_variant(
-            records, lambda r: r["success_rate"], group=lambda r: r["job"]["setting"]["label"]
-        )
-    )
+    stats = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
+    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
+    removed, pinned = _controller_end(records, stats)
     rows = [
         {
             "setting": k,
             "success_pct": round(v["mean"], 2),
             "ci": f"[{v['low']:.1f}, {v['high']:.1f}]",
             "seeds": v["n"],
+            "violation_pct": round(violation[k]["mean"], 2),
+            "positive_removed": _removed_value(removed, k),
+            "kappa0_pinned": _pinned_cell(pinned, k, missing=""),
             "paper_success_pct": PAPER["table6"].get(k, ""),
         }
         for k, v in stats.items()
@@ -654,6 +655,9 @@ def _summarize_sensitivity(
     return {
         "fig5": {k: v for k, v in stats.items() if k.startswith(("eta=", "c="))},
         "table6": table6,
+        "violation_pct": violation,
+        "positive_removed": removed,
+        "kappa0_pinned": pinned,
         "paper_table6": PAPER["table6"],
         "files": ["sensitivity.csv", "fig5.png"],
     }
@@ -1090,9 +1094,23 @@ def results_markdown(results_dir: str | Path) -> str:
         parts += _md_table(
             f"Fig. 5 and Table 6 — A-GDC sensitivity (budget `{b['name']}`: {b['steps']} steps, "
             f"{b['sensitivity_seeds']} seeds)",
-            ["setting", "success % (95% CI)", "source success %"],
+            [
+                "setting",
+                "success % (95% CI)",
+                "violation %",
+                "positive reward removed",
+                "kappa0 at its cap (seeds)",
+                "source success %",
+            ],
             (
-                [k, _fmt(st), s["paper_table6"].get(k, "-")]
+                [
+                    k,
+                    _fmt(st),
+                    _fmt(s.get("violation_pct", {}).get(k)),
+                    _removed_cell(s.get("positive_removed", {}), k),
+                    _pinned_cell(s.get("kappa0_pinned", {}), k),
+                    s["paper_table6"].get(k, "-"),
+                ]
                 for k, st in {**s["fig5"], **s["table6"]}.items()
             ),
         )

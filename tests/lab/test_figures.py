@@ -294,6 +294,36 @@ def test_dynamic_summary_reports_the_risk_grid(tmp_path):
     assert "| gdc-dynamic | 100 [100, 100] / 0 [0, 0] | 100 [100, 100] / 0 [0, 0] |" in md
 
 
+def test_sensitivity_summary_reports_violations_and_where_the_controller_ended(tmp_path):
+    import json
+
+    records = []
+    for label, finals in (
+        ("eta=0.1", [(0.4, 0.4, 0.6), (0.4, 0.4, 0.5)]),
+        ("m=5", [(0.1, 0.4, 0.2), (0.4, 0.4, 0.4)]),
+    ):
+        for seed, (k0, cap, removed) in enumerate(finals):
+            r = record("agdc", seed, 1.0 - seed)  # seed 1 fails and crashes every episode
+            r["job"]["setting"] = {"label": label}
+            r["result"]["gdc_final"] = {"kappa0": k0, "kappa_max": cap, "positive_removed": removed}
+            records.append(r)
+    summary = summarize_experiment("sensitivity", records, tmp_path, BUDGETS["tiny"])
+    assert summary["fig5"]["eta=0.1"]["mean"] == 50.0 and summary["table6"]["m=5"]["n"] == 2
+    assert summary["violation_pct"]["m=5"]["mean"] == 50.0
+    assert summary["kappa0_pinned"] == {
+        "eta=0.1": {"pinned": 2, "n": 2},
+        "m=5": {"pinned": 1, "n": 2},
+    }
+    assert abs(summary["positive_removed"]["m=5"]["mean"] - 0.3) < 1e-12
+    assert "0.55,2/2" in (tmp_path / "sensitivity.csv").read_text()
+    (tmp_path / "sensitivity.json").write_text(
+        json.dumps({**summary, "budget": BUDGETS["tiny"].__dict__})
+    )
+    md = results_markdown(tmp_path)
+    assert "| eta=0.1 | 50.0 [0.0, 100.0] | 50.0 [0.0, 100.0] | 55.0% | 2/2 | - |" in md
+    assert "| m=5 | 50.0 [0.0, 100.0] | 50.0 [0.0, 100.0] | 30.0% | 1/2 | 97.2 |" in md
+
+
 def test_warmstart_rows_differ_only_in_the_warm_up_and_are_summarized(tmp_path):
     import json
 
