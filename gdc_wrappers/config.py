@@ -66,7 +66,8 @@ class GDCConfig:
             ``"clip"`` clips them to the box first.
         lanczos_steps: Lanczos steps ``m`` (>= 1).
         curvature_method: ``"exact"`` (batched Hessian + ``eigvalsh``), ``"lanczos"``,
-            or ``"auto"`` (exact when the (horizontal) action dimension is at most ``m``).
+            or ``"auto"`` (exact when the (horizontal) action dimension is at most ``m``,
+            or when the softplus surrogate's closed form gives the full Hessian).
         delta: Tikhonov shift; the estimate becomes ``lambda_min - delta`` (>= 0).
         horizontal: restrict gradient and Hessian to the horizontal action subspace.
         horizontal_tol: pre-activation magnitude below which a neuron counts as near its seam.

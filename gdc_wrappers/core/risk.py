@@ -43,7 +43,9 @@ Curvature: ``curvature_method="exact"`` forms the (restricted) ``d x d`` matrix
 ``"lanczos"`` runs :func:`gdc_wrappers.core.lanczos.lanczos_min_eig` for
 ``lanczos_steps`` steps (its Ritz value is ``>= lambda_min``, so ``m < d``
 under-reports negative curvature); ``"auto"`` is exact when the (horizontal)
-dimension is at most ``lanczos_steps``. ``c == 0`` skips the curvature entirely.
+dimension is at most ``lanczos_steps``, and always with the closed-form softplus
+surrogate of an MLP critic (which yields the full Hessian anyway; an explicit
+``"lanczos"`` still runs Lanczos on it). ``c == 0`` skips the curvature entirely.
 
 Requirements on the critic: ``critic(obs, actions)`` returns ``(B,)`` or ``(B, 1)``,
 is a pure function of its inputs and treats the rows of a batch independently.
@@ -319,11 +321,21 @@ def _autodiff_derivatives(
 
 
 def _chain_derivatives(
-    chain: tuple[torch.Tensor, torch.Tensor, torch.Tensor], basis: torch.Tensor | None
+    chain: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+    basis: torch.Tensor | None,
+    method: str,
 ) -> _Derivatives:
-    """The closed-form surrogate derivatives of an MLP chain (value, gradient, Hessian)."""
+    """The closed-form surrogate derivatives of an MLP chain (value, gradient, Hessian).
+
+    With ``method == "lanczos"`` the (restricted) Hessian is handed to Lanczos as a
+    matrix-vector product instead of to ``eigvalsh``, so ``lanczos_steps`` means what it
+    says for this estimator too.
+    """
     values, gradient, hess = chain
-    return gradient, torch.isfinite(values), _restrict_dense(hess, basis), None
+    dense = _restrict_dense(hess, basis)
+    if method == "lanczos":
+        return gradient, torch.isfinite(values), None, lambda v: (dense @ v[..., None])[..., 0]
+    return gradient, torch.isfinite(values), dense, None
 
 
 def _stein_derivatives(
@@ -477,9 +489,12 @@ def geometric_risk(
                     if chain is None
                     else chain_from_parsed(chain, sigma)
                 )
-            if closed is not None:  # closed form: the full Hessian, so lambda_min is exact
-                method = "exact"
-                derivs = _chain_derivatives(closed, basis)
+            if closed is not None:
+                # The closed form gives the full Hessian: "auto" takes its exact
+                # lambda_min whatever the dimension; an explicit "lanczos" runs Lanczos.
+                if config.curvature_method != "lanczos":
+                    method = "exact"
+                derivs = _chain_derivatives(closed, basis, method)
             else:
                 smooth = softplus_surrogate(critic, obs, actions, sigma)
                 derivs = _autodiff_derivatives(smooth, obs, actions, method, basis)

@@ -314,3 +314,32 @@ def test_full_hessian_beats_lanczos_below_the_action_dimension():
     assert est.method == "exact"
     _, _, h = _autodiff_of_surrogate(q, s, a, torch.tensor(0.1, dtype=torch.float64))
     torch.testing.assert_close(est.lambda_min, torch.linalg.eigvalsh(h)[:, 0])
+
+
+@pytest.mark.parametrize("horizontal", [False, True])
+def test_explicit_lanczos_runs_lanczos_on_the_closed_form_hessian(horizontal):
+    """``curvature_method="lanczos"`` is honoured: ``m`` steps, not the closed form's eigvalsh.
+
+    Its Ritz value lies at or above the exact ``lambda_min`` (above it somewhere at ``m``
+    below the dimension) and reaches it at ``m = d``.
+    """
+
+    class Critic(nn.Module):  # horizontal=True reads the MLP off an nn.Module critic
+        def __init__(self) -> None:
+            super().__init__()
+            self.net = nn.Sequential(nn.Linear(8, 32), nn.ReLU(), nn.Linear(32, 1)).double()
+
+        def forward(self, s, a):
+            return self.net(torch.cat([s, a], -1))
+
+    torch.manual_seed(3)
+    q = Critic()
+    s, a = torch.randn(32, 2, dtype=torch.float64), torch.rand(32, 6, dtype=torch.float64)
+    base = _cfg(horizontal=horizontal)
+    exact = geometric_risk(q, s, a, base.replace(curvature_method="exact"))
+    short = geometric_risk(q, s, a, base.replace(curvature_method="lanczos", lanczos_steps=1))
+    full = geometric_risk(q, s, a, base.replace(curvature_method="lanczos", lanczos_steps=6))
+    assert exact.method == "exact" and short.method == full.method == "lanczos"
+    assert torch.all(short.lambda_min >= exact.lambda_min - 1e-9)
+    assert torch.any(short.lambda_min > exact.lambda_min + 1e-6)
+    torch.testing.assert_close(full.lambda_min, exact.lambda_min, rtol=1e-6, atol=1e-8)
