@@ -135,6 +135,76 @@ def pooled_draws(
     return out
 
 
+def reach_and_finish(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Per variant, over every run whose record holds ``training_episodes``: whether it
+    reached the goal while training (at least one successful training episode) against
+    whether it finishes at evaluation (nominal success >= :data:`FINISH_SHARE`).
+
+    Each distinct run counts once: records of one variant and seed with the same
+    outcome to the last bit are one computation, even under settings that differ only
+    where they cannot matter (Lanczos with ``m = 2`` and ``m = 5`` on a 2-D action).
+    Returns, per variant, ``n`` and the four cells ``reached_finished``,
+    ``reached_failed``, ``never_finished``, ``never_failed``.
+    """
+    seen: set[str] = set()
+    out: dict[str, dict[str, int]] = {}
+    for r in records:
+        counts = r["result"].get("training_episodes")
+        if counts is None:
+            continue
+        key = f"{r['job']['variant']}|{r['job']['seed']}|{_fingerprint(r)}"
+        if key in seen:
+            continue
+        seen.add(key)
+        reached = "reached" if counts["successes"] > 0 else "never"
+        finished = "finished" if r["result"]["success_rate"] >= FINISH_SHARE else "failed"
+        cells = out.setdefault(
+            r["job"]["variant"],
+            {
+                "n": 0,
+                "reached_finished": 0,
+                "reached_failed": 0,
+                "never_finished": 0,
+                "never_failed": 0,
+            },
+        )
+        cells["n"] += 1
+        cells[f"{reached}_{finished}"] += 1
+    return out
+
+
+def reach_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
+    """The :func:`reach_and_finish` table for ``results_markdown`` (empty without counts)."""
+    from .figures import _md_table
+
+    table = reach_and_finish(trap_records(Path(results_dir) / "cache" / budget))
+    if not table:
+        return []
+    return _md_table(
+        f"Reaching the goal while training against finishing (budget `{budget}`: every run "
+        "whose record counts its training episodes, any experiment; not in the source)",
+        [
+            "variant",
+            "runs",
+            "reached the goal in training",
+            "of those, finish",
+            "never reached it",
+            "of those, finish",
+        ],
+        (
+            [
+                v,
+                c["n"],
+                c["reached_finished"] + c["reached_failed"],
+                c["reached_finished"],
+                c["never_finished"] + c["never_failed"],
+                c["never_finished"],
+            ]
+            for v, c in sorted(table.items())
+        ),
+    )
+
+
 def draws_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
     """The pooled-draws table for ``results_markdown`` (empty without Table 3 records)."""
     from .figures import _fmt, _md_table

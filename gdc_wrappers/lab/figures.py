@@ -1086,9 +1086,10 @@ def results_markdown(results_dir: str | Path) -> str:
                     "(source: 1.56x).",
                     "",
                 ]
-        from .draws import draws_markdown
+        from .draws import draws_markdown, reach_markdown
 
         parts += draws_markdown(out, b["name"])
+        parts += reach_markdown(out, b["name"])
     if (s := load("sensitivity")) is not None:
         b = s["budget"]
         parts += _md_table(

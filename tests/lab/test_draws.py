@@ -9,6 +9,8 @@ import pytest
 from gdc_wrappers.lab.draws import (
     draws_markdown,
     pooled_draws,
+    reach_and_finish,
+    reach_markdown,
     training_signature,
     trap_records,
 )
@@ -83,3 +85,50 @@ def test_markdown_needs_table3_and_a_row_drawn_twice(tmp_path):
     write("fig2c", _record("fig2c", "sac", 0, 0.0, kappa_risk=2.0))
     md = "\n".join(draws_markdown(tmp_path))
     assert "| sac | fig2c 1, table3 2 | 3 | 66.7 [" in md and "| 2/3 | - |" in md
+
+
+def _counted(draw, variant, seed, success, train_successes, **extra):
+    r = _record(draw, variant, seed, success, **extra)
+    r["result"]["training_episodes"] = {
+        "episodes": 50,
+        "successes": train_successes,
+        "crashes": 0,
+        "first_success_step": None if train_successes == 0 else 1000,
+    }
+    return r
+
+
+def test_reaching_the_goal_in_training_is_crossed_with_finishing():
+    records = [
+        _counted("horizon", "agdc", 0, 1.0, 30),  # reached, finishes
+        _counted("horizon", "agdc", 1, 0.2, 4),  # reached, fails
+        _counted("horizon", "agdc", 2, 0.0, 0),  # never, fails
+        _counted("sensitivity", "agdc", 2, 0.0, 0),  # the same run stored twice
+        _counted("horizon", "agdc", 3, 0.0, 0, steps=48_000),  # another training
+        _counted("sensitivity", "agdc", 3, 0.0, 0, steps=48_000, label="m=5"),  # same bits
+        _counted("horizon", "sac", 0, 0.6, 0),  # never reached, finishes anyway
+        _record("table3", "sac", 1, 1.0),  # no training counts: left out
+    ]
+    table = reach_and_finish(records)
+    assert table["agdc"] == {
+        "n": 4,
+        "reached_finished": 1,
+        "reached_failed": 1,
+        "never_finished": 0,
+        "never_failed": 2,
+    }
+    assert table["sac"]["n"] == 1 and table["sac"]["never_finished"] == 1
+    assert reach_and_finish([_record("table3", "sac", 1, 1.0)]) == {}
+
+
+def test_reach_markdown_reads_the_cache(tmp_path):
+    folder = tmp_path / "cache" / "small" / "horizon" / "trap"
+    folder.mkdir(parents=True)
+    for i, r in enumerate(
+        [_counted("horizon", "agdc", 0, 1.0, 30), _counted("horizon", "agdc", 1, 0.0, 0)]
+    ):
+        r.pop("draw")
+        (folder / f"r{i}.json").write_text(json.dumps(r))
+    md = "\n".join(reach_markdown(tmp_path))
+    assert "| agdc | 2 | 1 | 1 | 1 | 0 |" in md
+    assert reach_markdown(tmp_path / "nothing") == []
