@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -49,3 +49,21 @@ display(pd.DataFrame(summary["fig5"]).T.round(2))
 t6 = pd.DataFrame(summary["table6"]).T
 t6["source %"] = [summary["paper_table6"].get(k) for k in t6.index]
 display(t6.round(2))
+
+# %% [markdown]
+# ## Where the controller ended, per setting
+#
+# A-GDC's known failure is a threshold pinned at its warm-up cap with most of the
+# positive reward removed; this shows whether any setting escapes it.
+
+# %%
+ended = pd.DataFrame(
+    {
+        "violation %": {k: v["mean"] for k, v in summary["violation_pct"].items()},
+        "positive reward removed": {k: v["mean"] for k, v in summary["positive_removed"].items()},
+        "kappa0 at its cap": {
+            k: f"{v['pinned']}/{v['n']}" for k, v in summary["kappa0_pinned"].items()
+        },
+    }
+)
+display(ended.round(3))
