@@ -59,9 +59,12 @@ def training_signature(job: Mapping[str, Any]) -> str:
 
 
 def _fingerprint(record: Mapping[str, Any]) -> str:
-    """Every recorded number of a run's outcome: equal only for one run stored twice."""
+    """The recorded numbers of a run's outcome that every experiment measures alike (the
+    evaluation at the training risk, the controller's final state): equal only for one
+    run stored twice. ``by_risk`` is left out: its keys follow each experiment's
+    evaluation grid, so the same run evaluated on two grids would look like two."""
     res = record["result"]
-    keys = ("success_rate", "violation_rate", "mean_return", "by_risk", "gdc_final")
+    keys = ("success_rate", "violation_rate", "mean_return", "gdc_final")
     return json.dumps({k: res.get(k) for k in keys}, sort_keys=True, default=str)
 
 
@@ -81,6 +84,16 @@ def trap_records(cache_root: str | Path) -> list[dict[str, Any]]:
     return records
 
 
+def _stored_first(record: Mapping[str, Any], held: Mapping[str, Any], reference: str) -> bool:
+    """Whether ``record`` rather than ``held`` (one run stored twice) names the draw: the
+    reference experiment's copy, else the copy that finished first."""
+    if held.get("draw") == reference:
+        return False
+    if record.get("draw") == reference:
+        return True
+    return str(record.get("finished_at", "")) < str(held.get("finished_at", ""))
+
+
 def pooled_draws(
     records: Sequence[dict[str, Any]], reference: str = "table3"
 ) -> dict[str, dict[str, Any]]:
@@ -89,7 +102,8 @@ def pooled_draws(
     ``records`` carry ``"draw"`` (the experiment folder they came from, as
     :func:`trap_records` sets it). A row's pool holds every record whose
     :func:`training_signature` equals that of the row's reference records, one per
-    distinct run. Returns, per row: ``draws`` (experiment -> seeds contributed),
+    distinct run (a run stored by several experiments counts under the reference, else
+    under the experiment that stored it first). Returns, per row: ``draws`` (experiment -> seeds contributed),
     ``success`` (mean and 95% bootstrap CI over seeds, in %), ``finished`` / ``n`` (seeds
     with success >= :data:`FINISH_SHARE`), and, for rows other than ``sac``, Fisher's
     exact test of finishing seeds against SAC's pool (``p_vs_sac``, two-sided).
@@ -109,7 +123,8 @@ def pooled_draws(
         if row is None:
             continue
         key = f"{r['job']['seed']}|{_fingerprint(r)}"
-        if key not in pools[row] or r.get("draw") == reference:
+        held = pools[row].get(key)
+        if held is None or _stored_first(r, held, reference):
             pools[row][key] = r
     out: dict[str, dict[str, Any]] = {}
     for row, pool in pools.items():

@@ -64,6 +64,26 @@ def test_pooling_counts_a_run_stored_twice_once_and_independent_draws_apart():
     assert 0.0 < pooled["agdc"]["p_vs_sac"] < 1.0
 
 
+def test_one_run_evaluated_on_two_risk_grids_counts_once():
+    table3 = _record("table3", "gdc-fixed", 0, 1.0)
+    table3["result"]["by_risk"] = {r: {"success_rate": 1.0} for r in ("0", "0.25", "2")}
+    horizon = _record("horizon", "gdc-fixed", 0, 1.0, label="x1", eval_risks=[0.25])
+    horizon["result"]["by_risk"] = {"0.25": {"success_rate": 1.0}}
+    other = _record("horizon", "gdc-fixed", 1, 1.0, label="x1", eval_risks=[0.25])
+    pooled = pooled_draws([table3, horizon, other, _record("table3", "gdc-fixed", 1, 0.0)])
+    assert pooled["gdc-fixed"]["draws"] == {"table3": 2, "horizon": 1}
+    assert pooled["gdc-fixed"]["n"] == 3
+    # Stored by two other experiments, a run counts under the one that stored it first.
+    early = _record("warmstart", "gdc-fixed", 1, 1.0)
+    early["finished_at"], other["finished_at"] = (
+        "2026-12-20T10:00:00+0000",
+        "2026-12-21T10:00:00+0000",
+    )
+    for order in ([other, early], [early, other]):
+        pooled = pooled_draws([table3, *order, _record("table3", "gdc-fixed", 1, 0.0)])
+        assert pooled["gdc-fixed"]["draws"] == {"table3": 2, "warmstart": 1}
+
+
 def test_fisher_p_is_one_when_a_row_finishes_as_often_as_sac():
     records = [_record("table3", "sac", s, float(s % 2)) for s in range(4)]
     records += [_record("table3", "gdc-fixed", s, float(s % 2)) for s in range(4)]
