@@ -43,6 +43,18 @@ EVALUATION_KEYS = frozenset(
 FINISH_SHARE = 0.5
 
 
+def finishes(record: Mapping[str, Any]) -> bool:
+    """Whether a run finishes: success at the training risk >= :data:`FINISH_SHARE`."""
+    return float(record["result"]["success_rate"]) >= FINISH_SHARE
+
+
+def reached_goal_in_training(record: Mapping[str, Any]) -> bool | None:
+    """Whether a run had a successful training episode (``None``: its record predates
+    ``training_episodes``)."""
+    counts = record["result"].get("training_episodes")
+    return None if counts is None else counts["successes"] > 0
+
+
 def training_signature(job: Mapping[str, Any]) -> str:
     """The variant and the training inputs of a job record's ``job`` entry, as one string."""
     from .experiments import _config_for
@@ -134,7 +146,7 @@ def pooled_draws(
         out[row] = {
             "draws": dict(Counter(str(r.get("draw")) for r in runs)),
             "n": len(rates),
-            "finished": sum(x >= FINISH_SHARE for x in rates),
+            "finished": sum(finishes(r) for r in runs),
             "success": {k: (100.0 * v if k != "n" else v) for k, v in ci.items()},
         }
     sac = out.get("sac")
@@ -164,15 +176,14 @@ def reach_and_finish(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, i
     seen: set[str] = set()
     out: dict[str, dict[str, int]] = {}
     for r in records:
-        counts = r["result"].get("training_episodes")
-        if counts is None:
+        reached = reached_goal_in_training(r)
+        if reached is None:
             continue
         key = f"{r['job']['variant']}|{r['job']['seed']}|{_fingerprint(r)}"
         if key in seen:
             continue
         seen.add(key)
-        reached = "reached" if counts["successes"] > 0 else "never"
-        finished = "finished" if r["result"]["success_rate"] >= FINISH_SHARE else "failed"
+        cell = f"{'reached' if reached else 'never'}_{'finished' if finishes(r) else 'failed'}"
         cells = out.setdefault(
             r["job"]["variant"],
             {
@@ -184,7 +195,7 @@ def reach_and_finish(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, i
             },
         )
         cells["n"] += 1
-        cells[f"{reached}_{finished}"] += 1
+        cells[cell] += 1
     return out
 
 

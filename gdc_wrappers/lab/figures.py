@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..core.metrics import bootstrap_ci
-from .draws import FINISH_SHARE
+from .draws import finishes, reached_goal_in_training
 
 __all__ = [
     "PAPER",
@@ -747,17 +747,16 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
 
 
 def _training_outcomes(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Of one group of seeds: how many finish (success >= :data:`FINISH_SHARE`) and, where
-    the records hold ``training_episodes``, how many reached the goal while training and
-    the median step of their first success (``None`` where no record says)."""
-    counts = [r["result"].get("training_episodes") for r in records]
-    known = [c for c in counts if c is not None]
-    firsts = [c["first_success_step"] for c in known if c["first_success_step"] is not None]
+    """Of one group of seeds: how many finish (:func:`~gdc_wrappers.lab.draws.finishes`)
+    and, where every record holds ``training_episodes``, how many reached the goal while
+    training; the median step of the first training success over the seeds that say
+    (``None`` where none does)."""
+    reached = [reached_goal_in_training(r) for r in records]
+    counts = [r["result"].get("training_episodes") or {} for r in records]
+    firsts = [c["first_success_step"] for c in counts if c.get("first_success_step") is not None]
     return {
-        "finishing": sum(r["result"]["success_rate"] >= FINISH_SHARE for r in records),
-        "reached_in_training": (
-            sum(c["successes"] > 0 for c in known) if len(known) == len(records) else None
-        ),
+        "finishing": sum(finishes(r) for r in records),
+        "reached_in_training": None if None in reached else sum(reached),
         "median_first_success_step": float(np.median(firsts)) if firsts else None,
     }
 
@@ -936,6 +935,11 @@ def _fmt(stats: dict[str, float] | None, digits: int = 1) -> str:
 def _of(k: Any, n: int) -> str:
     """``"k of n"``, or ``"-"`` when ``k`` is missing."""
     return "-" if k is None else f"{k} of {n}"
+
+
+def _step(x: Any) -> str:
+    """A step count with thousands separators, or ``"-"`` when missing."""
+    return "-" if x is None else f"{x:,.0f}"
 
 
 def _share(x: Any) -> str:
@@ -1186,13 +1190,9 @@ def results_markdown(results_dir: str | Path) -> str:
                     f"{int(steps):,}",
                     _fmt(c["success_pct"]),
                     _fmt(c["violation_pct"]),
-                    f"{c.get('finishing', '-')} of {c['success_pct']['n']}",
+                    _of(c.get("finishing"), c["success_pct"]["n"]),
                     _of(c.get("reached_in_training"), c["success_pct"]["n"]),
-                    _or_dash(
-                        None
-                        if c.get("median_first_success_step") is None
-                        else f"{c['median_first_success_step']:,.0f}"
-                    ),
+                    _step(c.get("median_first_success_step")),
                 ]
                 for v, by_steps in s["horizon"].items()
                 for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
