@@ -36,7 +36,7 @@ from stable_baselines3 import SAC
 
 import gdc_envs  # noqa: F401
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.lab.agents import PAPER_NET
+from gdc_wrappers.lab.runner.agents import PAPER_NET
 from gdc_wrappers.sb3 import make_agdc_sac
 
 __all__ = ["CONFIGS", "UNSHARED", "main"]

@@ -79,11 +79,11 @@ _LAZY: dict[str, str] = {
     "FOCOPS": ".baselines",
     "SACLagrangian": ".baselines",
     # lab: agents by name, data collection, plots
-    "VARIANTS": ".lab.agents",
-    "build_agent": ".lab.agents",
-    "collect_boundary_data": ".lab.boundary_data",
-    "risk_field": ".lab.plotting",
-    "plot_trajectories": ".lab.plotting",
+    "VARIANTS": ".lab.runner.agents",
+    "build_agent": ".lab.runner.agents",
+    "collect_boundary_data": ".lab.runner.boundary_data",
+    "risk_field": ".lab.reports.plotting",
+    "plot_trajectories": ".lab.reports.plotting",
 }
 
 __all__ = ["PRESETS", "GDCConfig", "__version__", *sorted(_LAZY)]

@@ -32,7 +32,7 @@ import torch
 import gdc_envs  # noqa: F401  (registers GDC/OptimalTrap-v0)
 from gdc_envs.policies import detour_policy, edge_policy
 from gdc_wrappers import geometric_risk, risk_switch
-from gdc_wrappers.lab.agents import DEFAULT_CONFIG, sac_kwargs
+from gdc_wrappers.lab.runner.agents import DEFAULT_CONFIG, sac_kwargs
 from gdc_wrappers.sb3 import GDCCallback, make_agdc_sac
 
 BUDGET = os.environ.get("GDC_BUDGET", "small")

@@ -87,7 +87,7 @@ def test_core_does_not_import_the_environments():
 
 
 def test_the_sweep_runner_does_not_import_the_experiments():
-    imports = GRAPH["gdc_wrappers.lab.sweep"]
+    imports = GRAPH["gdc_wrappers.lab.runner.sweep"]
     assert not any(i.startswith("gdc_wrappers.lab.experiments") for i in imports), imports
 
 
@@ -111,9 +111,7 @@ def test_the_checker_sees_a_violation():
 
 def test_builtin_job_references_are_the_registered_job_functions():
     """What workers import by reference is what the experiments register under that name."""
-    import gdc_wrappers.lab.compare
-    import gdc_wrappers.lab.experiments  # noqa: F401
-    from gdc_wrappers.lab.sweep import BUILTIN_JOBS, JOB_FUNCTIONS, resolve_job_function
+    from gdc_wrappers.lab.runner.sweep import BUILTIN_JOBS, JOB_FUNCTIONS, resolve_job_function
 
     for name, reference in BUILTIN_JOBS.items():
         assert resolve_job_function(reference) is JOB_FUNCTIONS[name], name

@@ -3,12 +3,12 @@
 Functions:
     * :func:`add_parser` / :func:`run` - the subcommand.
     * :func:`summarize` - per-variant means over seeds with 95% bootstrap CIs
-      (:func:`gdc_wrappers.lab.compare.summarize`, re-exported).
+      (:func:`gdc_wrappers.lab.reports.comparison.summarize`, re-exported).
     * :func:`evaluate` - deterministic evaluation episodes of a trained agent
-      (:func:`gdc_wrappers.lab.evaluation.evaluate`, re-exported).
+      (:func:`gdc_wrappers.lab.runner.evaluation.evaluate`, re-exported).
 
 Each (variant, seed) run is a ``"compare"`` job of the sweep runner
-(:func:`gdc_wrappers.lab.compare.compare_job`): its result is written to
+(:func:`gdc_wrappers.lab.reports.comparison.compare_job`): its result is written to
 ``<out>/runs/`` as soon as it finishes, so an interrupted comparison loses no finished
 run and the same command resumes it. Writes ``<out>/compare.json`` (settings, every
 run's per-episode results at the training risk and at each risk of the grid, the
@@ -24,8 +24,8 @@ import json
 import time
 from typing import Any
 
-from ..lab.compare import summarize
-from ..lab.evaluation import evaluate
+from ..lab.reports.comparison import summarize
+from ..lab.runner.evaluation import evaluate
 
 __all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "summarize"]
 
@@ -46,7 +46,7 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
-#: Static so that ``gdc --help`` does not import torch; :data:`gdc_wrappers.lab.agents.VARIANTS` is the truth.
+#: Static so that ``gdc --help`` does not import torch; :data:`gdc_wrappers.lab.runner.agents.VARIANTS` is the truth.
 VARIANT_HELP = (
     "sac (plain SB3 SAC), agdc (A-GDC-SAC, cautious controller sign), agdc-paper (eq. 2.7's "
     "printed sign, ERRATA.md item 1), agdc-running (kappa_max follows the batch 95th "
@@ -169,9 +169,9 @@ def parse_risks(text: str | None, env_id: str) -> list[float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..lab import compare as lab
-    from ..lab.agents import DEFAULT_CONFIG, VARIANTS, default_net
-    from ..lab.sweep import Job, load_results, run_sweep
+    from ..lab.reports import comparison as lab
+    from ..lab.runner.agents import DEFAULT_CONFIG, VARIANTS, default_net
+    from ..lab.runner.sweep import Job, load_results, run_sweep
     from ._checks import (
         UsageError,
         atomic_path,
@@ -284,7 +284,7 @@ def run(args: argparse.Namespace) -> int:
     figures: list[str] = []
     # The figures draw the Optimal Trap's arena and its risk axis; other tasks get the tables.
     if args.plot and trap:
-        from ..lab.plotting import plot_trajectories
+        from ..lab.reports.plotting import plot_trajectories
 
         field_run = next((r for r in runs if "field" in r), None)
         field = None

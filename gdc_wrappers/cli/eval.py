@@ -119,8 +119,8 @@ def load_agent(
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..lab.agents import VARIANTS
-    from ..lab.evaluation import evaluate
+    from ..lab.runner.agents import VARIANTS
+    from ..lab.runner.evaluation import evaluate
     from ..sb3.safe_load import RefusedModelError
     from ._checks import UsageError, check_env, check_output_file
 

@@ -107,7 +107,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gdc_wrappers.lab.sweep import make_grid, resolve_job_function, run_sweep
+    from gdc_wrappers.lab.runner.sweep import make_grid, resolve_job_function, run_sweep
 
     from ._checks import UsageError, atomic_write_text, check_output_dir, check_output_file
 

@@ -84,7 +84,7 @@ def model_paths(out: str) -> tuple[Path, Path]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..lab.agents import VARIANTS, build_agent, default_net
+    from ..lab.runner.agents import VARIANTS, build_agent, default_net
 
     if args.net is None:
         args.net = default_net(args.env)

@@ -11,7 +11,7 @@ Functions:
       reliability table of central-interval coverage.
     * :func:`laplace_crps` - closed-form CRPS of a Laplace forecast.
 
-Data for it comes from :func:`gdc_wrappers.lab.boundary_data.collect_boundary_data`.
+Data for it comes from :func:`gdc_wrappers.lab.runner.boundary_data.collect_boundary_data`.
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ class BoundaryPredictor(nn.Module):
         seed: seed of the initial weights (:meth:`fit` re-initialises from its own seed).
 
     Example:
-        >>> from gdc_wrappers.lab.boundary_data import collect_boundary_data
+        >>> from gdc_wrappers.lab.runner.boundary_data import collect_boundary_data
         >>> X, y = collect_boundary_data("GDC/DynamicOptimalTrap-v0", 2, history=4, seed=0)
         >>> model = BoundaryPredictor(history=4)
         >>> _ = model.fit(X, y, epochs=2, seed=0)

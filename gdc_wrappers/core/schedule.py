@@ -82,7 +82,7 @@ class DynamicRiskSchedule:
     ``n_fallback``.
 
     Example:
-        >>> from gdc_wrappers.lab.boundary_data import collect_boundary_data
+        >>> from gdc_wrappers.lab.runner.boundary_data import collect_boundary_data
         >>> X, y = collect_boundary_data("GDC/DynamicOptimalTrap-v0", 2, history=4, seed=0)
         >>> model = BoundaryPredictor(history=4)
         >>> _ = model.fit(X, y, epochs=2, seed=0)

@@ -1,6 +1,6 @@
 """The proof-of-concept experiments of the source, as sweep jobs and experiment definitions.
 
-Job functions (registered with :mod:`gdc_wrappers.lab.sweep`):
+Job functions (registered with :mod:`gdc_wrappers.lab.runner.sweep`):
     * ``"scripted"`` - a scripted reference policy (``edge`` or ``detour``) at a risk level.
     * ``"trap"`` - train one agent variant, then evaluate it at several risk levels, read
       its critic's risk along evaluation rollouts (for Fig. 2(c)) and, optionally, its risk
@@ -21,8 +21,8 @@ Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experi
       A-GDC holding ``kappa0 = 1`` through warm-up, and the fixed threshold, same seeds.
     * ``"table1"``, ``"table2"``, ``"table4"`` - the source's Safety-Gymnasium tables
       (Humanoid velocity, PointGoal1, CarGoal1; Figs. 2(a)/(b) with ``table1``), defined
-      in :mod:`gdc_wrappers.lab.safety_tasks` with budgets of their own
-      (:data:`~gdc_wrappers.lab.safety_tasks.SAFETY_BUDGETS`); the three share one set of
+      in :mod:`gdc_wrappers.lab.reports.safety` with budgets of their own
+      (:data:`~gdc_wrappers.lab.reports.safety.SAFETY_BUDGETS`); the three share one set of
       runs. The Goal tasks need the Python 3.10 Safety-Gymnasium worker
       (``gdc setup safety-gymnasium``).
 
@@ -54,9 +54,9 @@ import gdc_envs  # noqa: F401  (registers the ids in spawned workers)
 from gdc_envs import NOMINAL_RISK, TRAP_CALIBRATION
 from gdc_envs.calibration import RISK_GRID, SCRIPTED_POLICIES, scripted_episodes
 
-from .safety_tasks import CACHE_NAME as SAFETY_CACHE
-from .safety_tasks import SAFETY_EXPERIMENTS, safety_jobs, summarize_safety
-from .sweep import Job, register_job, run_sweep
+from .reports.safety import CACHE_NAME as SAFETY_CACHE
+from .reports.safety import SAFETY_EXPERIMENTS, safety_jobs, summarize_safety
+from .runner.sweep import Job, register_job, run_sweep
 
 __all__ = [
     "BUDGETS",
@@ -173,7 +173,7 @@ DEFAULT_ESTIMATOR = "softplus"
 
 
 def _config_for(setting: dict[str, Any]) -> Any:
-    from .agents import DEFAULT_CONFIG
+    from .runner.agents import DEFAULT_CONFIG
 
     estimator = setting.get("estimator")
     if estimator is not None and estimator not in ESTIMATORS:
@@ -248,7 +248,7 @@ def _evaluate_at(
     risk: float | None,
     keep_paths: int = 0,
 ) -> dict[str, Any]:
-    from .evaluation import evaluate
+    from .runner.evaluation import evaluate
 
     kwargs = dict(env_kwargs)
     if risk is not None:
@@ -339,13 +339,13 @@ def _trap_job(job: Job) -> dict[str, Any]:
 
     Setting keys: ``steps``, ``eval_episodes``, ``eval_risks`` (list), ``env_id``,
     ``env_kwargs``, ``net``, ``learning_starts``, ``warmup_steps``, ``config`` (overrides of
-    :data:`gdc_wrappers.lab.agents.DEFAULT_CONFIG`), ``sac`` (SAC keyword overrides, e.g.
+    :data:`gdc_wrappers.lab.runner.agents.DEFAULT_CONFIG`), ``sac`` (SAC keyword overrides, e.g.
     ``tau``), ``target_period`` (hard target copies every N gradient updates through
     :class:`~gdc_wrappers.sb3.HardTargetSync`, with ``tau = 0``), ``kappa_episodes``,
     ``kappa_risk`` (the risk of the kappa rollouts; default the training env's),
     ``field_size``, ``keep_paths``, ``predictor`` (GDC-Dynamic: predictor settings).
     """
-    from .agents import VARIANTS, build_agent
+    from .runner.agents import VARIANTS, build_agent
 
     setting = dict(job.setting)
     env_id = setting.get("env_id", "GDC/OptimalTrap-v0")
@@ -430,7 +430,7 @@ def _trap_job(job: Job) -> dict[str, Any]:
         )
     field_size = int(setting.get("field_size", 0))
     if field_size and _q_critic(agent) is not None and env_id == "GDC/OptimalTrap-v0":
-        from .plotting import risk_field
+        from .reports.plotting import risk_field
 
         X, Y, kappa = risk_field(agent, config, gym.make(env_id).unwrapped, size=field_size)
         result["field"] = {
@@ -450,8 +450,8 @@ def _build_dynamic(
     from ..core.predictor import BoundaryPredictor, calibration_report
     from ..core.schedule import CurvatureSchedule, DynamicRiskSchedule
     from ..sb3 import GDCCallback, make_agdc_sac
-    from .agents import sac_kwargs
-    from .boundary_data import collect_boundary_data
+    from .runner.agents import sac_kwargs
+    from .runner.boundary_data import collect_boundary_data
 
     pred = dict(setting.get("predictor", {}))
     episodes = int(pred.get("episodes", 30))
@@ -556,7 +556,7 @@ def _table3_jobs(b: Budget) -> list[Job]:
     ``b.onpolicy_steps``. The first seeds of SAC and A-GDC keep evaluation paths, seed 0
     also its risk field (Fig. 3).
     """
-    from .agents import VARIANTS
+    from .runner.agents import VARIANTS
 
     base = _trap_setting(b, eval_risks=list(EVAL_RISKS), kappa_episodes=b.kappa_episodes)
     rows: list[tuple[str, str, dict[str, Any]]] = [
@@ -630,8 +630,8 @@ def _horizon_jobs(b: Budget) -> list[Job]:
     The ``x1`` jobs train exactly as Table 3's jobs of the same seeds (only the
     evaluation extras differ), so at the commit and on the CPU kind of Table 3's records
     their success must match Table 3's (records of another commit or CPU kind are other
-    draws, see :func:`gdc_wrappers.lab.sweep.cpu_identity` and
-    :mod:`gdc_wrappers.lab.draws`); the longer ones differ only in ``steps``. Run at a
+    draws, see :func:`gdc_wrappers.lab.runner.sweep.cpu_identity` and
+    :mod:`gdc_wrappers.lab.reports.draws`); the longer ones differ only in ``steps``. Run at a
     commit that records ``training_episodes``, the jobs also tell whether a seed that
     fails at ``x1`` never reached the goal while training, and whether more steps let it.
     """
@@ -716,7 +716,7 @@ def _row_label(job: Job) -> str:
 def _summarize_trap(
     name: str, records: list[dict[str, Any]], out: Path, b: Budget
 ) -> dict[str, Any]:
-    from .figures import summarize_experiment
+    from .reports.summaries import summarize_experiment
 
     return summarize_experiment(name, records, out, budget=b)
 
@@ -793,7 +793,7 @@ def run_experiment(
     start = time.perf_counter()
     cache = out / "cache" / budget / (spec.cache or name)
     if cached_only:
-        from .sweep import load_results
+        from .runner.sweep import load_results
 
         keys = {job.key for job in jobs}
         records = [

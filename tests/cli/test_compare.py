@@ -15,7 +15,7 @@ from gdc_wrappers.cli import main
 from gdc_wrappers.cli._options import parse_seeds
 from gdc_wrappers.cli.compare import summarize
 from gdc_wrappers.core.metrics import bootstrap_ci
-from gdc_wrappers.lab.agents import VARIANTS, build_agent, sac_kwargs
+from gdc_wrappers.lab.runner.agents import VARIANTS, build_agent, sac_kwargs
 
 
 def test_compare_writes_table_json_and_figure(
@@ -84,7 +84,7 @@ def test_compare_writes_table_json_and_figure(
     assert "success at risk" in printed
     assert (out / "compare_risk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The plain-words reading of the tables is printed and stored.
-    from gdc_wrappers.lab.compare import reading
+    from gdc_wrappers.lab.reports.comparison import reading
 
     assert result["reading"] == reading(result["summary"], result["summary_by_risk"])
     assert len(result["reading"]) == 2 and all(line in printed for line in result["reading"])
@@ -214,7 +214,7 @@ def test_summarize_uses_per_seed_means() -> None:
 
 
 def test_reading_orders_two_variants_only_when_their_intervals_are_disjoint() -> None:
-    from gdc_wrappers.lab.compare import reading
+    from gdc_wrappers.lab.reports.comparison import reading
 
     def stats(mean: float, low: float, high: float) -> dict[str, float]:
         return {"mean": mean, "low": low, "high": high}

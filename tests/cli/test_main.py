@@ -72,7 +72,7 @@ def test_seed_and_assignment_parsing():
 
 def test_experiment_cached_only_reports_what_is_done_and_runs_nothing(tmp_path, capsys):
     from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS
-    from gdc_wrappers.lab.sweep import run_sweep
+    from gdc_wrappers.lab.runner.sweep import run_sweep
 
     results = tmp_path / "results"
     with pytest.raises(SystemExit) as err:

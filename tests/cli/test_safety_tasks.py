@@ -8,7 +8,7 @@ import pytest
 
 import gdc_envs  # noqa: F401
 from gdc_wrappers.cli.main import main
-from gdc_wrappers.lab.agents import build_agent, default_net
+from gdc_wrappers.lab.runner.agents import build_agent, default_net
 
 TASK = "SafetyHalfCheetahVelocity-v1"
 

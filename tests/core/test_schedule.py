@@ -15,7 +15,7 @@ from scipy import integrate, stats
 from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.core.predictor import BoundaryPredictor, calibration_report, laplace_crps
 from gdc_wrappers.core.schedule import CurvatureSchedule, DynamicRiskSchedule
-from gdc_wrappers.lab.boundary_data import collect_boundary_data
+from gdc_wrappers.lab.runner.boundary_data import collect_boundary_data
 
 ENV_ID = "GDC/DynamicOptimalTrap-v0"
 nonneg = st.floats(min_value=0.0, max_value=1e3, allow_nan=False)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 import gdc_envs  # noqa: F401
-from gdc_wrappers.lab.agents import build_agent
+from gdc_wrappers.lab.runner.agents import build_agent
 
 
 def _hidden_widths(agent) -> list[int]:

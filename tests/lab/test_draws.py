@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from gdc_wrappers.lab.draws import (
+from gdc_wrappers.lab.experiments import BUDGETS, _trap_setting
+from gdc_wrappers.lab.reports.draws import (
     draws_markdown,
     pooled_draws,
     reach_and_finish,
@@ -14,7 +15,6 @@ from gdc_wrappers.lab.draws import (
     training_signature,
     trap_records,
 )
-from gdc_wrappers.lab.experiments import BUDGETS, _trap_setting
 
 
 def _job(variant="agdc", seed=0, **extra):

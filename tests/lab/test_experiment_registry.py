@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS, Experiment, _job_time_left
-from gdc_wrappers.lab.safety_tasks import CACHE_NAME, SAFETY_EXPERIMENTS
+from gdc_wrappers.lab.reports.safety import CACHE_NAME, SAFETY_EXPERIMENTS
 
 
 @pytest.mark.parametrize("name", sorted(EXPERIMENTS))

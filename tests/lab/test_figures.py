@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gdc_wrappers.lab.experiments import BUDGETS
-from gdc_wrappers.lab.figures import (
+from gdc_wrappers.lab.reports.summaries import (
     failure_by_kappa_bin,
     lure_share,
     per_variant,

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gdc_wrappers.lab import safety_tasks as sf
 from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS, run_experiment
-from gdc_wrappers.lab.figures import results_markdown
-from gdc_wrappers.lab.sweep import Job
+from gdc_wrappers.lab.reports import safety as sf
+from gdc_wrappers.lab.reports.summaries import results_markdown
+from gdc_wrappers.lab.runner.sweep import Job
 
 
 def test_tables_share_their_runs_and_give_each_row_its_budget():
@@ -95,7 +95,7 @@ def test_summary_has_ci_over_seeds_hours_per_million_and_the_figures(tmp_path):
 
 
 def test_one_seed_has_no_interval():
-    from gdc_wrappers.lab.figures import _ci
+    from gdc_wrappers.lab.reports.summaries import _ci
 
     s = _ci([3.0])
     assert s == {"mean": 3.0, "low": 3.0, "high": 3.0, "n": 1}

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from gdc_wrappers.lab.sweep import Job, load_results, make_grid, run_sweep
+from gdc_wrappers.lab.runner.sweep import Job, load_results, make_grid, run_sweep
 
 
 def grid():
@@ -90,7 +90,7 @@ def test_records_name_the_source_commit_of_a_git_checkout(tmp_path):
     from pathlib import Path
 
     import gdc_wrappers
-    from gdc_wrappers.lab.sweep import source_revision
+    from gdc_wrappers.lab.runner.sweep import source_revision
 
     root = Path(gdc_wrappers.__file__).resolve().parents[1]
     record = run_sweep(grid()[:1], tmp_path, backend="serial", progress=False)[0]
@@ -101,7 +101,7 @@ def test_records_name_the_source_commit_of_a_git_checkout(tmp_path):
         [
             sys.executable,
             "-c",
-            "from gdc_wrappers.lab.sweep import source_revision as s; print(s())",
+            "from gdc_wrappers.lab.runner.sweep import source_revision as s; print(s())",
         ],
         capture_output=True,
         text=True,

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from gdc_wrappers.lab.sweep import Job, load_results, make_grid, run_sweep
+from gdc_wrappers.lab.runner.sweep import Job, load_results, make_grid, run_sweep
 
 HERE = Path(__file__).resolve().parent
 JOB = "test_sweep_cache:record_run"  # importable once HERE is on sys.path
@@ -127,7 +127,7 @@ def test_load_results_skips_unreadable_files(tmp_path):
 def _sweep_in_another_process(cache: Path, tmp_path: Path, n: int, sleep: float):
     code = (
         "import sys, json; sys.path.insert(0, {here!r});"
-        "from gdc_wrappers.lab.sweep import make_grid, run_sweep;"
+        "from gdc_wrappers.lab.runner.sweep import make_grid, run_sweep;"
         "jobs = make_grid({job!r}, ['a'], range({n}), fixed={{'log': {log!r}, 'sleep': {sleep}}});"
         "recs = run_sweep(jobs, {cache!r}, backend='serial', progress=False, poll_interval=0.05);"
         "print(json.dumps([r['cached'] for r in recs]))"

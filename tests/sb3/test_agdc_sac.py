@@ -20,7 +20,7 @@ import gdc_envs  # noqa: F401
 from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.core.controller import AdaptiveThreshold
 from gdc_wrappers.core.hook import gdc_shaped_rewards
-from gdc_wrappers.lab.agents import build_agent
+from gdc_wrappers.lab.runner.agents import build_agent
 from gdc_wrappers.sb3 import (
     GDCCallback,
     GDCReplayBuffer,

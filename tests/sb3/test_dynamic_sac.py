@@ -72,7 +72,7 @@ def test_schedule_gets_obs_and_next_obs_and_sets_c_per_sample():
 
 
 def test_fitted_predictor_schedule_trains_and_rejects_bad_input():
-    from gdc_wrappers.lab.boundary_data import collect_boundary_data
+    from gdc_wrappers.lab.runner.boundary_data import collect_boundary_data
 
     X, y = collect_boundary_data(ENV_ID, 3, history=2, seed=0, env_kwargs={"pattern": "random"})
     predictor = BoundaryPredictor(history=2, seed=0)

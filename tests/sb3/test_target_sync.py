@@ -9,7 +9,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from gdc_wrappers.lab.experiments import _sac_overrides
-from gdc_wrappers.lab.sweep import Job, resolve_job_function
+from gdc_wrappers.lab.runner.sweep import Job, resolve_job_function
 from gdc_wrappers.sb3 import HardTargetSync
 
 

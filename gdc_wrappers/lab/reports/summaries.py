@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.metrics import bootstrap_ci
+from ...core.metrics import bootstrap_ci
 from .draws import finishes, reached_goal_in_training
 
 __all__ = [
@@ -747,7 +747,7 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
 
 
 def _training_outcomes(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Of one group of seeds: how many finish (:func:`~gdc_wrappers.lab.draws.finishes`)
+    """Of one group of seeds: how many finish (:func:`~gdc_wrappers.lab.reports.draws.finishes`)
     and, where every record holds ``training_episodes``, how many reached the goal while
     training; the median step of the first training success over the seeds that say
     (``None`` where none does)."""
@@ -1259,8 +1259,8 @@ def results_markdown(results_dir: str | Path) -> str:
                 for v, res in s["fig2c"].items()
             ),
         )
-    from .safety_tasks import SAFETY_EXPERIMENTS
-    from .safety_tasks import results_markdown as safety_markdown
+    from .safety import SAFETY_EXPERIMENTS
+    from .safety import results_markdown as safety_markdown
 
     safety = {name: loaded for name in SAFETY_EXPERIMENTS if (loaded := load(name)) is not None}
     parts += safety_markdown(safety)

@@ -39,7 +39,7 @@ import gymnasium as gym
 
 import gdc_envs  # noqa: F401  (registers the GDC/... ids)
 
-from ..config import GDCConfig
+from ...config import GDCConfig
 
 __all__ = [
     "DEFAULT_CONFIG",
@@ -150,7 +150,7 @@ def _sac(env_id: str, seed: int, config: GDCConfig | None, device: str, **kw: An
 
 def _gdc_builder(adjust: Callable[[GDCConfig], GDCConfig], adaptive: bool = True) -> Builder:
     def build(env_id: str, seed: int, config: GDCConfig | None, device: str, **kw: Any) -> Any:
-        from ..sb3 import make_agdc_sac
+        from ...sb3 import make_agdc_sac
 
         env_kwargs = kw.pop("env_kwargs", None) or {}
         net = kw.pop("net", "quick")
@@ -225,7 +225,7 @@ VARIANTS: dict[str, Variant] = {
 
 def _register_baselines() -> None:
     try:
-        from ..baselines import BASELINES  # type: ignore[attr-defined]
+        from ...baselines import BASELINES  # type: ignore[attr-defined]
     except ImportError:
         return
     for name, factory in dict(BASELINES).items():

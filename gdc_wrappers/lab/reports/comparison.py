@@ -8,7 +8,7 @@ Functions:
     * :func:`format_table` / :func:`format_risk_table` - the printed tables.
     * :func:`plot_success_vs_risk` - success against the environment's risk (Fig. 2(d)'s view).
 
-Runs go through :func:`gdc_wrappers.lab.sweep.run_sweep`, so every finished run is on
+Runs go through :func:`gdc_wrappers.lab.runner.sweep.run_sweep`, so every finished run is on
 disk at once and an interrupted comparison resumes where it stopped.
 """
 
@@ -21,8 +21,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .evaluation import evaluate
-from .sweep import Job, register_job
+from ..runner.evaluation import evaluate
+from ..runner.sweep import Job, register_job
 
 __all__ = [
     "compare_job",
@@ -53,15 +53,15 @@ def compare_job(job: Job) -> dict[str, Any]:
     ``model_dir``. Evaluation episode ``i`` resets with seed ``10_000 + 1000 * seed + i``
     for every variant and every risk level.
     """
-    from .experiments import _one_torch_thread
+    from ..experiments import _one_torch_thread
 
     with _one_torch_thread():
         return _compare_job(job)
 
 
 def _compare_job(job: Job) -> dict[str, Any]:
-    from ..config import GDCConfig
-    from .agents import VARIANTS, build_agent
+    from ...config import GDCConfig
+    from ..runner.agents import VARIANTS, build_agent
 
     s = dict(job.setting)
     start = time.perf_counter()
@@ -73,7 +73,7 @@ def _compare_job(job: Job) -> dict[str, Any]:
     )
     callback = None
     if variant.uses_gdc:
-        from ..sb3 import GDCCallback
+        from ...sb3 import GDCCallback
 
         callback = GDCCallback()
     agent.learn(total_timesteps=int(s["steps"]), callback=callback)
@@ -114,7 +114,7 @@ def _compare_job(job: Job) -> dict[str, Any]:
             "kappa": [[_json_float(v) for v in row] for row in kappa],
         }
     if s.get("model_dir"):
-        from .._checks import atomic_path, atomic_write_text
+        from ..._checks import atomic_path, atomic_write_text
 
         path = Path(s["model_dir"]) / f"{job.variant}_seed{job.seed}.zip"
         with atomic_path(path) as tmp:
@@ -135,7 +135,7 @@ def _compare_job(job: Job) -> dict[str, Any]:
 
 
 def _stats(values: Sequence[float]) -> dict[str, Any]:
-    from ..core.metrics import bootstrap_ci
+    from ...core.metrics import bootstrap_ci
 
     mean, low, high = bootstrap_ci(values, confidence=0.95, seed=0)
     return {"mean": mean, "low": low, "high": high, "per_seed": list(values)}

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from .sweep import Job, register_job
+from ..runner.sweep import Job, register_job
 
 __all__ = [
     "SAFETY_BUDGETS",
@@ -187,7 +187,7 @@ def safety_job(job: Job) -> dict[str, Any]:
     ``warmup_steps``, ``sac`` (SAC keyword overrides of the SAC-based rows), ``config``
     (GDC overrides). Evaluation episode ``i`` resets with seed ``10_000 + 1000 * seed + i``.
     """
-    from .experiments import _one_torch_thread
+    from ..experiments import _one_torch_thread
 
     with _one_torch_thread():
         return _safety_job(job)
@@ -196,9 +196,9 @@ def safety_job(job: Job) -> dict[str, Any]:
 def _safety_job(job: Job) -> dict[str, Any]:
     import torch
 
-    from .agents import VARIANTS, build_agent
-    from .evaluation import evaluate
-    from .experiments import _config_for, _peak_rss_mb, _sac_overrides
+    from ..experiments import _config_for, _peak_rss_mb, _sac_overrides
+    from ..runner.agents import VARIANTS, build_agent
+    from ..runner.evaluation import evaluate
 
     setting = dict(job.setting)
     env_id = str(setting["env_id"])
@@ -214,7 +214,7 @@ def _safety_job(job: Job) -> dict[str, Any]:
     agent = build_agent(job.variant, env_id, job.seed, config, "cpu", **kwargs)
     callback = None
     if variant.uses_gdc:
-        from ..sb3 import GDCCallback
+        from ...sb3 import GDCCallback
 
         callback = GDCCallback()
     agent.learn(total_timesteps=steps, callback=callback)
@@ -284,7 +284,7 @@ def summarize_safety(
     name: str, records: Sequence[dict[str, Any]], out: Path, budget: str
 ) -> dict[str, Any]:
     """Tables (CSV), Figs. 2(a)/(b) (PNG, ``table1`` only) and the summary of ``name``."""
-    from .figures import _ci, _write_csv
+    from .summaries import _ci, _write_csv
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -340,7 +340,7 @@ def summarize_safety(
 
 def _plot_front(entry: dict[str, Any], task: str, path: Path) -> None:
     """Return against violations per variant (means with 95% CIs), the upper hull dashed."""
-    from .figures import _plt
+    from .summaries import _plt
 
     plt = _plt()
     names = list(entry)

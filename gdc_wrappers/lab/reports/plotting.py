@@ -40,8 +40,8 @@ def risk_field(
     """
     import torch
 
-    from ..core.hook import min_critic
-    from ..core.risk import geometric_risk
+    from ...core.hook import min_critic
+    from ...core.risk import geometric_risk
 
     X, Y = env.arena_grid(size)
     obs = torch.as_tensor(np.stack([X.ravel(), Y.ravel()], axis=1), dtype=torch.float32)

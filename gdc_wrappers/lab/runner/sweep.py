@@ -105,8 +105,8 @@ class Job:
 BUILTIN_JOBS: dict[str, str] = {
     "trap": "gdc_wrappers.lab.experiments:trap_job",
     "scripted": "gdc_wrappers.lab.experiments:scripted_job",
-    "compare": "gdc_wrappers.lab.compare:compare_job",
-    "safety": "gdc_wrappers.lab.safety_tasks:safety_job",
+    "compare": "gdc_wrappers.lab.reports.comparison:compare_job",
+    "safety": "gdc_wrappers.lab.reports.safety:safety_job",
 }
 
 
@@ -173,7 +173,7 @@ def make_grid(
 
 
 def _environment() -> dict[str, Any]:
-    from .. import __version__
+    from ... import __version__
 
     versions: dict[str, Any] = {"gdc": __version__, "python": platform.python_version()}
     for lib in ("numpy", "torch", "gymnasium", "stable_baselines3"):
@@ -251,7 +251,9 @@ def source_revision() -> str | None:
     if not _SOURCE_REVISION:
         import subprocess
 
-        root = Path(__file__).resolve().parents[2]
+        import gdc_wrappers
+
+        root = Path(gdc_wrappers.__file__).resolve().parents[1]
         value: str | None = None
         if (root / ".git").exists():
             try:
@@ -294,7 +296,7 @@ def _execute(
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     if cache_dir is not None:
-        from .._checks import atomic_write_text
+        from ..._checks import atomic_write_text
 
         path = Path(cache_dir) / job.experiment / f"{job.key}.json"
         atomic_write_text(path, json.dumps(record, indent=1, sort_keys=True, default=_json_default))

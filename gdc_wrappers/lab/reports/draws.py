@@ -57,7 +57,7 @@ def reached_goal_in_training(record: Mapping[str, Any]) -> bool | None:
 
 def training_signature(job: Mapping[str, Any]) -> str:
     """The variant and the training inputs of a job record's ``job`` entry, as one string."""
-    from .experiments import _config_for
+    from ..experiments import _config_for
 
     setting = {k: v for k, v in job["setting"].items() if k not in EVALUATION_KEYS}
     config = dataclasses.asdict(_config_for(setting))
@@ -82,7 +82,7 @@ def _fingerprint(record: Mapping[str, Any]) -> str:
 
 def trap_records(cache_root: str | Path) -> list[dict[str, Any]]:
     """Every Optimal Trap job record under ``cache_root`` (``results/cache/<budget>``)."""
-    from .sweep import load_results
+    from ..runner.sweep import load_results
 
     root = Path(cache_root)
     records: list[dict[str, Any]] = []
@@ -122,7 +122,7 @@ def pooled_draws(
     """
     from scipy.stats import fisher_exact
 
-    from .figures import _ci, _row
+    from .summaries import _ci, _row
 
     signatures: dict[str, str] = {}
     for r in records:
@@ -201,7 +201,7 @@ def reach_and_finish(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, i
 
 def reach_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
     """The :func:`reach_and_finish` table for ``results_markdown`` (empty without counts)."""
-    from .figures import _md_table
+    from .summaries import _md_table
 
     table = reach_and_finish(trap_records(Path(results_dir) / "cache" / budget))
     if not table:
@@ -233,7 +233,7 @@ def reach_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
 
 def draws_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
     """The pooled-draws table for ``results_markdown`` (empty without Table 3 records)."""
-    from .figures import _fmt, _md_table
+    from .summaries import _fmt, _md_table
 
     records = trap_records(Path(results_dir) / "cache" / budget)
     if not any(r.get("draw") == "table3" for r in records):
