@@ -11,23 +11,17 @@ Lemma A.1's form) and ``H = hess_aa Q_eps(s, a)``, optionally restricted to the
 horizontal subspace (:mod:`gdc_wrappers.core.horizontal`): ``g = ||U^T grad||`` and
 ``H = U^T hess U``.
 
-How the derivatives are obtained (one pure function, batched, no loop over samples):
+How the derivatives are obtained: one estimator of
+:mod:`gdc_wrappers.core.derivatives`, chosen once per call from the config by
+:func:`~gdc_wrappers.core.derivatives.estimator_for`, batched, no loop over samples:
 
-* ``mollifier="none"``: exact autodiff derivatives of the critic. The per-sample
-  gradients are ``torch.func.grad`` of the batch sum (a critic that treats rows
-  independently has a block-diagonal Jacobian, so this gives every sample's own
-  gradient in one batched backward). Hessian-vector products for all samples at
-  once come from ``torch.func.vjp`` of that gradient function: the gradient graph
-  is built once and re-used by every product (reverse-over-reverse, the batched
-  form of the source's Algorithm 2). It computes the same ``H v`` as
-  forward-over-reverse (``jvp`` of ``grad``), but that one re-runs the forward and
-  backward pass for every product and measured about 3x slower per product here.
-  This is correct for smooth critics (tanh, SiLU, ...). **For a ReLU critic the
-  Hessian is exactly zero almost everywhere** (ERRATA.md item 3).
-* ``mollifier="softplus"``: the same exact autodiff derivatives, of the critic's
-  deterministic softplus surrogate (:mod:`gdc_wrappers.core.surrogate`): every ReLU
-  unit becomes ``softplus_beta`` with ``beta`` set per unit from the action bandwidth.
-  No Monte Carlo: repeated calls on one batch agree exactly.
+* ``mollifier="none"``: exact autodiff derivatives of the critic. This is correct for
+  smooth critics (tanh, SiLU, ...). **For a ReLU critic the Hessian is exactly zero
+  almost everywhere** (ERRATA.md item 3).
+* ``mollifier="softplus"``: the same exact derivatives, of the critic's deterministic
+  softplus surrogate (:mod:`gdc_wrappers.core.surrogate`): every ReLU unit becomes
+  ``softplus_beta`` with ``beta`` set per unit from the action bandwidth, in closed form
+  for an MLP chain. No Monte Carlo: repeated calls on one batch agree exactly.
 * ``mollifier="auto"`` (the default): ``"softplus"`` when one evaluation of the critic
   makes a ReLU call, ``"none"`` otherwise, so a ReLU critic never gets a silent zero
   curvature. The choice is made per call (one cheap probe row) and reported in
@@ -70,22 +64,10 @@ from dataclasses import dataclass
 import torch
 
 from ..config import GDCConfig
-from .derivatives import (
-    _autodiff_derivatives,
-    _chain_derivatives,
-    _resolve_mollifier,
-    _rows_finite,
-    _stein_derivatives,
-)
+from .derivatives import ActionDerivatives, estimator_for
 from .horizontal import find_mlp, horizontal_basis
 from .lanczos import lanczos_min_eig
-from .mollifier import bandwidth
-from .surrogate import (
-    ParsedChain,
-    chain_derivatives,
-    chain_from_parsed,
-    softplus_surrogate,
-)
+from .surrogate import ParsedChain
 
 __all__ = ["RiskEstimate", "geometric_risk"]
 
@@ -199,26 +181,24 @@ def _box(
 _ZERO_WARNING_GIVEN = False
 
 
-def _warn_zero_derivatives(batch: int) -> None:
-    """Warn (once per process) that a whole batch has exactly zero derivatives."""
-    global _ZERO_WARNING_GIVEN
-    _ZERO_WARNING_GIVEN = True
-    warnings.warn(
-        f"geometric_risk: the critic's action-gradient and curvature are exactly 0 for all "
-        f"{batch} samples, so kappa = 0 everywhere; a critic with no gradient path to the "
-        "actions (a .detach(), .item() or numpy round trip inside it) gives this silently",
-        RuntimeWarning,
-        stacklevel=3,
-    )
+# ------------------------------------------------------------------ composition
+def _horizontal(
+    critic: Critic, obs: torch.Tensor, actions: torch.Tensor, config: GDCConfig
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """``(basis (B, d, d), dim (B,))`` of the horizontal subspace, or ``(None, None)``."""
+    if not config.horizontal:
+        return None, None
+    mlp = find_mlp(critic, obs, actions)
+    hb = horizontal_basis(mlp, obs, actions, config.horizontal_tol)
+    return hb.basis, hb.dim
 
 
-# ------------------------------------------------------------------ curvature
 def _min_eig_dense(
     hess: torch.Tensor, dim: torch.Tensor | None
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Smallest eigenvalue of a batch of (restricted, zero-padded) matrices; ``(lam, ok)``."""
     hess = 0.5 * (hess + hess.transpose(-1, -2))
-    ok = _rows_finite(hess)
+    ok = torch.isfinite(hess).flatten(1).all(dim=1)
     hess = torch.where(ok[:, None, None], hess, 0.0)
     if dim is not None:
         d = hess.shape[-1]
@@ -227,6 +207,121 @@ def _min_eig_dense(
         hess = hess + torch.diag_embed(padded * shift[:, None])
     lam = torch.linalg.eigvalsh(hess)[:, 0]
     return torch.where(ok, lam, torch.nan), ok
+
+
+def _lambda_min(
+    derivs: ActionDerivatives,
+    dim: torch.Tensor | None,
+    steps: int,
+    generator: torch.Generator,
+    like: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(lambda_min, ok)`` of the (restricted) Hessian: ``eigvalsh`` of a dense one,
+    Lanczos on a Hessian-vector function from a start vector drawn from ``generator``."""
+    if derivs.hessian is not None:
+        lam, ok = _min_eig_dense(derivs.hessian, dim)
+    elif derivs.hvp is not None:
+        batch, d = like.shape
+        v0 = torch.randn(batch, d, generator=generator, dtype=torch.float64)
+        v0 = v0.to(device=like.device, dtype=like.dtype)
+        if dim is not None:
+            v0 = v0 * (torch.arange(d, device=like.device)[None, :] < dim[:, None])
+        result = lanczos_min_eig(derivs.hvp, v0, steps, dim=dim)
+        lam, ok = result.ritz_min, ~result.breakdown
+    else:  # pragma: no cover - an estimator asked for curvature delivers one of them
+        raise RuntimeError("geometric_risk: the estimator delivered no curvature")
+    if dim is not None:  # no horizontal direction: the restricted form is 0
+        lam = torch.where(dim == 0, torch.zeros_like(lam), lam)
+        ok = ok | (dim == 0)
+    return lam, ok & torch.isfinite(lam)
+
+
+def _gradient_norm(
+    derivs: ActionDerivatives, basis: torch.Tensor | None, squared: bool
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(gradient, g, ok)``: the (projected) gradient, its norm or squared norm, and which
+    samples have finite values and gradient."""
+    gradient = derivs.gradient
+    if basis is not None:
+        gradient = torch.einsum("bdk,bd->bk", basis, gradient)
+    ok = derivs.finite & torch.isfinite(gradient).all(dim=1)
+    gnorm = gradient.norm(dim=-1)
+    return gradient, gnorm.square() if squared else gnorm, ok
+
+
+def _curvature_term(
+    derivs: ActionDerivatives,
+    form: str,
+    dim: torch.Tensor | None,
+    config: GDCConfig,
+    generator: torch.Generator,
+    like: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(lambda_min - delta, max(0, -(lambda_min - delta)), ok)``; NaN, zeros and all
+    ``True`` when the curvature is skipped (``form == "none"``)."""
+    batch = like.shape[0]
+    if form == "none":
+        lam = torch.full((batch,), torch.nan, dtype=like.dtype, device=like.device)
+        curvature = torch.zeros(batch, dtype=like.dtype, device=like.device)
+        return lam, curvature, torch.ones(batch, dtype=torch.bool, device=like.device)
+    lam, ok = _lambda_min(derivs, dim, config.lanczos_steps, generator, like)
+    lam = lam - config.delta
+    return lam, torch.clamp(-lam, min=0.0), ok
+
+
+def _with_fallback(
+    kappa: torch.Tensor,
+    gnorm: torch.Tensor,
+    lam: torch.Tensor,
+    curvature: torch.Tensor,
+    ok: torch.Tensor,
+    dim: torch.Tensor | None,
+    method: str,
+    mollifier: str,
+) -> RiskEstimate:
+    """The estimate, with ``+inf`` risk (NaN ``lambda_min``) where ``ok`` is false."""
+    fallback = ~ok
+    n_fallback = int(fallback.sum())
+    if n_fallback:
+        logger.warning(
+            "geometric_risk: %d of %d samples had non-finite critic values or derivatives; "
+            "they get kappa=+inf (treated as maximally risky)",
+            n_fallback,
+            fallback.shape[0],
+        )
+    inf = torch.tensor(torch.inf, dtype=kappa.dtype, device=kappa.device)
+    return RiskEstimate(
+        kappa=torch.where(fallback, inf, kappa).detach(),
+        grad_norm=torch.where(fallback, inf, gnorm).detach(),
+        lambda_min=torch.where(fallback, torch.nan, lam).detach(),
+        curvature=torch.where(fallback, inf, curvature).detach(),
+        fallback=fallback.detach(),
+        n_fallback=n_fallback,
+        horizontal_dim=None if dim is None else dim.detach(),
+        method=method,
+        mollifier=mollifier,
+    )
+
+
+def _warn_if_all_zero(
+    gradient: torch.Tensor, curvature: torch.Tensor, ok: torch.Tensor, delta: float | None
+) -> None:
+    """Warn (once per process) when every healthy sample of a batch has a zero gradient
+    and no curvature beyond ``delta`` (``delta=None``: the curvature was skipped)."""
+    global _ZERO_WARNING_GIVEN
+    batch = gradient.shape[0]
+    if _ZERO_WARNING_GIVEN or batch <= 1 or not bool((gradient[ok] == 0).all()):
+        return
+    if delta is not None and not bool((curvature[ok] <= delta).all()):
+        return
+    _ZERO_WARNING_GIVEN = True
+    warnings.warn(
+        f"geometric_risk: the critic's action-gradient and curvature are exactly 0 for all "
+        f"{batch} samples, so kappa = 0 everywhere; a critic with no gradient path to the "
+        "actions (a .detach(), .item() or numpy round trip inside it) gives this silently",
+        RuntimeWarning,
+        stacklevel=3,
+    )
 
 
 # ---------------------------------------------------------------------- main
@@ -288,122 +383,36 @@ def geometric_risk(
     actions = actions.detach()
     obs = obs.detach()
     batch, d = actions.shape
-    dtype, device = actions.dtype, actions.device
     weight = _curvature_weight(c, config, batch, actions)
     low, high = _box(config, action_low, action_high, actions)
-    need_curvature = bool((weight > 0).any())
     if generator is None:
         generator = torch.Generator().manual_seed(config.seed)
 
     # Function transforms ignore the outer no_grad; it keeps the critic's parameters
     # out of any autograd graph (their .grad is never touched).
     with torch.no_grad():
-        basis = dim = None
-        if config.horizontal:
-            mlp = find_mlp(critic, obs, actions)
-            hb = horizontal_basis(mlp, obs, actions, config.horizontal_tol)
-            basis, dim = hb.basis, hb.dim
-        eff_dim = int(dim.max()) if dim is not None else d
-        if not need_curvature:
-            method = "none"
-        elif config.curvature_method == "auto":
-            method = "exact" if eff_dim <= config.lanczos_steps else "lanczos"
-        else:
-            method = config.curvature_method
-
-        mollifier = _resolve_mollifier(config, critic, obs, actions, chain)
-        if mollifier == "none":
-            derivs = _autodiff_derivatives(critic, obs, actions, method, basis)
-        elif mollifier == "softplus":
-            sigma = bandwidth(
-                config.eps, config.eps_scale, feature_std, d, dtype=dtype, device=device
-            )
-            closed = None
-            if method != "none":
-                closed = (
-                    chain_derivatives(critic, obs, actions, sigma)
-                    if chain is None
-                    else chain_from_parsed(chain, sigma)
-                )
-            if closed is not None:
-                # The closed form gives the full Hessian: "auto" takes its exact
-                # lambda_min whatever the dimension; an explicit "lanczos" runs Lanczos.
-                if config.curvature_method != "lanczos":
-                    method = "exact"
-                derivs = _chain_derivatives(closed, basis, method)
-            else:
-                smooth = softplus_surrogate(critic, obs, actions, sigma)
-                derivs = _autodiff_derivatives(smooth, obs, actions, method, basis)
-        else:
-            derivs = _stein_derivatives(
-                critic, obs, actions, config, method, basis, feature_std, low, high, generator
-            )
-        gradient, ok, dense, matvec = derivs
-
-        if basis is not None:
-            gradient = torch.einsum("bdk,bd->bk", basis, gradient)
-        ok &= _rows_finite(gradient)
-        gnorm = gradient.norm(dim=-1)
-        if config.grad_norm == "squared":
-            gnorm = gnorm.square()
-
-        if method == "none":
-            lam = torch.full((batch,), torch.nan, dtype=dtype, device=device)
-            curvature = torch.zeros(batch, dtype=dtype, device=device)
-        else:
-            if dense is not None:
-                lam, lam_ok = _min_eig_dense(dense, dim)
-            elif matvec is not None:
-                v0 = torch.randn(batch, d, generator=generator, dtype=torch.float64)
-                v0 = v0.to(device=device, dtype=dtype)
-                if dim is not None:
-                    v0 = v0 * (torch.arange(d, device=device)[None, :] < dim[:, None])
-                result = lanczos_min_eig(matvec, v0, config.lanczos_steps, dim=dim)
-                lam, lam_ok = result.ritz_min, ~result.breakdown
-            else:  # pragma: no cover - every branch above sets one of them
-                raise RuntimeError(f"geometric_risk: no curvature operator for method {method!r}")
-            if dim is not None:  # no horizontal direction: the restricted form is 0
-                lam = torch.where(dim == 0, torch.zeros_like(lam), lam)
-                lam_ok = lam_ok | (dim == 0)
-            ok &= lam_ok & torch.isfinite(lam)
-            lam = lam - config.delta
-            curvature = torch.clamp(-lam, min=0.0)
-
-        # (Not in the horizontal mode: there a zero projected gradient is a real answer.)
-        if (
-            batch > 1
-            and basis is None
-            and not _ZERO_WARNING_GIVEN
-            and bool((gradient[ok] == 0).all())
-        ):
-            if method == "none" or bool((curvature[ok] <= config.delta).all()):
-                _warn_zero_derivatives(batch)
+        basis, dim = _horizontal(critic, obs, actions, config)
+        estimator = estimator_for(
+            critic,
+            obs,
+            actions,
+            config,
+            need_curvature=bool((weight > 0).any()),
+            subspace_dim=int(dim.max()) if dim is not None else d,
+            generator=generator,
+            chain=chain,
+            feature_std=feature_std,
+            low=low,
+            high=high,
+        )
+        derivs = estimator(obs, actions, basis)
+        form = estimator.curvature
+        gradient, gnorm, ok = _gradient_norm(derivs, basis, config.grad_norm == "squared")
+        lam, curvature, lam_ok = _curvature_term(derivs, form, dim, config, generator, actions)
+        ok = ok & lam_ok
+        if basis is None:  # (with a basis a zero projected gradient is a real answer)
+            _warn_if_all_zero(gradient, curvature, ok, None if form == "none" else config.delta)
         kappa = weight * curvature
         if config.use_gradient:
             kappa = kappa + gnorm
-        fallback = ~ok
-        n_fallback = int(fallback.sum())
-        if n_fallback:
-            logger.warning(
-                "geometric_risk: %d of %d samples had non-finite critic values or derivatives; "
-                "they get kappa=+inf (treated as maximally risky)",
-                n_fallback,
-                batch,
-            )
-        inf = torch.tensor(torch.inf, dtype=dtype, device=device)
-        kappa = torch.where(fallback, inf, kappa)
-        gnorm = torch.where(fallback, inf, gnorm)
-        curvature = torch.where(fallback, inf, curvature)
-        lam = torch.where(fallback, torch.nan, lam)
-
-    return RiskEstimate(
-        kappa=kappa.detach(),
-        grad_norm=gnorm.detach(),
-        lambda_min=lam.detach(),
-        curvature=curvature.detach(),
-        fallback=fallback.detach(),
-        n_fallback=n_fallback,
-        horizontal_dim=None if dim is None else dim.detach(),
-        method=method,
-        mollifier=mollifier,
-    )
+        return _with_fallback(kappa, gnorm, lam, curvature, ok, dim, form, estimator.mollifier)
