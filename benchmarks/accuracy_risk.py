@@ -9,7 +9,7 @@ first-order Stein estimator at n = 4, 16, 64 antithetic pairs.
 
 Two hidden layers: no closed form; the reference is first-order Stein with 4096 pairs.
 
-Run: ``python benchmarks/accuracy_risk.py`` (about a minute on 2 cores). Prints markdown tables.
+Run: ``python benchmarks/accuracy_risk.py``. Prints markdown tables.
 """
 
 from __future__ import annotations

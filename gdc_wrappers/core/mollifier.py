@@ -34,10 +34,10 @@ linear in the action, and the first-order gradient exact for it. Monte-Carlo noi
 still biases ``lambda_min`` *downwards* for any other critic (the smallest
 eigenvalue is concave in the matrix, so by Jensen ``E[lambda_min(H_hat)] <=
 lambda_min(H)``): the estimate reports false negative curvature. Its mean (the bias)
-falls about like ``1/n`` (measured at action dim 6: -0.079, -0.027, -0.007 at n = 4, 16,
-64; ``benchmarks/accuracy_risk.py``), its per-sample spread like ``1/sqrt(n)``. The
-deterministic softplus surrogate (:mod:`gdc_wrappers.core.surrogate`) has neither. The same samples are used for every matvec of one Lanczos run,
-so Lanczos sees one fixed symmetric matrix.
+falls about like ``1/n`` and its per-sample spread like ``1/sqrt(n)``
+(``benchmarks/accuracy_risk.py`` measures both). The deterministic softplus surrogate
+(:mod:`gdc_wrappers.core.surrogate`) has neither. The same samples are used for every
+matvec of one Lanczos run, so Lanczos sees one fixed symmetric matrix.
 
 Perturbed actions leave the action box near its edge. ``out_of_box="extrapolate"``
 (default) evaluates the critic there: a neural critic is a function on all of

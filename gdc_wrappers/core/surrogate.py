@@ -19,15 +19,15 @@ training step can afford. The surrogate smooths each unit deterministically inst
 ``softplus_beta(x) = log(1 + exp(beta x)) / beta``, whose second derivative is a logistic
 density of scale ``1 / beta``. Smoothing one unit ``relu(u)`` with Gaussian noise of std
 ``s`` in its pre-activation gives the second derivative ``phi(u / s) / s``; choosing
-``beta = 4 / (s sqrt(2 pi))`` makes the two peaks equal (peak matching; matching the
-variances instead, ``beta = pi / (sqrt(3) s)``, measured 1.3-2x larger kappa errors).
+``beta = 4 / (s sqrt(2 pi))`` makes the two peaks equal (peak matching, the default;
+matching the variances instead is ``beta = pi / (sqrt(3) s)``, ``match=pi / sqrt(3)``).
 
 The per-unit scale ``s`` is how far the unit's pre-activation moves under the action
 perturbation ``sigma * u`` of the Gaussian mollifier: ``s_i = ||T_i * sigma||`` where
 ``T_i`` is the row of the pre-activation's Jacobian in the action. For the first layer
 ``T`` is exactly the action columns of its weight, so for a one-hidden-layer critic the
 surrogate is the unit-wise Gaussian smoothing up to the logistic-vs-Gaussian profile
-(measured against the closed form in :mod:`benchmarks.bench_surrogate` and the README).
+(``benchmarks/accuracy_risk.py`` compares the two).
 For deeper layers ``T`` is the Jacobian of the *half-active linearisation* (every ReLU
 replaced by ``x / 2``, its mean slope under symmetric pre-activations): a deterministic,
 point-independent scale, a documented approximation of the true Gaussian smoothing of a
@@ -269,9 +269,9 @@ def _parse_chain(
 ) -> tuple[torch.Tensor, int, list[tuple[torch.Tensor, torch.Tensor | None, float | None]]]:
     """``(first-layer input, action column offset, [(weight, bias, unit leak or None)])``."""
 
-    # Which calls read each tensor, built once (a scan of every call per query made the
-    # parse quadratic in the critic's length). Calls that return no tensor (``.shape``,
-    # ``.ndim``, ``.dim()``) read metadata only and are left out.
+    # Which calls read each tensor, built once so that the parse is linear in the critic's
+    # length. Calls that return no tensor (``.shape``, ``.ndim``, ``.dim()``) read metadata
+    # only and are left out.
     readers: dict[int, list[int]] = {}
 
     def note(value: Any, i: int) -> None:
