@@ -113,9 +113,8 @@ class ActionDerivatives:
 class DerivativeEstimator(ABC):
     """How one estimator obtains the action-derivatives of the smoothed critic.
 
-    Each call of the three methods works on the batch it is given and shares nothing with
-    another call (a Stein estimator draws fresh samples for each). Shapes as in the module
-    docstring.
+    Each call of the three methods works on the batch it is given; a Stein estimator draws
+    fresh samples for each. Shapes as in the module docstring.
 
     Attributes:
         mollifier: the smoothing, as :attr:`~gdc_wrappers.core.risk.RiskEstimate.mollifier`
