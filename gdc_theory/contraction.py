@@ -58,7 +58,7 @@ from gdc_theory.mollified_risk import (
     L_kappa_continuum,
     L_kappa_continuum_exact,
     L_kappa_mollified,
-    _finite_positive,
+    finite_positive,
 )
 
 __all__ = [
@@ -150,8 +150,8 @@ class GDCOperator:
         if evaluate_at not in ("current", "next"):
             raise ValueError(f"evaluate_at must be 'current' or 'next', received {evaluate_at!r}")
         self.gamma = float(gamma)
-        self.k = _finite_positive("k", k)
-        self.c = _finite_positive("c", c, strict=False)
+        self.k = finite_positive("k", k)
+        self.c = finite_positive("c", c, strict=False)
         self.kappa0 = float(kappa0)
         self.evaluate_at = evaluate_at
         if isinstance(next_action, str):

@@ -40,14 +40,14 @@ from torch import nn  # noqa: F401  (the doctests use it)
 
 from gdc_theory import symbolic
 from gdc_theory.mlp import (
-    _EPS64,
-    _REDUCED_DENSE_LIMIT,
+    EPS64,
+    REDUCED_DENSE_LIMIT,
     Layer,
-    _as_critic,
-    _param_dtype,
-    _restricted,
-    _up,
+    as_critic,
+    param_dtype,
+    restricted,
     spectral_norms,
+    up,
 )
 
 __all__ = [
@@ -82,7 +82,7 @@ def spectral_norm_product(
         for L in layers:
             lo, hi = symbolic.activation_slope_bounds(L.activation)
             prod *= max(abs(lo), abs(hi))
-    return _up(prod)
+    return up(prod)
 
 
 def sampled_gradient_lipschitz(
@@ -116,8 +116,8 @@ def sampled_gradient_lipschitz(
         raise ValueError(f"probes must be a non-negative int. Received {probes!r}")
     if isinstance(ascent_steps, bool) or not isinstance(ascent_steps, int) or ascent_steps < 0:
         raise ValueError(f"ascent_steps must be a non-negative int. Received {ascent_steps!r}")
-    q = _as_critic(critic)
-    dtype = _param_dtype(critic)
+    q = as_critic(critic)
+    dtype = param_dtype(critic)
     s = torch.as_tensor(obs, dtype=dtype).clone()
     a = torch.as_tensor(actions, dtype=dtype).clone()
     if s.ndim != 2 or a.ndim != 2 or s.shape[0] != a.shape[0]:
@@ -239,7 +239,7 @@ def lipsdp_matrix(
         >>> bool(np.linalg.eigvalsh(M).max() <= 1e-12)
         True
     """
-    layers = _restricted(layers, action_slice)
+    layers = restricted(layers, action_slice)
     hidden, last = layers[:-1], layers[-1]
     if last.activation != "identity":
         raise ValueError(
@@ -275,7 +275,7 @@ def lipsdp_matrix(
 
 def _lmi_check(M: np.ndarray) -> tuple[float, float]:
     eig = np.linalg.eigvalsh(M)
-    tol = 16.0 * M.shape[0] * _EPS64 * max(float(np.abs(eig).max()), 1e-300)
+    tol = 16.0 * M.shape[0] * EPS64 * max(float(np.abs(eig).max()), 1e-300)
     return float(eig.max()), tol
 
 
@@ -433,7 +433,7 @@ def lipsdp_certificate(
         (True, 5.0)
     """
     t_start = time.perf_counter()
-    layers = _restricted(layers, action_slice)
+    layers = restricted(layers, action_slice)
     if layers[-1].activation != "identity":
         raise ValueError(
             f"the last layer must be linear for LipSDP. Received activation {layers[-1].activation!r}"
@@ -496,7 +496,7 @@ def lipsdp_certificate(
         # The reduced LMI adds a dense W^T diag(t) W term (n_{L-2}^2 n_{L-1} coefficients)
         # when the slope interval has width: cheaper only while that stays small.
         dense = sizes_in[-2] ** 2 * sizes_in[-1]
-        use_reduced = scalar and dense <= _REDUCED_DENSE_LIMIT
+        use_reduced = scalar and dense <= REDUCED_DENSE_LIMIT
     else:
         use_reduced = formulation == "reduced"
     problem = _LipSDPProblem(normed, reduced=use_reduced)
@@ -640,8 +640,8 @@ def _diag_block_bound(W: np.ndarray, layer_before: Layer) -> float:
     amax = np.maximum(np.abs(lo), np.abs(hi))
     if W.shape[0] == 1:
         # sup over slopes of ||w diag(d)||_2 for a single output row: exact.
-        return _up(float(np.sqrt(np.sum((W[0] * amax) ** 2))))
-    return _up(float(np.linalg.norm(W, 2) * amax.max()))
+        return up(float(np.sqrt(np.sum((W[0] * amax) ** 2))))
+    return up(float(np.linalg.norm(W, 2) * amax.max()))
 
 
 def lipsdp_compositional(
@@ -667,7 +667,7 @@ def lipsdp_compositional(
         >>> len(blocks), bound >= lipsdp_certificate(L).bound
         (2, True)
     """
-    layers = _restricted(layers, action_slice)
+    layers = restricted(layers, action_slice)
     if len(layers) <= 2:
         res = lipsdp_certificate(layers, solver=solver, **kwargs)
         return res.bound, [res.bound], [res]
@@ -677,5 +677,5 @@ def lipsdp_compositional(
     bounds = [first.bound]
     for k in range(1, len(layers) - 1):
         bounds.append(_diag_block_bound(layers[k + 1].W, layers[k]))
-    total = math.inf if not first.certified else _up(float(np.prod(bounds)))
+    total = math.inf if not first.certified else up(float(np.prod(bounds)))
     return total, bounds, [first]

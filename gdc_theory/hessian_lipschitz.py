@@ -35,14 +35,14 @@ import torch
 from gdc_theory import symbolic
 from gdc_theory.mlp import (
     Layer,
-    _act_consts,
-    _as_critic,
-    _check_layers,
-    _columns,
-    _param_dtype,
-    _restricted,
-    _up,
+    act_consts,
+    as_critic,
+    check_layers,
+    columns,
+    param_dtype,
+    restricted,
     spectral_norms,
+    up,
 )
 
 __all__ = [
@@ -63,7 +63,7 @@ __all__ = [
 
 
 def _hessians(critic: Any, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    q = _as_critic(critic)
+    q = as_critic(critic)
 
     def f(s1: torch.Tensor, a1: torch.Tensor) -> torch.Tensor:
         return q(s1[None], a1[None]).reshape(())
@@ -80,7 +80,7 @@ def sampled_hessian_norm(critic: Any, obs: Any, actions: Any) -> float:
         >>> sampled_hessian_norm(f, torch.zeros(3, 1), torch.randn(3, 2, dtype=torch.float64))
         3.0
     """
-    dtype = _param_dtype(critic)
+    dtype = param_dtype(critic)
     s, a = torch.as_tensor(obs, dtype=dtype), torch.as_tensor(actions, dtype=dtype)
     h = _hessians(critic, s, a).detach()
     return float(torch.linalg.matrix_norm(h, ord=2).max())
@@ -104,7 +104,7 @@ def sampled_hessian_lipschitz(
     """
     if not radius > 0:
         raise ValueError(f"radius must be positive. Received {radius!r}")
-    dtype = _param_dtype(critic)
+    dtype = param_dtype(critic)
     s, a = torch.as_tensor(obs, dtype=dtype), torch.as_tensor(actions, dtype=dtype)
     gen = torch.Generator().manual_seed(seed)
     d = torch.randn(a.shape, generator=gen, dtype=dtype)
@@ -165,17 +165,17 @@ def smooth_mlp_bounds(layers: Sequence[Layer], action_slice: Any = None) -> Smoo
         >>> round(b.lipschitz, 6), round(b.gradient_lipschitz, 6), round(b.hessian_lipschitz, 6)
         (6.0, 9.237604, 48.0)
     """
-    layers = _restricted(layers, action_slice)
+    layers = restricted(layers, action_slice)
     b1, b2, b3 = 1.0, 0.0, 0.0
     per: list[tuple[float, float, float]] = []
     for L in layers:
-        a1, a2, a3 = (_act_consts(L.activation, k) for k in (1, 2, 3))
-        w = _up(float(np.linalg.norm(L.W, 2)))
-        r = _up(float(np.linalg.norm(L.W, axis=1).max()))
+        a1, a2, a3 = (act_consts(L.activation, k) for k in (1, 2, 3))
+        w = up(float(np.linalg.norm(L.W, 2)))
+        r = up(float(np.linalg.norm(L.W, axis=1).max()))
         n1 = _mul(a1, w, b1)
         n2 = _mul(a2, r, w, b1, b1) + _mul(a1, w, b2)
         n3 = _mul(a3, r, r, w, b1, b1, b1) + 3.0 * _mul(a2, r, w, b1, b2) + _mul(a1, w, b3)
-        b1, b2, b3 = _up(n1), _up(n2), _up(n3)
+        b1, b2, b3 = up(n1), up(n2), up(n3)
         per.append((b1, b2, b3))
     return SmoothBounds(b1, b2, b3, per, "chain rule with sup|act^(k)| from gdc_theory.symbolic")
 
@@ -281,7 +281,7 @@ def lemma32_homogeneity_check(
     """
     if not (isinstance(t, (int, float)) and 0 < t and math.isfinite(t)):
         raise ValueError(f"t must be a positive finite scale. Received {t!r}")
-    _check_layers(layers)
+    check_layers(layers)
     if any(L.activation == "relu" for L in layers):
         raise ValueError(
             "lemma32_homogeneity_check needs smooth activations (a ReLU critic's Hessian is 0 a.e.)"
@@ -335,13 +335,13 @@ def mollified_bounds(L_a: float, eps: float, sharp: bool = True) -> tuple[float,
         raise ValueError(f"eps must be a positive bandwidth. Received {eps!r}")
     c1 = float(symbolic.mollified_hessian_norm_constant())
     c2 = float(symbolic.mollified_hessian_lipschitz_constant(sharp=sharp))
-    return _up(_up(c1) * L_a / eps), _up(_up(c2) * L_a / eps**2)
+    return up(up(c1) * L_a / eps), up(up(c2) * L_a / eps**2)
 
 
 def _one_hidden_relu(
     layers: Sequence[Layer], action_slice: Any
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    _check_layers(layers)
+    check_layers(layers)
     if (
         len(layers) != 2
         or layers[0].activation != "relu"
@@ -350,7 +350,7 @@ def _one_hidden_relu(
     ):
         raise ValueError("expected a one-hidden-layer ReLU critic: [Linear, ReLU, Linear(-> 1)]")
     W, b = np.asarray(layers[0].W, float), np.asarray(layers[0].b, float)
-    cols = _columns(action_slice, W.shape[1])
+    cols = columns(action_slice, W.shape[1])
     other = np.setdiff1d(np.arange(W.shape[1]), cols)
     return W[:, cols], W[:, other], b, np.asarray(layers[1].W, float)[0]
 
@@ -442,8 +442,8 @@ def mollified_hessian_lipschitz(
     """
     if not (radius > 0 and eps > 0):
         raise ValueError(f"radius and eps must be positive. Received {radius!r}, {eps!r}")
-    q = _as_critic(critic)
-    dtype = _param_dtype(critic)
+    q = as_critic(critic)
+    dtype = param_dtype(critic)
     s, a = torch.as_tensor(obs, dtype=dtype), torch.as_tensor(actions, dtype=dtype)
     gen = torch.Generator().manual_seed(seed)
     B, m = a.shape

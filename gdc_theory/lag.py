@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from gdc_theory.mollified_risk import FloatArray, _finite_positive
+from gdc_theory.mollified_risk import FloatArray, finite_positive
 
 __all__ = [
     "LagWitness",
@@ -76,7 +76,7 @@ def lagged_map_without_fixed_point(rho: float, b: float) -> LaggedMap:
     """
     if not (0.0 <= rho < 1.0):
         raise ValueError(f"rho must lie in [0, 1), received {rho!r}")
-    _finite_positive("b", b)
+    finite_positive("b", b)
     return LaggedMap(float(rho), float(b))
 
 

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from gdc_theory.estimator_risk import exact_mollified_constant, risk_kappa
-from gdc_theory.mollified_risk import _finite_positive
+from gdc_theory.mollified_risk import finite_positive
 
 __all__ = ["ContractionMargin", "contraction_margin"]
 
@@ -105,7 +105,7 @@ def contraction_margin(
         )
     if n_perturbations < 1:
         raise ValueError(f"n_perturbations must be >= 1, received {n_perturbations!r}")
-    _finite_positive("perturb_scale", perturb_scale)
+    finite_positive("perturb_scale", perturb_scale)
     gen = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         q0 = critic(obs, actions).reshape(-1)

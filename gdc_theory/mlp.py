@@ -6,6 +6,12 @@ Contents:
   ``nn.Sequential`` MLP as a list of ``(W, b, activation)`` and back.
 - :func:`spectral_norms`: ``||W_l||_2`` per layer, optionally only for the action
   columns of the first layer (``action_slice``).
+- Helpers of the Lemma 3.2 modules: :func:`check_layers` (validate a layer list),
+  :func:`columns` and :func:`restricted` (the first layer on the ``action_slice`` columns),
+  :func:`up` (round a bound upward), :func:`act_consts` (``sup |act^(order)|`` rounded
+  upward), :func:`as_critic` (a layer list, ``nn.Sequential`` or callable as
+  ``critic(obs, actions)``), :func:`param_dtype` (a critic's parameter dtype),
+  :data:`EPS64` and :data:`REDUCED_DENSE_LIMIT`.
 
 The claims live in :mod:`gdc_theory.gradient_lipschitz` (Lemma 3.2, gradient) and
 :mod:`gdc_theory.hessian_lipschitz` (Lemma 3.2, Hessian).
@@ -23,11 +29,27 @@ from torch import nn
 
 from gdc_theory import symbolic
 
-__all__ = ["Layer", "layers_to_module", "mlp_layers", "spectral_norms"]
+__all__ = [
+    "EPS64",
+    "REDUCED_DENSE_LIMIT",
+    "Layer",
+    "act_consts",
+    "as_critic",
+    "check_layers",
+    "columns",
+    "layers_to_module",
+    "mlp_layers",
+    "param_dtype",
+    "restricted",
+    "spectral_norms",
+    "up",
+]
 
-_EPS64 = float(np.finfo(np.float64).eps)
-# Above this many coefficients in the reduced LMI's dense term, "auto" uses the full LMI.
-_REDUCED_DENSE_LIMIT = 300_000
+#: Machine epsilon of float64.
+EPS64 = float(np.finfo(np.float64).eps)
+#: Above this many coefficients in the reduced LMI's dense term, LipSDP's ``"auto"``
+#: formulation uses the full LMI.
+REDUCED_DENSE_LIMIT = 300_000
 
 _MODULE_NAMES: dict[type[nn.Module], str] = {
     nn.ReLU: "relu",
@@ -133,7 +155,7 @@ def layers_to_module(layers: Sequence[Layer], dtype: torch.dtype = torch.float64
         >>> bool(torch.allclose(back(x), net.double()(x)))
         True
     """
-    _check_layers(layers)
+    check_layers(layers)
     mods: list[nn.Module] = []
     for layer in layers:
         lin = nn.Linear(layer.W.shape[1], layer.W.shape[0], dtype=dtype)
@@ -146,7 +168,9 @@ def layers_to_module(layers: Sequence[Layer], dtype: torch.dtype = torch.float64
     return nn.Sequential(*mods)
 
 
-def _check_layers(layers: Sequence[Layer]) -> None:
+def check_layers(layers: Sequence[Layer]) -> None:
+    """Raise ``TypeError``/``ValueError`` unless ``layers`` is a non-empty, chained list of
+    :class:`Layer` with known activations."""
     if not isinstance(layers, Sequence) or not layers:
         raise TypeError(
             f"layers must be a non-empty list of Layer. Received {type(layers).__name__}"
@@ -171,7 +195,7 @@ def _check_layers(layers: Sequence[Layer]) -> None:
             )
 
 
-def _columns(action_slice: Any, n_in: int) -> np.ndarray:
+def columns(action_slice: Any, n_in: int) -> np.ndarray:
     """Index array of the input columns selected by ``action_slice`` (all when None)."""
     if action_slice is None:
         return np.arange(n_in)
@@ -191,23 +215,26 @@ def _columns(action_slice: Any, n_in: int) -> np.ndarray:
     return idx
 
 
-def _restricted(layers: Sequence[Layer], action_slice: Any) -> list[Layer]:
-    _check_layers(layers)
+def restricted(layers: Sequence[Layer], action_slice: Any) -> list[Layer]:
+    """``layers`` as float arrays, the first layer on the ``action_slice`` input columns only."""
+    check_layers(layers)
     first = layers[0]
-    cols = _columns(action_slice, first.W.shape[1])
+    cols = columns(action_slice, first.W.shape[1])
     out = [Layer(np.asarray(first.W, float)[:, cols], np.asarray(first.b, float), first.activation)]
     out += [Layer(np.asarray(L.W, float), np.asarray(L.b, float), L.activation) for L in layers[1:]]
     return out
 
 
-def _up(x: float) -> float:
+def up(x: float) -> float:
     """Round a float upward (so a bound computed from it stays a bound)."""
     return x if x in (0.0, math.inf) else math.nextafter(x, math.inf)
 
 
-def _act_consts(name: str, order: int) -> float:
+def act_consts(name: str, order: int) -> float:
+    """``sup |act^(order)|`` of an activation (exact, from :mod:`gdc_theory.symbolic`), rounded
+    upward; ``inf`` where it is unbounded."""
     val = symbolic.activation_derivative_sup(name, order)
-    return math.inf if val == symbolic.sp.oo else _up(float(val))
+    return math.inf if val == symbolic.sp.oo else up(float(val))
 
 
 # --------------------------------------------------------------------------- norms
@@ -221,13 +248,15 @@ def spectral_norms(layers: Sequence[Layer], action_slice: Any = None) -> np.ndar
         >>> spectral_norms(L).tolist(), spectral_norms(L, action_slice=[1]).tolist()
         ([5.0], [4.0])
     """
-    return np.array([np.linalg.norm(L.W, 2) for L in _restricted(layers, action_slice)])
+    return np.array([np.linalg.norm(L.W, 2) for L in restricted(layers, action_slice)])
 
 
 # --------------------------------------------------------------------------- sampling
 
 
-def _as_critic(critic: Any) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+def as_critic(critic: Any) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """``critic(obs, actions)``: a list of :class:`Layer` or an ``nn.Sequential`` over
+    ``concat(obs, actions)``, or any callable taking ``(obs, actions)`` as it is."""
     if isinstance(critic, Sequence) and critic and isinstance(critic[0], tuple):
         critic = layers_to_module(critic)
     if isinstance(critic, nn.Sequential):
@@ -240,7 +269,8 @@ def _as_critic(critic: Any) -> Callable[[torch.Tensor, torch.Tensor], torch.Tens
     )
 
 
-def _param_dtype(critic: Any) -> torch.dtype:
+def param_dtype(critic: Any) -> torch.dtype:
+    """The dtype of a module's first parameter (``float64`` for anything else)."""
     if isinstance(critic, nn.Module):
         for p in critic.parameters():
             return p.dtype

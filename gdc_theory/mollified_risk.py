@@ -21,6 +21,8 @@ Contents:
       in the continuum (``E[sin(omega (a + eps u))] = sin(omega a) exp(-omega^2 eps^2 / 2)``).
     * :func:`sine_probe` - the same ratio with the discrete mollifier or with exact
       derivatives (no mollifier: the ratio grows like ``c omega^2``, so no constant exists).
+    * :func:`finite_positive` - the argument check of this module and of the Theorem 3.3
+      modules.
 
 The risk is ``kappa = |Q_eps'| + c max(0, -Q_eps'')`` (eq. 2.1 with the l2 gradient norm, one
 action dimension). ``kappa`` is piecewise linear in ``Q``; its Lipschitz constant is
@@ -44,6 +46,7 @@ __all__ = [
     "L_kappa_continuum_exact",
     "L_kappa_mollified",
     "discretisation_gap",
+    "finite_positive",
     "sine_probe",
     "smoothed_sine_ratio",
 ]
@@ -59,7 +62,9 @@ GAUSS_D2_L1 = 4.0 * math.exp(-0.5) / math.sqrt(2.0 * math.pi)
 FloatArray = NDArray[np.float64]
 
 
-def _finite_positive(name: str, value: Any, strict: bool = True) -> float:
+def finite_positive(name: str, value: Any, strict: bool = True) -> float:
+    """``value`` as a float, checked to be a finite real number ``> 0`` (``>= 0`` unless
+    ``strict``); ``TypeError``/``ValueError`` naming ``name`` otherwise."""
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
         raise TypeError(f"{name} must be a real number, received {value!r}")
     v = float(value)
@@ -105,8 +110,8 @@ class ActionMollifier:
             raise ValueError("grid must be increasing and uniformly spaced")
         self.grid = a
         self.h = h
-        self.eps = _finite_positive("eps", eps)
-        self.truncate = _finite_positive("truncate", truncate)
+        self.eps = finite_positive("eps", eps)
+        self.truncate = finite_positive("truncate", truncate)
         self.m = max(1, math.ceil(self.truncate * self.eps / h))
         t = h * np.arange(-self.m, self.m + 1, dtype=np.float64)
         phi = np.exp(-0.5 * (t / self.eps) ** 2) / (math.sqrt(2.0 * math.pi) * self.eps)
@@ -177,7 +182,7 @@ def L_kappa_mollified(eps: float, c: float, grid: ArrayLike, truncate: float = 4
         >>> 0.9 < L / L_kappa_continuum(0.1, 1.0) <= 1.0
         True
     """
-    c = _finite_positive("c", c, strict=False)
+    c = finite_positive("c", c, strict=False)
     mol = ActionMollifier(grid, eps, truncate)
     if mol.n > 2 * mol.m + 1:
         return float(np.abs(mol.w1 + c * mol.w2).sum())
@@ -192,8 +197,8 @@ def L_kappa_continuum(eps: float, c: float) -> float:
     the same constants bound the gradient norm and ``|lambda_min|`` of the Hessian in any
     action dimension (directional derivatives of an isotropic Gaussian).
     """
-    eps = _finite_positive("eps", eps)
-    c = _finite_positive("c", c, strict=False)
+    eps = finite_positive("eps", eps)
+    c = finite_positive("c", c, strict=False)
     return GAUSS_D1_L1 / eps + c * GAUSS_D2_L1 / eps**2
 
 
@@ -221,8 +226,8 @@ def sine_probe(
         True
     """
     a = np.asarray(grid, dtype=np.float64)
-    c = _finite_positive("c", c, strict=False)
-    delta = _finite_positive("delta", delta)
+    c = finite_positive("c", c, strict=False)
+    delta = finite_positive("delta", delta)
     mol = None if eps is None else ActionMollifier(a, eps, truncate)
     out = []
     for omega in omegas:
@@ -256,8 +261,8 @@ def L_kappa_continuum_exact(eps: float, c: float, use_gradient: bool = True) -> 
         >>> L_kappa_continuum_exact(0.1, 1.0) <= L_kappa_continuum(0.1, 1.0)
         True
     """
-    eps = _finite_positive("eps", eps)
-    c = _finite_positive("c", c, strict=False)
+    eps = finite_positive("eps", eps)
+    c = finite_positive("c", c, strict=False)
     if not use_gradient:
         return c * GAUSS_D2_L1 / eps**2
     if c == 0.0:
@@ -301,6 +306,6 @@ def smoothed_sine_ratio(omega: float, eps: float, c: float) -> float:
     """
     if not (math.isfinite(omega) and omega >= 0):
         raise ValueError(f"omega must be a finite number >= 0, received {omega!r}")
-    eps = _finite_positive("eps", eps, strict=False)
-    c = _finite_positive("c", c, strict=False)
+    eps = finite_positive("eps", eps, strict=False)
+    c = finite_positive("c", c, strict=False)
     return omega * math.sqrt(1.0 + (c * omega) ** 2) * math.exp(-0.5 * (omega * eps) ** 2)
