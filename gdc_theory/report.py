@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from gdc_theory.claims import estimator, lemma31, lemma32, margin, prop41, theorem33
-from gdc_theory.claims.base import ClaimResult, decide, guard, jsonable
+from gdc_theory.claims.base import CheckInputs, ClaimResult, decide, guard, jsonable
 from gdc_theory.critics import ConcatCritic, MinCritic, load_sb3_critic, make_critic
 from gdc_theory.estimator_risk import SineBump
 
@@ -179,19 +179,19 @@ def verify(
     else:
         dyn_critic = make_critic(dyn_obs, act_dim, widths, activation="tanh", seed=seed)
         dyn_kind = f"fresh tanh MLP {[dyn_obs + act_dim, *widths, 1]} (the given critic takes {obs_dim}-D observations)"
-    ctx = {
-        "critic": critic,
-        "config": cfg,
-        "obs": obs,
-        "actions": act,
-        "seed": seed,
-        "quick": quick,
-        "R_inf": R_inf,
-        "dynamic_critic": dyn_critic,
-        "dynamic_critic_kind": dyn_kind,
-        "dQ_min": dQ_min,
-    }
-    plan: list[tuple[str, str, str, Callable[[dict[str, Any]], list[ClaimResult]]]] = [
+    inputs = CheckInputs(
+        critic=critic,
+        config=cfg,
+        obs=obs,
+        actions=act,
+        seed=seed,
+        quick=quick,
+        R_inf=R_inf,
+        dynamic_critic=dyn_critic,
+        dynamic_critic_kind=dyn_kind,
+        dQ_min=dQ_min,
+    )
+    plan: list[tuple[str, str, str, Callable[[CheckInputs], list[ClaimResult]]]] = [
         ("lemma31", "Lemma 3.1", "kappa_eps is Lipschitz (in Q, sup norm)", lemma31.check),
         ("estimator", "Lemma 3.1 (estimator)", "the Monte-Carlo kappa", estimator.check),
         ("lemma32", "Lemma 3.2", "architectural bounds via spectral norms", lemma32.check),
@@ -205,7 +205,7 @@ def verify(
         if key not in todo:
             continue
         t = time.perf_counter()
-        claims += guard(claim, statement, lambda fn=fn: fn(ctx))
+        claims += guard(claim, statement, lambda fn=fn: fn(inputs))
         timings[key] = time.perf_counter() - t
     settings = {
         "env_id": env_id,

@@ -1,6 +1,8 @@
 """What every claim check of :func:`~gdc_theory.report.verify` shares: verdicts and results.
 
 Contents:
+    * :class:`CheckInputs` - what every check reads: the critic and its batch, the
+      configuration, the seed and the environment's numbers.
     * :class:`ClaimResult` - one checkable statement of the source, quoted with its hypotheses:
       verdict ``"holds"``, ``"false"`` (with a witness that meets the hypotheses), ``"vacuous"``
       or ``"not applicable"`` (``"error"`` when a check could not run), and the numbers.
@@ -16,11 +18,16 @@ import math
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-__all__ = ["VERDICTS", "ClaimResult", "Verdict", "decide", "guard", "jsonable"]
+if TYPE_CHECKING:
+    import torch
+
+    from gdc_wrappers.config import GDCConfig
+
+__all__ = ["VERDICTS", "CheckInputs", "ClaimResult", "Verdict", "decide", "guard", "jsonable"]
 
 Verdict = Literal["holds", "false", "vacuous", "not applicable", "error"]
 VERDICTS = ("holds", "false", "vacuous", "not applicable", "error")
@@ -91,6 +98,37 @@ class ClaimResult:
                 "notes": self.notes,
             }
         )
+
+
+@dataclass(frozen=True)
+class CheckInputs:
+    """What every check of :func:`~gdc_theory.report.verify` reads (built by ``verify``).
+
+    Attributes:
+        critic: the critic of the critic-based checks, called ``critic(obs, actions) -> (B,)``.
+        config: the GDC configuration (``k``, ``c``, the mollifier and its ``eps``).
+        obs: the batch of states, ``(B, obs_dim)``.
+        actions: the batch of actions, ``(B, act_dim)``.
+        seed: seed of every random choice.
+        quick: small searches and sample sizes.
+        R_inf: ``||R||_inf`` of the environment, per step.
+        dynamic_critic: the critic of Proposition 4.1's rollouts on
+            ``GDC/DynamicOptimalTrap-v0``.
+        dynamic_critic_kind: which critic that is, in words.
+        dQ_min: Proposition 4.1's minimum value drop at failure (the crash penalty of the
+            rollouts' environment).
+    """
+
+    critic: torch.nn.Module
+    config: GDCConfig
+    obs: torch.Tensor
+    actions: torch.Tensor
+    seed: int
+    quick: bool
+    R_inf: float
+    dynamic_critic: torch.nn.Module
+    dynamic_critic_kind: str
+    dQ_min: float
 
 
 def decide(hypotheses_met: bool, conclusion_holds: bool) -> Verdict:

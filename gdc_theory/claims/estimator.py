@@ -9,11 +9,10 @@ Contents:
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
-from gdc_theory.claims.base import ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
 
 __all__ = ["check"]
 
@@ -28,12 +27,12 @@ def _softplus_available() -> bool:
     return True
 
 
-def check(ctx: dict[str, Any]) -> list[ClaimResult]:
+def check(inputs: CheckInputs) -> list[ClaimResult]:
     from gdc_theory.estimator_risk import estimator_sine_probe
     from gdc_wrappers.config import GDCConfig
 
-    cfg = ctx["config"]
-    critic, obs, act = ctx["critic"], ctx["obs"], ctx["actions"]
+    cfg = inputs.config
+    critic, obs, act = inputs.critic, inputs.obs, inputs.actions
     stein = ("gaussian", "gaussian_zero_order")
     base = cfg if cfg.mollifier in stein else GDCConfig.preset("relu", k=cfg.k, c=cfg.c)
     out = []
@@ -41,7 +40,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
         run = GDCConfig(**{**base.to_dict(), "mollifier": mol, "source": base.source})
         eps = float(run.eps)
         omegas = [math.sqrt(2.0) / eps, 100.0, 1e3, 1e4]
-        p = estimator_sine_probe(critic, obs, act, run, omegas, seed=ctx["seed"])
+        p = estimator_sine_probe(critic, obs, act, run, omegas, seed=inputs.seed)
         nums = {
             "max_sup_ratio": max(p.sup_ratios),
             "max_C1_ratio": max(p.C1_ratios),
@@ -75,7 +74,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
                     }
                     if grows and beyond
                     else None,
-                    hypotheses=f"fixed sample set (seed {ctx['seed']}); {p.scope}",
+                    hypotheses=f"fixed sample set (seed {inputs.seed}); {p.scope}",
                     notes="The ratio grows with omega: for a fixed sample set the estimate is "
                     "not sup-norm Lipschitz at all.",
                 )
@@ -89,7 +88,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
                     "sample set u_1..u_n",
                     decide(p.in_scope, ok),
                     nums,
-                    hypotheses=f"fixed sample set (seed {ctx['seed']}); {p.scope}",
+                    hypotheses=f"fixed sample set (seed {inputs.seed}); {p.scope}",
                 )
             )
         else:
@@ -105,7 +104,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
                         **nums,
                         "max_sup_ratio_over_exact_constant": max(p.sup_ratios) / p.exact_constant,
                     },
-                    hypotheses=f"fixed sample set (seed {ctx['seed']}); {p.scope}",
+                    hypotheses=f"fixed sample set (seed {inputs.seed}); {p.scope}",
                     notes="The exact mollifier's constant does not bound this estimator either "
                     "(see max_sup_ratio_over_exact_constant).",
                 )

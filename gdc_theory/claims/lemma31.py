@@ -8,11 +8,9 @@ Contents:
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
-from gdc_theory.claims.base import ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
 
 __all__ = ["check"]
 
@@ -26,7 +24,7 @@ Q_LEMMA31 = (
 )
 
 
-def check(ctx: dict[str, Any]) -> list[ClaimResult]:
+def check(inputs: CheckInputs) -> list[ClaimResult]:
     from gdc_theory.contraction import GDCOperator, pair_ratio, random_mdp, tightness_pair
     from gdc_theory.mollified_risk import (
         L_kappa_continuum,
@@ -36,7 +34,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
         smoothed_sine_ratio,
     )
 
-    c = ctx["config"].c
+    c = inputs.config.c
     grid = np.linspace(-1.0, 1.0, 20001)
     omegas = [10.0, 100.0, 1000.0]
     raw = sine_probe(grid, c, omegas)
@@ -71,7 +69,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
     ]
     eps, n = 0.1, 41
     g = np.linspace(-1.0, 1.0, n)
-    rng = np.random.default_rng(ctx["seed"])
+    rng = np.random.default_rng(inputs.seed)
     P = np.zeros((2, n, 2))
     P[0, :, 1] = P[1, :, 0] = 1.0
     op = GDCOperator(P, np.ones((2, n)), 0.9, g, k=1.0, c=max(c, 1e-12), eps=eps)
@@ -81,7 +79,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
     P2, R2 = random_mdp(2, g, rng)
     op_r = GDCOperator(P2, R2, 0.9, g, k=1.0, c=c, eps=eps)
     worst = 0.0
-    for _ in range(200 if ctx["quick"] else 2000):
+    for _ in range(200 if inputs.quick else 2000):
         q1 = rng.normal(size=(2, n))
         q2 = q1 + 10 ** rng.uniform(-6, 0) * rng.choice([-1.0, 1.0], size=(2, n))
         worst = max(

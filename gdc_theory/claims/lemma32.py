@@ -13,7 +13,7 @@ from typing import Any
 
 import torch
 
-from gdc_theory.claims.base import ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
 from gdc_theory.critics import ConcatCritic, first_mlp
 
 __all__ = ["check"]
@@ -26,7 +26,7 @@ Q_LEMMA32 = (
 )
 
 
-def check(ctx: dict[str, Any]) -> list[ClaimResult]:
+def check(inputs: CheckInputs) -> list[ClaimResult]:
     from gdc_theory.gradient_lipschitz import (
         lipsdp_certificate,
         lipsdp_compositional,
@@ -40,13 +40,13 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
     )
     from gdc_theory.mlp import layers_to_module, mlp_layers
 
-    critic, obs, act = ctx["critic"], ctx["obs"], ctx["actions"]
+    critic, obs, act = inputs.critic, inputs.obs, inputs.actions
     layers = mlp_layers(first_mlp(critic))
     od = obs.shape[-1]
     sl = slice(od, od + act.shape[-1])
     t0 = time.perf_counter()
     sampled = float(
-        sampled_gradient_lipschitz(ConcatCritic(first_mlp(critic)), obs, act, seed=ctx["seed"])
+        sampled_gradient_lipschitz(ConcatCritic(first_mlp(critic)), obs, act, seed=inputs.seed)
     )
     product = float(spectral_norm_product(layers, sl))
     widest = max(L.W.shape[0] for L in layers)
@@ -80,7 +80,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
             hypotheses="activations with bounded derivatives (ReLU: slope in [0, 1])",
         )
     ]
-    n_h = 16 if ctx["quick"] else 64
+    n_h = 16 if inputs.quick else 64
     relu = any(L.activation == "relu" for L in layers)
     s_obs, s_act = obs[:n_h].double(), act[:n_h].double()
     eps = 0.05
@@ -93,8 +93,8 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
                 s_obs,
                 s_act,
                 eps,
-                n_samples=64 if ctx["quick"] else 256,
-                seed=ctx["seed"],
+                n_samples=64 if inputs.quick else 256,
+                seed=inputs.seed,
             )
 
         what = (
@@ -103,7 +103,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
     else:
 
         def lip(ls: Any) -> float:
-            return sampled_hessian_lipschitz(list(ls), s_obs, s_act, seed=ctx["seed"])
+            return sampled_hessian_lipschitz(list(ls), s_obs, s_act, seed=inputs.seed)
 
         what = "smooth critic: exact autodiff Hessians"
     s1 = lip(layers)

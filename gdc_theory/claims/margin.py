@@ -8,9 +8,8 @@ Contents:
 from __future__ import annotations
 
 import math
-from typing import Any
 
-from gdc_theory.claims.base import ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
 from gdc_theory.estimator_risk import SineBump
 
 __all__ = ["check"]
@@ -24,30 +23,30 @@ Q_APPK = (
 )
 
 
-def check(ctx: dict[str, Any]) -> list[ClaimResult]:
+def check(inputs: CheckInputs) -> list[ClaimResult]:
     from gdc_theory.estimator_risk import risk_kappa
     from gdc_theory.margin import contraction_margin
 
-    cfg = ctx["config"]
-    critic, obs, act = ctx["critic"], ctx["obs"], ctx["actions"]
+    cfg = inputs.config
+    critic, obs, act = inputs.critic, inputs.obs, inputs.actions
     m = contraction_margin(
         critic,
         cfg,
         obs,
         act,
         0.99,
-        ctx["R_inf"],
+        inputs.R_inf,
         tau=0.0,
         C_tau=1.0,
-        seed=ctx["seed"],
-        n_perturbations=4 if ctx["quick"] else 16,
+        seed=inputs.seed,
+        n_perturbations=4 if inputs.quick else 16,
     )
     eps_abs = m.eps_abs
     omega = 100.0 if cfg.mollifier == "none" else math.sqrt(2.0) / eps_abs
     delta = 1e-4
     bump = SineBump(critic, delta, omega)
-    k0 = risk_kappa(critic, obs, act, cfg, None, ctx["seed"]).detach()
-    k1 = risk_kappa(bump, obs, act, cfg, None, ctx["seed"]).detach()
+    k0 = risk_kappa(critic, obs, act, cfg, None, inputs.seed).detach()
+    k1 = risk_kappa(bump, obs, act, cfg, None, inputs.seed).detach()
     sine_ratio = float((k1 - k0).abs().max()) / delta
     beaten = sine_ratio > m.perturbation_L
     return [
@@ -61,7 +60,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
                 "certified_L": m.certified_L,
                 "perturbation_margin": m.perturbation_margin,
                 "certified_margin": m.certified_margin,
-                "R_inf": ctx["R_inf"],
+                "R_inf": inputs.R_inf,
                 "eps_abs": eps_abs,
                 "mollifier": cfg.mollifier,
                 "n_nonfinite": m.n_nonfinite,

@@ -10,9 +10,8 @@ Contents:
 from __future__ import annotations
 
 import math
-from typing import Any
 
-from gdc_theory.claims.base import ClaimResult, Verdict, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 
 __all__ = ["check"]
 
@@ -25,7 +24,7 @@ Q_PROP41 = (
 )
 
 
-def check(ctx: dict[str, Any]) -> list[ClaimResult]:
+def check(inputs: CheckInputs) -> list[ClaimResult]:
     from gdc_theory.rollout_margin import calibrated_margin, rollout_check
     from gdc_theory.safety_margin import (
         printed_C_tau_a_needed,
@@ -33,8 +32,8 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
         static_boundary_witness,
     )
 
-    quick = ctx["quick"]
-    model, nums = search_printed_violation(seed=ctx["seed"], n_models=300 if quick else 3000)
+    quick = inputs.quick
+    model, nums = search_printed_violation(seed=inputs.seed, n_models=300 if quick else 3000)
     sw = static_boundary_witness()
     printed_false = sw["hypotheses_met"] and sw["violated_for_all"]
     printed = ClaimResult(
@@ -75,7 +74,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
         "V_max",
     )
     roll = rollout_check(
-        ctx["dynamic_critic"], n_episodes=1 if quick else 3, seed=ctx["seed"], dQ_min=ctx["dQ_min"]
+        inputs.dynamic_critic, n_episodes=1 if quick else 3, seed=inputs.seed, dQ_min=inputs.dQ_min
     )
     if roll.n_applicable == 0:
         verdict: Verdict = "not applicable"
@@ -94,7 +93,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
             "upper_holds_fraction": roll.corrected_upper_holds_fraction,
             "upper_over_d_median": roll.upper_over_d_median,
             "printed_holds_fraction": roll.printed_holds_fraction,
-            "critic": ctx["dynamic_critic_kind"],
+            "critic": inputs.dynamic_critic_kind,
             "dQ_min": roll.settings["dQ_min"],
             "eta": roll.settings["eta"],
         },
@@ -108,7 +107,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
         lag_steps=5,
         n_calibration=100,
         n_test=100,
-        seed=ctx["seed"],
+        seed=inputs.seed,
     )
     tol = 2.0 * math.sqrt(cm.alpha * (1 - cm.alpha) / cm.n_test)
     margin = ClaimResult(

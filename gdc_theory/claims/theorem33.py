@@ -8,11 +8,9 @@ Contents:
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
-from gdc_theory.claims.base import ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
 
 __all__ = ["check"]
 
@@ -30,7 +28,7 @@ Q_E3 = (
 )
 
 
-def check(ctx: dict[str, Any]) -> list[ClaimResult]:
+def check(inputs: CheckInputs) -> list[ClaimResult]:
     from gdc_theory.contraction import (
         GDCOperator,
         algorithm1_counterexample,
@@ -42,13 +40,13 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
     )
     from gdc_theory.lag import inexact_iteration_check, lag_witness
 
-    cfg = ctx["config"]
-    quick = ctx["quick"]
+    cfg = inputs.config
+    quick = inputs.quick
     f = theorem33_counterexample(
         k=cfg.k,
         c=cfg.c,
         eps=1e-3,
-        seed=ctx["seed"],
+        seed=inputs.seed,
         n_restarts=12 if quick else 48,
         n_local=8 if quick else 48,
     )
@@ -99,13 +97,13 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
     # eq. 2.4: sigma at (s, a); (3.2) met by scaling the rewards
     n = 41
     g = np.linspace(-1.0, 1.0, n)
-    rng = np.random.default_rng(ctx["seed"])
+    rng = np.random.default_rng(inputs.seed)
     P, R = random_mdp(3, g, rng)
     probe = GDCOperator(P, R, 0.5, g, k=cfg.k, c=cfg.c, eps=0.1)
     scale = 0.4 / (cfg.k / 4.0 * max(probe.L_kappa(), printed_rho(probe)["L_kappa_continuum"]))
     op = GDCOperator(P, R * scale, 0.5, g, k=cfg.k, c=cfg.c, eps=0.1, evaluate_at="current")
     rho = printed_rho(op)
-    found = search_modulus(op, seed=ctx["seed"], n_restarts=16 if quick else 64, n_local=16)
+    found = search_modulus(op, seed=inputs.seed, n_restarts=16 if quick else 64, n_local=16)
     worst = found.ratio
     for _ in range(100 if quick else 1000):
         q1 = rng.normal(size=op.shape)
@@ -142,7 +140,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
         },
         hypotheses="gamma < 1; sigma independent of Q",
     )
-    lw = lag_witness(0.5, 0.1, seed=ctx["seed"])
+    lw = lag_witness(0.5, 0.1, seed=inputs.seed)
     lag_false = lw.hypothesis_met and not lw.has_fixed_point
     lag = ClaimResult(
         "Theorem 3.3 (additive lag)",
@@ -170,7 +168,7 @@ def check(ctx: dict[str, Any]) -> list[ClaimResult]:
         notes="T(x) - x < 0 on [0, inf) and > 0 on (-inf, 0): no fixed point; iterates settle "
         "on a 2-cycle.",
     )
-    ii = inexact_iteration_check(seed=ctx["seed"])
+    ii = inexact_iteration_check(seed=inputs.seed)
     inexact = ClaimResult(
         "Theorem 3.3 (inexact iteration)",
         "corrected lag statement: Q_{k+1} = T Q_k + e_k, T a rho-contraction, ||e_k|| <= b: "
