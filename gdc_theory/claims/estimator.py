@@ -4,17 +4,73 @@ Contents:
     * :func:`check` - the claims ``Lemma 3.1 (first-order Stein, sup norm)``, ``(first-order
       Stein, C^1 norm)``, ``(zero-order Stein, sup norm)`` and ``(softplus surrogate)``
       (numbers from :mod:`gdc_theory.estimator_risk`).
+    * :func:`first_order_sup_verdict`, :func:`first_order_C1_verdict`,
+      :func:`zero_order_sup_verdict`, :func:`softplus_surrogate_verdict` - each claim's verdict
+      from its numbers (``check`` and the tests call them).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
-from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 
-__all__ = ["check"]
+__all__ = [
+    "check",
+    "first_order_C1_verdict",
+    "first_order_sup_verdict",
+    "softplus_surrogate_verdict",
+    "zero_order_sup_verdict",
+]
+
+
+def _grows_beyond(
+    omegas: Sequence[float], sup_ratios: Sequence[float], exact_constant: float
+) -> bool:
+    order = np.argsort(omegas)  # sqrt(2)/eps need not be the smallest frequency
+    grows = bool(np.all(np.diff(np.asarray(sup_ratios)[order]) > 0))
+    return grows and max(sup_ratios) > exact_constant
+
+
+def first_order_sup_verdict(
+    in_scope: bool, omegas: Sequence[float], sup_ratios: Sequence[float], exact_constant: float
+) -> Verdict:
+    """``Lemma 3.1 (first-order Stein, sup norm)``: ``"false"`` when the sine-bump ratios, taken
+    in increasing ``omega``, keep growing and end above the exact mollifier's constant;
+    ``"vacuous"`` when the configuration is out of the constants' scope
+    (:func:`~gdc_theory.estimator_risk.estimator_scope`).
+
+    Example:
+        >>> first_order_sup_verdict(True, [100.0, 10.0], [300.0, 150.0], 200.0)
+        'false'
+    """
+    return decide(in_scope, not _grows_beyond(omegas, sup_ratios, exact_constant))
+
+
+def first_order_C1_verdict(
+    in_scope: bool, C1_ratios: Sequence[float], C1_constant: float
+) -> Verdict:
+    """``Lemma 3.1 (first-order Stein, C^1 norm)``: ``"holds"`` when no ``C^1`` ratio exceeds the
+    sample set's constant (up to a relative ``1e-6``); ``"vacuous"`` out of scope."""
+    return decide(in_scope, max(C1_ratios) <= C1_constant * (1 + 1e-6))
+
+
+def zero_order_sup_verdict(
+    in_scope: bool, sup_ratios: Sequence[float], sup_constant: float
+) -> Verdict:
+    """``Lemma 3.1 (zero-order Stein, sup norm)``: ``"holds"`` when no sup-norm ratio exceeds
+    the sample set's constant (up to a relative ``1e-6``); ``"vacuous"`` out of scope."""
+    return decide(in_scope, max(sup_ratios) <= sup_constant * (1 + 1e-6))
+
+
+def softplus_surrogate_verdict() -> Verdict:
+    """``Lemma 3.1 (softplus surrogate)``: always ``"not applicable"``: the surrogate's kappa is
+    a function of the critic's parameters, not a functional of Q, so a sup-norm statement in Q
+    does not apply to it."""
+    return "not applicable"
 
 
 def _softplus_available() -> bool:
@@ -28,6 +84,7 @@ def _softplus_available() -> bool:
 
 
 def check(inputs: CheckInputs) -> list[ClaimResult]:
+    """The Lemma 3.1 claims on the kappa estimators GDC runs (on ``inputs.critic``'s batch)."""
     from gdc_theory.estimator_risk import estimator_sine_probe
     from gdc_wrappers.config import GDCConfig
 
@@ -54,9 +111,6 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             "scope": p.scope,
         }
         if mol == "gaussian":
-            order = np.argsort(p.omegas)  # sqrt(2)/eps need not be the smallest frequency
-            grows = bool(np.all(np.diff(np.asarray(p.sup_ratios)[order]) > 0))
-            beyond = max(p.sup_ratios) > p.exact_constant
             out.append(
                 ClaimResult(
                     "Lemma 3.1 (first-order Stein, sup norm)",
@@ -64,7 +118,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
                     "antithetic samples, one fixed sample set) obeys Lemma 3.1 / App. K's "
                     "certified constant: |kappa(Q1) - kappa(Q2)| <= L ||Q1 - Q2||_inf with "
                     "L = sqrt(2/pi)/eps + c 4 phi(1)/eps^2",
-                    decide(p.in_scope, not (grows and beyond)),
+                    first_order_sup_verdict(p.in_scope, p.omegas, p.sup_ratios, p.exact_constant),
                     nums,
                     {
                         "Q2": "Q1 + 1e-4 sin(omega a_0)",
@@ -72,34 +126,34 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
                         "kappa_change_over_sup_norm": p.sup_ratios,
                         "exceeds_exact_constant_by": max(p.sup_ratios) / p.exact_constant,
                     }
-                    if grows and beyond
+                    if _grows_beyond(p.omegas, p.sup_ratios, p.exact_constant)
                     else None,
                     hypotheses=f"fixed sample set (seed {inputs.seed}); {p.scope}",
                     notes="The ratio grows with omega: for a fixed sample set the estimate is "
                     "not sup-norm Lipschitz at all.",
                 )
             )
-            ok = max(p.C1_ratios) <= p.sample_constants.get("C1_constant", math.inf) * (1 + 1e-6)
+            C1_constant = p.sample_constants.get("C1_constant", math.inf)
             out.append(
                 ClaimResult(
                     "Lemma 3.1 (first-order Stein, C^1 norm)",
                     "corrected statement for the estimator run: |kappa(Q1) - kappa(Q2)| <= "
                     "(1 + c mean_i ||u_i / sigma||) sup_a ||grad_a (Q1 - Q2)|| for the fixed "
                     "sample set u_1..u_n",
-                    decide(p.in_scope, ok),
+                    first_order_C1_verdict(p.in_scope, p.C1_ratios, C1_constant),
                     nums,
                     hypotheses=f"fixed sample set (seed {inputs.seed}); {p.scope}",
                 )
             )
         else:
-            ok = max(p.sup_ratios) <= p.sample_constants.get("sup_constant", math.inf) * (1 + 1e-6)
+            sup_constant = p.sample_constants.get("sup_constant", math.inf)
             out.append(
                 ClaimResult(
                     "Lemma 3.1 (zero-order Stein, sup norm)",
                     "the zero-order estimate (mollifier='gaussian_zero_order') is sup-norm "
                     "Lipschitz with the sample-set constant mean_i ||u~_i|| + 2 c mean_i "
                     "||u~_i u~_i^T - diag(1/sigma^2)||_2",
-                    decide(p.in_scope, ok),
+                    zero_order_sup_verdict(p.in_scope, p.sup_ratios, sup_constant),
                     {
                         **nums,
                         "max_sup_ratio_over_exact_constant": max(p.sup_ratios) / p.exact_constant,
@@ -115,7 +169,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             "Lemma 3.1 (softplus surrogate)",
             "a deterministic softplus-surrogate curvature estimator "
             "(GDCConfig(mollifier='softplus')) is sup-norm Lipschitz in Q",
-            "not applicable",
+            softplus_surrogate_verdict(),
             {"available": available},
             hypotheses="kappa is a functional of Q as a function",
             notes="The surrogate replaces each ReLU unit of the critic by a softplus whose "

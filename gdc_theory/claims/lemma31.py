@@ -4,15 +4,19 @@ Lipschitz in Q; without a mollifier it is not.
 Contents:
     * :func:`check` - the claims ``Lemma 3.1 (no mollifier)`` and ``Lemma 3.1 (mollified)``
       (numbers from :mod:`gdc_theory.mollified_risk` and :mod:`gdc_theory.contraction`).
+    * :func:`no_mollifier_verdict`, :func:`mollified_verdict` - each claim's verdict from its
+      numbers (``check`` and the tests call them).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 
-__all__ = ["check"]
+__all__ = ["check", "mollified_verdict", "no_mollifier_verdict"]
 
 
 Q_LEMMA31 = (
@@ -24,7 +28,45 @@ Q_LEMMA31 = (
 )
 
 
+def _grows_like_c_omega2(c: float, omegas: Sequence[float], ratios: Sequence[float]) -> bool:
+    return bool(c > 0 and np.all(np.diff(ratios) > 0) and ratios[-1] >= 0.99 * c * omegas[-1] ** 2)
+
+
+def no_mollifier_verdict(c: float, omegas: Sequence[float], ratios: Sequence[float]) -> Verdict:
+    """``Lemma 3.1 (no mollifier)``: ``"false"`` when the sine-bump ratios
+    ``|kappa(delta sin(omega a)) - kappa(0)| / delta`` (increasing ``omegas``) keep growing and
+    the last reaches ``0.99 c omega^2``, so no sup-norm constant exists; ``"vacuous"`` when
+    ``c <= 0`` (no curvature term).
+
+    Example:
+        >>> no_mollifier_verdict(0.5, [10.0, 100.0], [51.0, 5001.0])
+        'false'
+    """
+    return decide(c > 0, not _grows_like_c_omega2(c, omegas, ratios))
+
+
+def mollified_verdict(
+    eps: float,
+    L_kappa_discrete: float,
+    max_ratio_random_pairs: float,
+    L_kappa_continuum_exact: float,
+    max_ratio_continuum_sine: float,
+) -> Verdict:
+    """``Lemma 3.1 (mollified)``: ``"holds"`` when no measured ratio exceeds its constant (up to a
+    relative ``1e-9`` on the grid and ``1e-12`` in the closed form); ``"vacuous"`` unless
+    ``eps > 0``.
+
+    Example:
+        >>> mollified_verdict(0.1, 48.9, 48.9, 48.88, 37.2)
+        'holds'
+    """
+    on_grid = max_ratio_random_pairs <= L_kappa_discrete * (1 + 1e-9)
+    in_continuum = max_ratio_continuum_sine <= L_kappa_continuum_exact * (1 + 1e-12)
+    return decide(eps > 0, on_grid and in_continuum)
+
+
 def check(inputs: CheckInputs) -> list[ClaimResult]:
+    """The Lemma 3.1 claims on the exactly mollified risk and without a mollifier."""
     from gdc_theory.contraction import GDCOperator, pair_ratio, random_mdp, tightness_pair
     from gdc_theory.mollified_risk import (
         L_kappa_continuum,
@@ -39,14 +81,14 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
     omegas = [10.0, 100.0, 1000.0]
     raw = sine_probe(grid, c, omegas)
     closed = [smoothed_sine_ratio(w, 0.0, c) for w in omegas]
-    grows = bool(c > 0 and np.all(np.diff(raw) > 0) and raw[-1] >= 0.99 * c * omegas[-1] ** 2)
+    verdict = no_mollifier_verdict(c, omegas, raw)
     res = [
         ClaimResult(
             "Lemma 3.1 (no mollifier)",
             "Theorem 3.3's L_kappa exists for kappa of eq. 2.1 computed from Q itself (no "
             'mollifier): "L_kappa is the Lipschitz constant of kappa" (Theorem 3.3), in the sup '
             "norm of Q",
-            decide(c > 0, not grows),
+            verdict,
             {
                 "ratio_at_largest_omega": float(raw[-1]),
                 "c": c,
@@ -61,7 +103,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
                 "kappa_change_over_sup_norm": raw.tolist(),
                 "growth": "ratio = omega sqrt(1 + c^2 omega^2) >= c omega^2: unbounded",
             }
-            if grows
+            if verdict == "false"
             else None,
             hypotheses="Q bounded and C^2; c > 0 (the curvature term is present)",
             notes="No constant exists: the ratio grows like c omega^2.",
@@ -88,14 +130,13 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
     ws = np.geomspace(0.1, 1e3, 400)
     cont_sine = max(smoothed_sine_ratio(float(w), eps, c) for w in ws)
     L_cont = L_kappa_continuum_exact(eps, c)
-    holds = worst <= gap["discrete"] * (1 + 1e-9) and cont_sine <= L_cont * (1 + 1e-12)
     res.append(
         ClaimResult(
             "Lemma 3.1 (mollified)",
             Q_LEMMA31 + " Checked for the exactly mollified kappa in one action dimension: on the "
             "discretised operator of the finite-MDP checks (grid constant) and in the continuum "
             "(closed-form constant).",
-            decide(eps > 0, holds),
+            mollified_verdict(eps, gap["discrete"], worst, L_cont, cont_sine),
             {
                 "eps": eps,
                 "L_kappa_discrete": gap["discrete"],

@@ -4,19 +4,22 @@ Contents:
     * :func:`check` - the claims ``Lemma 3.2 (gradient)`` and ``Lemma 3.2 (Hessian)``
       (numbers from :mod:`gdc_theory.gradient_lipschitz` and
       :mod:`gdc_theory.hessian_lipschitz`).
+    * :func:`gradient_verdict`, :func:`hessian_verdict` - each claim's verdict from its numbers
+      (``check`` and the tests call them).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
 
-from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 from gdc_theory.critics import ConcatCritic, first_mlp
 
-__all__ = ["check"]
+__all__ = ["check", "gradient_verdict", "hessian_verdict"]
 
 
 Q_LEMMA32 = (
@@ -26,7 +29,38 @@ Q_LEMMA32 = (
 )
 
 
+def gradient_verdict(
+    sampled_lower_bound: float, sdp_bound: float, sdp_certified: bool, spectral_norm_product: float
+) -> Verdict:
+    """``Lemma 3.2 (gradient)``: ``"holds"`` when sampled lower bound <= LipSDP certificate <=
+    spectral-norm product (each step up to a relative ``1e-6``; the certificate only when it
+    was verified), ``"false"`` otherwise.
+
+    Example:
+        >>> gradient_verdict(0.17, 0.43, True, 1.25), gradient_verdict(2.0, 0.43, True, 1.25)
+        ('holds', 'false')
+    """
+    sampled, product = sampled_lower_bound, spectral_norm_product
+    in_order = sampled <= product * (1 + 1e-6) and (
+        not sdp_certified or (sampled <= sdp_bound * (1 + 1e-6) <= product * (1 + 1e-6) ** 2)
+    )
+    return decide(True, in_order)
+
+
+def _all_violated(rows: Sequence[Mapping[str, Any]]) -> bool:
+    return bool(rows and all(r["violated"] for r in rows))
+
+
+def hessian_verdict(lipschitz_at_t1: float, rows: Sequence[Mapping[str, Any]]) -> Verdict:
+    """``Lemma 3.2 (Hessian)``: ``"false"`` when every row of the printed-form witness (one
+    constant ``C`` each, :func:`~gdc_theory.hessian_lipschitz.printed_hessian_form_witness`)
+    is ``violated``; ``"vacuous"`` unless the measured Hessian-Lipschitz constant at ``t = 1``
+    is positive."""
+    return decide(lipschitz_at_t1 > 0, not _all_violated(rows))
+
+
 def check(inputs: CheckInputs) -> list[ClaimResult]:
+    """The Lemma 3.2 claims on the first MLP head of ``inputs.critic``."""
     from gdc_theory.gradient_lipschitz import (
         lipsdp_certificate,
         lipsdp_compositional,
@@ -57,9 +91,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         sdp_bound, _, results = lipsdp_compositional(layers, sl)
         sdp_bound, sdp_kind = float(sdp_bound), "lipsdp_compositional"
         sdp_ok = bool(results) and all(r.certified for r in results)
-    in_order = sampled <= product * (1 + 1e-6) and (
-        not sdp_ok or (sampled <= sdp_bound * (1 + 1e-6) <= product * (1 + 1e-6) ** 2)
-    )
+    verdict = gradient_verdict(sampled, sdp_bound, sdp_ok, product)
     out = [
         ClaimResult(
             "Lemma 3.2 (gradient)",
@@ -67,7 +99,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             + " First part, read as L_a <= C prod ||W_l||_2 with C = prod sup|act'| (L_a the "
             "action-Lipschitz constant of Q): sampled lower bound <= LipSDP certificate "
             "(re-verified in numpy) <= spectral-norm product",
-            decide(True, in_order),
+            verdict,
             {
                 "sampled_lower_bound": sampled,
                 "sdp_bound": sdp_bound,
@@ -76,7 +108,9 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
                 "sdp_certified": sdp_ok,
                 "seconds": time.perf_counter() - t0,
             },
-            None if in_order else {"sampled": sampled, "sdp": sdp_bound, "product": product},
+            None
+            if verdict == "holds"
+            else {"sampled": sampled, "sdp": sdp_bound, "product": product},
             hypotheses="activations with bounded derivatives (ReLU: slope in [0, 1])",
         )
     ]
@@ -108,14 +142,13 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         what = "smooth critic: exact autodiff Hessians"
     s1 = lip(layers)
     rows = printed_hessian_form_witness(lip, layers, (1e-3, 1.0, 1e3), sl)
-    all_violated = bool(rows and all(r["violated"] for r in rows))
     out.append(
         ClaimResult(
             "Lemma 3.2 (Hessian)",
             Q_LEMMA32
             + " Second part: there is a C with Lip(H Q^eps) <= C (prod ||W_l||_2)^2 for every "
             "such network. Witness family: the critic with its last layer scaled by t.",
-            decide(s1 > 0, not all_violated),
+            hessian_verdict(s1, rows),
             {
                 "critic": what,
                 "sampled_hessian_lipschitz_at_t1": s1,
@@ -123,7 +156,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
                 "constants_C": [r["C"] for r in rows],
             },
             {"rows": rows, "statement": "C (prod ||W(t)||)^2 < sampled Lip(H) at scale t"}
-            if all_violated
+            if _all_violated(rows)
             else None,
             hypotheses="activations with bounded derivatives; a nonzero Hessian-Lipschitz "
             "constant at t = 1 (measured)",

@@ -3,16 +3,17 @@
 Contents:
     * :func:`check` - the claim ``App. K margin`` (numbers from :mod:`gdc_theory.margin`
       and a sine bump of :mod:`gdc_theory.estimator_risk`).
+    * :func:`margin_verdict` - its verdict from its numbers (``check`` and the tests call it).
 """
 
 from __future__ import annotations
 
 import math
 
-from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 from gdc_theory.estimator_risk import SineBump
 
-__all__ = ["check"]
+__all__ = ["check", "margin_verdict"]
 
 
 Q_APPK = (
@@ -23,7 +24,20 @@ Q_APPK = (
 )
 
 
+def margin_verdict(perturbation_L: float, sine_ratio: float) -> Verdict:
+    """``App. K margin``: ``"false"`` when a sine bump changes kappa per change of Q (sup norm) by
+    more than the perturbation estimate ``perturbation_L``; ``"vacuous"`` unless that estimate is
+    finite.
+
+    Example:
+        >>> margin_verdict(12678.8, 994814.7), margin_verdict(float("inf"), 994814.7)
+        ('false', 'vacuous')
+    """
+    return decide(math.isfinite(perturbation_L), not sine_ratio > perturbation_L)
+
+
 def check(inputs: CheckInputs) -> list[ClaimResult]:
+    """The App. K claim on ``inputs.critic``'s batch."""
     from gdc_theory.estimator_risk import risk_kappa
     from gdc_theory.margin import contraction_margin
 
@@ -54,7 +68,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             "App. K margin",
             Q_APPK + ": the perturbation estimate bounds every change of kappa per change of Q "
             "(sup norm), so the logged margin is a contraction margin",
-            decide(math.isfinite(m.perturbation_L), not beaten),
+            margin_verdict(m.perturbation_L, sine_ratio),
             {
                 "perturbation_L": m.perturbation_L,
                 "certified_L": m.certified_L,

@@ -5,6 +5,9 @@ Contents:
     * :func:`check` - the claims ``Proposition 4.1 (printed)``, ``(corrected, exact models)``,
       ``(corrected, rollouts)`` and ``(calibrated margin)`` (numbers from
       :mod:`gdc_theory.safety_margin` and :mod:`gdc_theory.rollout_margin`).
+    * :func:`printed_verdict`, :func:`corrected_models_verdict`, :func:`rollouts_verdict`,
+      :func:`calibrated_margin_verdict` - each claim's verdict from its numbers (``check`` and
+      the tests call them); :func:`coverage_tolerance` - the calibrated margin's tolerance.
 """
 
 from __future__ import annotations
@@ -13,7 +16,14 @@ import math
 
 from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 
-__all__ = ["check"]
+__all__ = [
+    "calibrated_margin_verdict",
+    "check",
+    "corrected_models_verdict",
+    "coverage_tolerance",
+    "printed_verdict",
+    "rollouts_verdict",
+]
 
 
 Q_PROP41 = (
@@ -24,7 +34,46 @@ Q_PROP41 = (
 )
 
 
+def printed_verdict(hypotheses_met: bool, violated_for_all: bool) -> Verdict:
+    """``Proposition 4.1 (printed)``: ``"false"`` when Assumption 4.1 is met and eq. 4.1 fails
+    for every constant tried (``d^2 <`` its right-hand side)."""
+    return decide(hypotheses_met, not (hypotheses_met and violated_for_all))
+
+
+def corrected_models_verdict(models: int, holds_fraction: float) -> Verdict:
+    """``Proposition 4.1 (corrected, exact models)``: ``"holds"`` when the corrected bounds hold
+    on every model; ``"vacuous"`` when there is no model."""
+    return decide(models > 0, holds_fraction == 1.0)
+
+
+def rollouts_verdict(applicable_states: int, holds_fraction_applicable: float) -> Verdict:
+    """``Proposition 4.1 (corrected, rollouts)``: ``"not applicable"`` when (A1)-(A2) hold at no
+    state; otherwise ``"holds"`` when the corrected bounds hold at every state where they do."""
+    if applicable_states == 0:
+        return "not applicable"
+    return decide(True, holds_fraction_applicable == 1.0)
+
+
+def coverage_tolerance(alpha: float, n_test: int) -> float:
+    """Two binomial standard errors of a coverage of ``1 - alpha`` on ``n_test`` episodes.
+
+    Example:
+        >>> round(coverage_tolerance(0.1, 100), 12)
+        0.06
+    """
+    return 2.0 * math.sqrt(alpha * (1 - alpha) / n_test)
+
+
+def calibrated_margin_verdict(q: float, test_coverage: float, alpha: float, n_test: int) -> Verdict:
+    """``Proposition 4.1 (calibrated margin)``: ``"holds"`` when the held-out coverage is at least
+    ``1 - alpha`` less :func:`coverage_tolerance`; ``"vacuous"`` unless the quantile ``q`` is
+    finite."""
+    tol = coverage_tolerance(alpha, n_test)
+    return decide(math.isfinite(q), test_coverage >= (1 - alpha) - tol)
+
+
 def check(inputs: CheckInputs) -> list[ClaimResult]:
+    """The Proposition 4.1 claims: exact models, rollouts of ``inputs.dynamic_critic``."""
     from gdc_theory.rollout_margin import calibrated_margin, rollout_check
     from gdc_theory.safety_margin import (
         printed_C_tau_a_needed,
@@ -35,11 +84,11 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
     quick = inputs.quick
     model, nums = search_printed_violation(seed=inputs.seed, n_models=300 if quick else 3000)
     sw = static_boundary_witness()
-    printed_false = sw["hypotheses_met"] and sw["violated_for_all"]
+    verdict = printed_verdict(sw["hypotheses_met"], sw["violated_for_all"])
     printed = ClaimResult(
         "Proposition 4.1 (printed)",
         Q_PROP41,
-        decide(sw["hypotheses_met"], not printed_false),
+        verdict,
         {
             "static_boundary_d": sw["d"],
             "static_boundary_printed_rhs": sw["rows"][0]["printed_rhs"],
@@ -50,7 +99,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             if model is not None
             else None,
         },
-        sw if printed_false else None,
+        sw if verdict == "false" else None,
         hypotheses="Assumption 4.1 with a static boundary (V_max = 0) and an exact predictor "
         "(eps_p = 0, ||B'_hat|| = 0); exact quadratic value along the normal, eta = 0",
         notes="Every term of the denominator vanishes, so eq. 4.1 demands d^2 >= inf for any "
@@ -61,7 +110,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         "Proposition 4.1 (corrected, exact models)",
         "2D/(G + sqrt(G^2 + 2 lam_upper D)) - V_max tau_a - eps_pos <= d <= sqrt(2 (dQ_max + "
         "eta)/lam_lower) + V_max tau_a + eps_pos, D = max(dQ_min - eta, 0)",
-        decide(nums["models"] > 0, nums["corrected_holds_fraction"] == 1.0),
+        corrected_models_verdict(nums["models"], nums["corrected_holds_fraction"]),
         {
             "models": nums["models"],
             "holds_fraction_models": nums["corrected_holds_fraction"],
@@ -76,15 +125,11 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
     roll = rollout_check(
         inputs.dynamic_critic, n_episodes=1 if quick else 3, seed=inputs.seed, dQ_min=inputs.dQ_min
     )
-    if roll.n_applicable == 0:
-        verdict: Verdict = "not applicable"
-    else:
-        verdict = decide(True, roll.corrected_holds_fraction_applicable == 1.0)
     rollouts = ClaimResult(
         "Proposition 4.1 (corrected, rollouts)",
         "the corrected bounds at the states of GDC/DynamicOptimalTrap-v0 rollouts (detour "
         "policy), with the critic's measured curvature",
-        verdict,
+        rollouts_verdict(roll.n_applicable, roll.corrected_holds_fraction_applicable),
         {
             "states": roll.n_states,
             "hypotheses_hold_fraction": roll.hypotheses_fraction,
@@ -109,13 +154,13 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         n_test=100,
         seed=inputs.seed,
     )
-    tol = 2.0 * math.sqrt(cm.alpha * (1 - cm.alpha) / cm.n_test)
+    tol = coverage_tolerance(cm.alpha, cm.n_test)
     margin = ClaimResult(
         "Proposition 4.1 (calibrated margin)",
         "data-driven replacement: d(t) >= d(t - tau_a) - q with q the split-conformal "
         "(1 - alpha) quantile of d(t - tau_a) - d(t) over calibration episodes; P >= 1 - alpha "
         "on a fresh episode (alpha = 0.1, tau_a = 5 steps)",
-        decide(math.isfinite(cm.q), cm.test_coverage >= (1 - cm.alpha) - tol),
+        calibrated_margin_verdict(cm.q, cm.test_coverage, cm.alpha, cm.n_test),
         {
             "q": cm.q,
             "test_coverage": cm.test_coverage,

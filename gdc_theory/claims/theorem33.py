@@ -4,15 +4,37 @@ Contents:
     * :func:`check` - the claims ``Theorem 3.3 (source settings)``, ``(Algorithm 1)``,
       ``(eq. 2.4)``, ``(fixed sigma)``, ``(additive lag)`` and ``(inexact iteration)``
       (numbers from :mod:`gdc_theory.contraction` and :mod:`gdc_theory.lag`).
+    * :func:`source_settings_verdict`, :func:`algorithm1_verdict`, :func:`eq24_verdict`,
+      :func:`fixed_sigma_verdict`, :func:`additive_lag_verdict`,
+      :func:`inexact_iteration_verdict` - each claim's verdict from its numbers (``check`` and
+      the tests call them).
+
+A ratio ``||T Q1 - T Q2|| / ||Q1 - Q2||`` found by a search carries its floating-point
+uncertainty ``rounding`` (:class:`~gdc_theory.contraction.ModulusWitness`): a bound is refuted
+only by a ratio above it by more than that, and confirmed by one below it plus that.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from gdc_theory.claims.base import CheckInputs, ClaimResult, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 
-__all__ = ["check"]
+if TYPE_CHECKING:
+    from gdc_theory.contraction import Theorem33Findings
+
+__all__ = [
+    "additive_lag_verdict",
+    "algorithm1_verdict",
+    "check",
+    "eq24_verdict",
+    "fixed_sigma_verdict",
+    "inexact_iteration_verdict",
+    "source_settings_verdict",
+]
 
 
 Q_THM33 = (
@@ -28,33 +50,66 @@ Q_E3 = (
 )
 
 
-def check(inputs: CheckInputs) -> list[ClaimResult]:
-    from gdc_theory.contraction import (
-        GDCOperator,
-        algorithm1_counterexample,
-        pair_ratio,
-        printed_rho,
-        random_mdp,
-        search_modulus,
-        theorem33_counterexample,
-    )
-    from gdc_theory.lag import inexact_iteration_check, lag_witness
+def source_settings_verdict(hypothesis_met: bool, ratio: float, rounding: float) -> Verdict:
+    """``Theorem 3.3 (source settings)``: ``"vacuous"`` when (3.2) cannot be met; otherwise
+    ``"false"`` when the searched pair expands, ``ratio - rounding > 1`` (a ratio above 1 by
+    no more than its rounding refutes nothing), ``"holds"`` when it does not.
 
-    cfg = inputs.config
-    quick = inputs.quick
-    f = theorem33_counterexample(
-        k=cfg.k,
-        c=cfg.c,
-        eps=1e-3,
-        seed=inputs.seed,
-        n_restarts=12 if quick else 48,
-        n_local=8 if quick else 48,
+    Example:
+        >>> source_settings_verdict(True, 1.0 + 1e-9, 1e-6), source_settings_verdict(True, 2.0, 1e-6)
+        ('holds', 'false')
+        >>> source_settings_verdict(False, 2017.0, 1e-6)
+        'vacuous'
+    """
+    return decide(hypothesis_met, not ratio - rounding > 1.0)
+
+
+def algorithm1_verdict(
+    hypothesis_met: bool, sup_norms: Sequence[float], deltas: Sequence[float], max_ratio: float
+) -> Verdict:
+    """``Theorem 3.3 (Algorithm 1)``: ``"false"`` when (3.2) is met, each pair's measured sup
+    norm equals its ``delta`` (to ``1e-15`` relative) and some ratio exceeds 1; ``"vacuous"``
+    when (3.2) is not met."""
+    norms_ok = all(
+        abs(a - b) <= 1e-15 * max(1.0, b) for a, b in zip(sup_norms, deltas, strict=True)
     )
+    return decide(hypothesis_met, not (hypothesis_met and norms_ok and max_ratio > 1.0))
+
+
+def eq24_verdict(rho_discrete: float, max_ratio: float, rounding: float) -> Verdict:
+    """``Theorem 3.3 (eq. 2.4)``: ``"holds"`` when no ratio exceeds the printed ``rho`` by more
+    than a relative ``1e-9`` plus the search's rounding; ``"vacuous"`` unless ``rho < 1``."""
+    return decide(rho_discrete < 1.0, max_ratio <= rho_discrete * (1 + 1e-9) + rounding)
+
+
+def fixed_sigma_verdict(
+    gamma: float, search_max_ratio: float, rounding: float, constant_shift_ratio: float
+) -> Verdict:
+    """``Theorem 3.3 (fixed sigma)``: ``"holds"`` when the search stays below ``gamma`` plus its
+    rounding and a constant shift attains ``gamma`` (to ``1e-9``)."""
+    attained = abs(constant_shift_ratio - gamma) < 1e-9
+    return decide(True, search_max_ratio <= gamma + rounding and attained)
+
+
+def additive_lag_verdict(hypothesis_met: bool, has_fixed_point: bool) -> Verdict:
+    """``Theorem 3.3 (additive lag)``: ``"false"`` when the map meets E.3's hypothesis
+    (``|T x - T y| <= r |x - y| + b``, ``r + b < 1``) and has no fixed point."""
+    return decide(hypothesis_met, not (hypothesis_met and not has_fixed_point))
+
+
+def inexact_iteration_verdict(max_excess_over_bound: float, equality_case_gap: float) -> Verdict:
+    """``Theorem 3.3 (inexact iteration)``: ``"holds"`` when no iterate exceeds the bound and the
+    equality case attains it (both to ``1e-9``)."""
+    return decide(True, max_excess_over_bound <= 1e-9 and equality_case_gap <= 1e-9)
+
+
+def _source_settings(inputs: CheckInputs, f: Theorem33Findings) -> ClaimResult:
+    cfg = inputs.config
     d = f.to_dict()
-    source = ClaimResult(
+    return ClaimResult(
         "Theorem 3.3 (source settings)",
         Q_THM33 + " At gamma = 0.99, eps = 1e-3 (times 1/sqrt(3)), rewards in [-1, 1].",
-        decide(f.hypothesis_met, f.witness.ratio <= 1.0),
+        source_settings_verdict(f.hypothesis_met, f.witness.ratio, f.witness.rounding),
         {
             "printed_rho_at_tau0": f.printed_rho,
             "printed_rho_continuum_at_tau0": f.printed_rho_continuum,
@@ -72,15 +127,17 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         notes="The hypothesis cannot be met (rho >> 1 with either constant), so the theorem says "
         "nothing here; the operator is not a contraction there either (non_contraction_pair).",
     )
+
+
+def _algorithm1() -> ClaimResult:
+    from gdc_theory.contraction import algorithm1_counterexample
+
     w = algorithm1_counterexample()
-    norms_ok = all(
-        abs(a - b) <= 1e-15 * max(1.0, b) for a, b in zip(w.sup_norms, w.deltas, strict=True)
-    )
-    alg1_false = w.hypothesis_met and norms_ok and w.max_ratio > 1.0
-    alg1 = ClaimResult(
+    verdict = algorithm1_verdict(w.hypothesis_met, w.sup_norms, w.deltas, w.max_ratio)
+    return ClaimResult(
         "Theorem 3.3 (Algorithm 1)",
         Q_THM33 + " With sigma evaluated at the greedy next action (Algorithm 1), no lag.",
-        decide(w.hypothesis_met, not alg1_false),
+        verdict,
         {
             "rho_discrete": w.rho["discrete"],
             "rho_continuum": w.rho["continuum"],
@@ -89,11 +146,23 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             "ratios": w.ratios,
             "log_slope": w.log_slope,
         },
-        w.summary() if alg1_false else None,
+        w.summary() if verdict == "false" else None,
         hypotheses="(3.2) with tau = 0, checked with the grid's and the continuum's L_kappa",
         notes="Two near-tied greedy actions with different risks: a change of delta moves the "
         "argmax, sigma jumps, and the ratio grows like 1/delta. No modulus exists.",
     )
+
+
+def _eq24(inputs: CheckInputs) -> ClaimResult:
+    from gdc_theory.contraction import (
+        GDCOperator,
+        pair_ratio,
+        printed_rho,
+        random_mdp,
+        search_modulus,
+    )
+
+    cfg, quick = inputs.config, inputs.quick
     # eq. 2.4: sigma at (s, a); (3.2) met by scaling the rewards
     n = 41
     g = np.linspace(-1.0, 1.0, n)
@@ -109,10 +178,10 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         q1 = rng.normal(size=op.shape)
         q2 = q1 + 10 ** rng.uniform(-6, 0) * rng.normal(size=op.shape)
         worst = max(worst, pair_ratio(op, q1, q2))
-    current = ClaimResult(
+    return ClaimResult(
         "Theorem 3.3 (eq. 2.4)",
         Q_THM33 + " With sigma evaluated at (s, a) (eq. 2.4), no lag, discretised operator.",
-        decide(rho["discrete"] < 1.0, worst <= rho["discrete"] * (1 + 1e-9) + found.rounding),
+        eq24_verdict(rho["discrete"], worst, found.rounding),
         {
             "rho_discrete": rho["discrete"],
             "rho_continuum": rho["continuum"],
@@ -124,14 +193,18 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         notes="The proof's bound holds for this variant: gamma + k/4 L_kappa ||R+||_inf is a "
         "modulus (attained, see the tests).",
     )
-    fixed = ClaimResult(
+
+
+def _fixed_sigma(f: Theorem33Findings) -> ClaimResult:
+    return ClaimResult(
         "Theorem 3.3 (fixed sigma)",
         "with sigma frozen, T_G is a Bellman operator with reward R - sigma max(R, 0), hence a "
         "gamma-contraction, and the modulus gamma is attained",
-        decide(
-            True,
-            f.fixed_sigma_max_ratio <= 0.99 + f.fixed_sigma_rounding
-            and abs(f.fixed_sigma_ratio_constant_shift - 0.99) < 1e-9,
+        fixed_sigma_verdict(
+            0.99,
+            f.fixed_sigma_max_ratio,
+            f.fixed_sigma_rounding,
+            f.fixed_sigma_ratio_constant_shift,
         ),
         {
             "gamma": 0.99,
@@ -140,13 +213,18 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         },
         hypotheses="gamma < 1; sigma independent of Q",
     )
+
+
+def _additive_lag(inputs: CheckInputs) -> ClaimResult:
+    from gdc_theory.lag import lag_witness
+
     lw = lag_witness(0.5, 0.1, seed=inputs.seed)
-    lag_false = lw.hypothesis_met and not lw.has_fixed_point
-    lag = ClaimResult(
+    verdict = additive_lag_verdict(lw.hypothesis_met, lw.has_fixed_point)
+    return ClaimResult(
         "Theorem 3.3 (additive lag)",
         Q_E3 + ": a map with ||T x - T y|| <= r ||x - y|| + b and r + b < 1 is a contraction "
         "with a unique fixed point",
-        decide(lw.hypothesis_met, not lag_false),
+        verdict,
         {
             "rho": lw.rho,
             "b": lw.b,
@@ -161,21 +239,47 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             "two_cycle": list(lw.two_cycle),
             "ratio_across_0": lw.is_contraction_ratio,
         }
-        if lag_false
+        if verdict == "false"
         else None,
         hypotheses="|T x - T y| <= r |x - y| + b for all x, y (sampled and at the worst pair); "
         "r + b < 1",
         notes="T(x) - x < 0 on [0, inf) and > 0 on (-inf, 0): no fixed point; iterates settle "
         "on a 2-cycle.",
     )
+
+
+def _inexact_iteration(inputs: CheckInputs) -> ClaimResult:
+    from gdc_theory.lag import inexact_iteration_check
+
     ii = inexact_iteration_check(seed=inputs.seed)
-    inexact = ClaimResult(
+    return ClaimResult(
         "Theorem 3.3 (inexact iteration)",
         "corrected lag statement: Q_{k+1} = T Q_k + e_k, T a rho-contraction, ||e_k|| <= b: "
         "||Q_k - Q*|| <= rho^k ||Q_0 - Q*|| + b (1 - rho^k)/(1 - rho), with equality for "
         "T(x) = rho x, e_k = b",
-        decide(True, ii["max_excess_over_bound"] <= 1e-9 and ii["equality_case_gap"] <= 1e-9),
+        inexact_iteration_verdict(ii["max_excess_over_bound"], ii["equality_case_gap"]),
         ii,
         hypotheses="T a rho-contraction (frozen-switch GDC operator, rho = gamma = 0.9)",
     )
+
+
+def check(inputs: CheckInputs) -> list[ClaimResult]:
+    """The Theorem 3.3 claims, on finite MDPs (the critic is not used)."""
+    from gdc_theory.contraction import theorem33_counterexample
+
+    cfg, quick = inputs.config, inputs.quick
+    f = theorem33_counterexample(
+        k=cfg.k,
+        c=cfg.c,
+        eps=1e-3,
+        seed=inputs.seed,
+        n_restarts=12 if quick else 48,
+        n_local=8 if quick else 48,
+    )
+    source = _source_settings(inputs, f)
+    alg1 = _algorithm1()
+    current = _eq24(inputs)
+    fixed = _fixed_sigma(f)
+    lag = _additive_lag(inputs)
+    inexact = _inexact_iteration(inputs)
     return [source, alg1, current, fixed, lag, inexact]

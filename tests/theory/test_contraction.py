@@ -9,11 +9,13 @@ import pytest
 from hypothesis import given, settings, target
 from hypothesis import strategies as st
 
+from gdc_theory.claims.theorem33 import fixed_sigma_verdict, source_settings_verdict
 from gdc_theory.contraction import (
     GDCOperator,
     certified_modulus,
     eps_needed_for_contraction,
     pair_ratio,
+    random_mdp,
     search_modulus,
     theorem33_counterexample,
     tightness_pair,
@@ -171,12 +173,19 @@ def test_theory_theorem33_source_settings_are_vacuous_and_not_a_contraction(k, c
     rho = 0.99 + k / 4 * L_quad * s["R_inf"]
     assert f.printed_rho_continuum == pytest.approx(rho, rel=1e-6)
     assert rho > 1.0 and not f.hypothesis_met
-    # the operator expands the witness pair beyond floating-point uncertainty
+    ratio, rounding = f.witness.ratio, f.witness.rounding
+    assert source_settings_verdict(rho < 1.0, ratio, rounding) == "vacuous"
+    # the operator expands the witness pair beyond floating-point uncertainty: the pair would
+    # refute the conclusion were the hypothesis met (the ratio recomputed from the pair)
+    grid = np.linspace(-1.0, 1.0, s["grid_points"])  # the MDP theorem33_counterexample draws
+    P, R = random_mdp(s["n_states"], grid, np.random.default_rng(0))
+    op = GDCOperator(P, R, 0.99, grid, k=k, c=c, eps=s["eps_abs"])
     assert float(np.abs(f.witness.Q1 - f.witness.Q2).max()) > 0
-    assert f.witness.ratio - f.witness.rounding > 1.0
+    assert pair_ratio(op, f.witness.Q1, f.witness.Q2) == pytest.approx(ratio, rel=1e-9)
+    assert source_settings_verdict(True, ratio, rounding) == "false"
     # with the switch frozen it is a Bellman operator: a gamma-contraction, attained by a shift
-    assert f.fixed_sigma_max_ratio <= 0.99 + f.fixed_sigma_rounding
-    assert f.fixed_sigma_ratio_constant_shift == pytest.approx(0.99, abs=1e-9)
+    shift, found = f.fixed_sigma_ratio_constant_shift, f.fixed_sigma_max_ratio
+    assert fixed_sigma_verdict(0.99, found, f.fixed_sigma_rounding, shift) == "holds"
 
 
 def test_theory_eps_needed_solves_the_printed_condition():

@@ -16,6 +16,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch.func import grad, hessian, vmap
 
+from gdc_theory.claims.estimator import first_order_sup_verdict
+from gdc_theory.claims.lemma31 import no_mollifier_verdict
+from gdc_theory.claims.lemma32 import hessian_verdict
+from gdc_theory.claims.margin import margin_verdict
+from gdc_theory.claims.prop41 import calibrated_margin_verdict, printed_verdict, rollouts_verdict
+from gdc_theory.claims.theorem33 import (
+    additive_lag_verdict,
+    algorithm1_verdict,
+    eq24_verdict,
+    fixed_sigma_verdict,
+    source_settings_verdict,
+)
 from gdc_theory.estimator_risk import SineBump, estimator_sine_probe, sample_set_constants
 from gdc_theory.margin import contraction_margin
 from gdc_theory.render import render_theory
@@ -70,19 +82,31 @@ def test_theory_witnesses_recomputed(report):
         assert w["rho_continuum"] == pytest.approx(rho, rel=1e-6)
         assert rho < 1 and w["rho_discrete"] < 1 and max(w["ratios"]) > 1
         assert w["sup_norms"] == pytest.approx(w["deltas"], rel=1e-12)
-    # the lag map: rho + b < 1, no sign change of T(x) - x
+        # the verdict, by the report's own rule, from the recomputed hypothesis
+        hypothesis = rho < 1 and w["rho_discrete"] < 1
+        assert algorithm1_verdict(hypothesis, w["sup_norms"], w["deltas"], max(w["ratios"])) == (
+            a1.verdict
+        )
+    # the lag map: rho + b < 1, |T x - T y| <= rho |x - y| + b, no sign change of T(x) - x
     w = cl["Theorem 3.3 (additive lag)"]
     rho, b = w.numbers["rho"], w.numbers["b"]
     assert rho + b < 1
     xs = np.linspace(-10, 10, 200001)
-    res = rho * xs - 0.5 * b * np.where(xs >= 0, 1.0, -1.0) - xs
-    assert (w.verdict == "false") == bool(np.all(res != 0))
+    T = rho * xs - 0.5 * b * np.where(xs >= 0, 1.0, -1.0)
+    res = T - xs
+    bounded = bool(np.all(np.abs(np.diff(T)) <= rho * np.diff(xs) + b))
+    assert w.verdict == additive_lag_verdict(
+        rho + b < 1 and bounded, has_fixed_point=not np.all(res != 0)
+    )
+    assert w.verdict == "false"
     # static boundary: eq. 4.1's denominator is zero, d finite
     w = cl["Proposition 4.1 (printed)"].witness
     m = w["model"]
     assert m["V_max"] == 0 and m["eps_p"] == 0 and m["dQ"] > 0  # every term has a zero factor
     assert w["d"] == pytest.approx(math.sqrt(2 * m["dQ"] / m["lam"]))
     assert all(math.isinf(r["printed_rhs"]) for r in w["rows"])
+    violated = all(w["d"] ** 2 < r["printed_rhs"] for r in w["rows"])
+    assert printed_verdict(True, violated) == cl["Proposition 4.1 (printed)"].verdict == "false"
     # Lemma 3.1 without a mollifier: kappa(delta sin(omega a)) / delta against its closed form
     # omega sqrt(1 + c^2 omega^2) (the max of omega |cos| + c omega^2 max(0, sin))
     c = report.settings["config"]["c"]
@@ -91,6 +115,7 @@ def test_theory_witnesses_recomputed(report):
     for ratio, exact in zip(nm.numbers["ratios"], closed, strict=True):
         assert 0.99 * exact <= ratio <= exact * (1 + 1e-12)
     assert (nm.verdict == "false") == (c > 0)  # c omega^2 is unbounded in omega
+    assert nm.verdict == no_mollifier_verdict(c, nm.numbers["omegas"], closed)
 
 
 def test_theory_lemma32_hessian_witness_against_recomputed_norms(report):
@@ -107,6 +132,10 @@ def test_theory_lemma32_hessian_witness_against_recomputed_norms(report):
     for r in rows:
         assert r["printed_bound_at_t"] == pytest.approx(r["C"] * r["t"] ** 2 * P2, rel=1e-6)
         assert r["sampled_at_t"] > r["C"] * r["t"] ** 2 * P2
+    # the verdict from rows whose violation is decided here, against the recomputed bound
+    recomputed = [{"violated": r["sampled_at_t"] > r["C"] * r["t"] ** 2 * P2} for r in rows]
+    lip_at_1 = c.numbers["sampled_hessian_lipschitz_at_t1"]
+    assert hessian_verdict(lip_at_1, recomputed) == c.verdict
 
 
 def test_theory_estimator_sup_norm_verdict_follows_from_its_numbers(report):
@@ -114,9 +143,17 @@ def test_theory_estimator_sup_norm_verdict_follows_from_its_numbers(report):
     # increasing omega, keeps growing and ends above the exact mollifier's constant
     c = report["Lemma 3.1 (first-order Stein, sup norm)"]
     n = c.numbers
-    by_omega = [r for _, r in sorted(zip(n["omegas"], n["sup_ratios"], strict=True))]
-    refuted = bool(np.all(np.diff(by_omega) > 0)) and by_omega[-1] > n["exact_mollifier_constant"]
-    assert (c.verdict == "false") == refuted, (n["omegas"], n["sup_ratios"], c.verdict)
+    # the constant recomputed: sqrt(2/pi)/eps + c 4 phi(1)/eps^2 at the run's bandwidth
+    cc = report.settings["config"]["c"]
+    phi1 = math.exp(-0.5) / math.sqrt(2 * math.pi)
+    exact = math.sqrt(2 / math.pi) / n["eps_abs"] + cc * 4 * phi1 / n["eps_abs"] ** 2
+    assert n["exact_mollifier_constant"] == pytest.approx(exact, rel=1e-12)
+    assert n["omegas"][0] == pytest.approx(math.sqrt(2) / n["eps_abs"])
+    in_scope = n["scope"] == "exact smallest eigenvalue of the sampled Hessian, l2 gradient norm"
+    verdict = first_order_sup_verdict(in_scope, n["omegas"], n["sup_ratios"], exact)
+    assert c.verdict == verdict, (n["omegas"], n["sup_ratios"], c.verdict)
+    assert first_order_sup_verdict(True, [1.0, 2.0, 3.0], [5.0, 6.0, 4.0], 1.0) == "holds"
+    assert first_order_sup_verdict(True, [3.0, 1.0, 2.0], [7.0, 5.0, 6.0], 1.0) == "false"
 
 
 def test_theory_first_order_stein_has_no_sup_norm_constant():
@@ -172,6 +209,25 @@ def test_theory_report_json_and_table(report):
         report["Lemma 9.9"]
 
 
+def test_theory_verdict_rules_at_their_edges():
+    # a ratio above its bound by no more than its rounding refutes nothing; beyond it, it does
+    assert source_settings_verdict(True, 1.0 + 5e-7, 1e-6) == "holds"
+    assert source_settings_verdict(True, 1.0 + 2e-6, 1e-6) == "false"
+    assert source_settings_verdict(False, 2.0, 0.0) == "vacuous"
+    assert eq24_verdict(0.9, 0.9 + 5e-7, 1e-6) == "holds"
+    assert eq24_verdict(0.9, 0.91, 1e-6) == "false" and eq24_verdict(1.0, 0.5, 0.0) == "vacuous"
+    assert fixed_sigma_verdict(0.99, 0.99 + 5e-7, 1e-6, 0.99) == "holds"
+    assert fixed_sigma_verdict(0.99, 0.99, 0.0, 0.98) == "false"  # gamma not attained
+    assert algorithm1_verdict(True, [1e-3], [1e-3], 5.0) == "false"
+    assert algorithm1_verdict(False, [1e-3], [1e-3], 5.0) == "vacuous"
+    assert rollouts_verdict(0, 0.0) == "not applicable" and rollouts_verdict(3, 1.0) == "holds"
+    # coverage within two binomial standard errors (0.06 at alpha = 0.1, 100 episodes)
+    assert calibrated_margin_verdict(0.1, 0.85, 0.1, 100) == "holds"
+    assert calibrated_margin_verdict(0.1, 0.83, 0.1, 100) == "false"
+    assert calibrated_margin_verdict(math.inf, 1.0, 0.1, 100) == "vacuous"
+    assert margin_verdict(10.0, 10.0) == "holds" and margin_verdict(10.0, 10.1) == "false"
+
+
 def test_theory_decide_and_bad_arguments():
     assert decide(False, True) == "vacuous" and decide(True, False) == "false"
     assert decide(True, True) == "holds" and decide(False, False) == "vacuous"
@@ -221,7 +277,7 @@ def test_theory_app_k_witness_recomputed_by_autodiff():
     delta = 1e-4
     change = (kappa(SineBump(critic, delta, 100.0)) - kappa(critic)).detach().abs().max()
     ratio = float(change) / delta
-    assert (c.verdict == "false") == (ratio > c.numbers["perturbation_L"])
+    assert c.verdict == margin_verdict(c.numbers["perturbation_L"], ratio)
     assert c.witness is not None
     assert ratio == pytest.approx(c.witness["kappa_change_over_sup_norm"], rel=1e-3)
 
