@@ -2,13 +2,15 @@
 
 Contents:
     * :class:`CheckInputs` - what every check reads: the critic and its batch, the
-      configuration, the seed and the environment's numbers.
+      configuration, the seed, the environment's numbers and the source's discount. Each
+      claim module adds its own settings (``Lemma31Settings``, ...).
     * :class:`ClaimResult` - one checkable statement of the source, quoted with its hypotheses:
       verdict ``"holds"``, ``"false"`` (with a witness that meets the hypotheses), ``"vacuous"``
       or ``"not applicable"`` (``"error"`` when a check could not run), and the numbers.
     * :func:`decide` - the verdict from two computed facts (hypotheses met, conclusion holds).
     * :func:`guard` - runs one check and turns an exception into an ``"error"`` result.
     * :func:`jsonable` - plain JSON values (non-finite floats as strings).
+    * :func:`sci` - a setting in short scientific notation (``1e-3``) for a statement.
     * :data:`Verdict`, :data:`VERDICTS` - the verdicts.
 """
 
@@ -27,7 +29,16 @@ if TYPE_CHECKING:
 
     from gdc_wrappers.config import GDCConfig
 
-__all__ = ["VERDICTS", "CheckInputs", "ClaimResult", "Verdict", "decide", "guard", "jsonable"]
+__all__ = [
+    "VERDICTS",
+    "CheckInputs",
+    "ClaimResult",
+    "Verdict",
+    "decide",
+    "guard",
+    "jsonable",
+    "sci",
+]
 
 Verdict = Literal["holds", "false", "vacuous", "not applicable", "error"]
 VERDICTS = ("holds", "false", "vacuous", "not applicable", "error")
@@ -117,6 +128,8 @@ class CheckInputs:
         dynamic_critic_kind: which critic that is, in words.
         dQ_min: Proposition 4.1's minimum value drop at failure (the crash penalty of the
             rollouts' environment).
+        gamma: the source's discount (Table 10): Theorem 3.3 at the source's settings and
+            with a fixed sigma, and App. K's margin.
     """
 
     critic: torch.nn.Module
@@ -129,6 +142,17 @@ class CheckInputs:
     dynamic_critic: torch.nn.Module
     dynamic_critic_kind: str
     dQ_min: float
+    gamma: float = 0.99
+
+
+def sci(x: float) -> str:
+    """``x`` in scientific notation with the fewest digits that give it back, no padding.
+
+    Example:
+        >>> sci(1e-3), sci(1.5e-4)
+        ('1e-3', '1.5e-4')
+    """
+    return np.format_float_scientific(x, trim="-", exp_digits=1)
 
 
 def decide(hypotheses_met: bool, conclusion_holds: bool) -> Verdict:

@@ -7,24 +7,48 @@ Contents:
     * :func:`first_order_sup_verdict`, :func:`first_order_C1_verdict`,
       :func:`zero_order_sup_verdict`, :func:`softplus_surrogate_verdict` - each claim's verdict
       from its numbers (``check`` and the tests call them).
+    * :class:`EstimatorSettings` - the settings of the checks.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide, sci
 
 __all__ = [
+    "EstimatorSettings",
     "check",
     "first_order_C1_verdict",
     "first_order_sup_verdict",
     "softplus_surrogate_verdict",
     "zero_order_sup_verdict",
 ]
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """The settings of the estimator checks (:meth:`for_run` gives those of a run).
+
+    Attributes:
+        omegas: the sine-bump frequencies beside ``sqrt(2)/eps`` (``eps`` the run's bandwidth).
+        delta: the sine bump's amplitude (the sup-norm change of Q).
+        fallback_preset: the :class:`~gdc_wrappers.config.GDCConfig` preset (with the run's
+            ``k`` and ``c``) of the Stein estimators when the run's mollifier is not one.
+    """
+
+    omegas: tuple[float, ...] = (100.0, 1e3, 1e4)
+    delta: float = 1e-4
+    fallback_preset: str = "relu"
+
+    @classmethod
+    def for_run(cls, quick: bool) -> EstimatorSettings:
+        """The settings of a run (the same for a quick one)."""
+        return cls()
 
 
 def _grows_beyond(
@@ -83,21 +107,23 @@ def _softplus_available() -> bool:
     return True
 
 
-def check(inputs: CheckInputs) -> list[ClaimResult]:
-    """The Lemma 3.1 claims on the kappa estimators GDC runs (on ``inputs.critic``'s batch)."""
+def check(inputs: CheckInputs, settings: EstimatorSettings | None = None) -> list[ClaimResult]:
+    """The Lemma 3.1 claims on the kappa estimators GDC runs, on ``inputs.critic``'s batch
+    (``settings``: :meth:`EstimatorSettings.for_run` of ``inputs.quick`` when not given)."""
     from gdc_theory.estimator_risk import estimator_sine_probe
     from gdc_wrappers.config import GDCConfig
 
+    s = EstimatorSettings.for_run(inputs.quick) if settings is None else settings
     cfg = inputs.config
     critic, obs, act = inputs.critic, inputs.obs, inputs.actions
     stein = ("gaussian", "gaussian_zero_order")
-    base = cfg if cfg.mollifier in stein else GDCConfig.preset("relu", k=cfg.k, c=cfg.c)
+    base = cfg if cfg.mollifier in stein else GDCConfig.preset(s.fallback_preset, k=cfg.k, c=cfg.c)
     out = []
     for mol in ("gaussian", "gaussian_zero_order"):
         run = GDCConfig(**{**base.to_dict(), "mollifier": mol, "source": base.source})
         eps = float(run.eps)
-        omegas = [math.sqrt(2.0) / eps, 100.0, 1e3, 1e4]
-        p = estimator_sine_probe(critic, obs, act, run, omegas, seed=inputs.seed)
+        omegas = [math.sqrt(2.0) / eps, *s.omegas]
+        p = estimator_sine_probe(critic, obs, act, run, omegas, delta=s.delta, seed=inputs.seed)
         nums = {
             "max_sup_ratio": max(p.sup_ratios),
             "max_C1_ratio": max(p.C1_ratios),
@@ -121,7 +147,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
                     first_order_sup_verdict(p.in_scope, p.omegas, p.sup_ratios, p.exact_constant),
                     nums,
                     {
-                        "Q2": "Q1 + 1e-4 sin(omega a_0)",
+                        "Q2": f"Q1 + {sci(p.delta)} sin(omega a_0)",
                         "sup_norm_Q1_minus_Q2": p.delta,
                         "kappa_change_over_sup_norm": p.sup_ratios,
                         "exceeds_exact_constant_by": max(p.sup_ratios) / p.exact_constant,

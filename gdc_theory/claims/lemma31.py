@@ -6,17 +6,52 @@ Contents:
       (numbers from :mod:`gdc_theory.mollified_risk` and :mod:`gdc_theory.contraction`).
     * :func:`no_mollifier_verdict`, :func:`mollified_verdict` - each claim's verdict from its
       numbers (``check`` and the tests call them).
+    * :class:`Lemma31Settings` - the settings of the checks.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide, sci
 
-__all__ = ["check", "mollified_verdict", "no_mollifier_verdict"]
+__all__ = ["Lemma31Settings", "check", "mollified_verdict", "no_mollifier_verdict"]
+
+
+@dataclass(frozen=True)
+class Lemma31Settings:
+    """The settings of the Lemma 3.1 checks (:meth:`for_run` gives those of a run).
+
+    Attributes:
+        grid_points: points of the no-mollifier probe's action grid on ``[-1, 1]``.
+        omegas: that probe's sine-bump frequencies, increasing.
+        delta: the sine bump's amplitude (the sup-norm change of Q).
+        eps: the mollifier's bandwidth of the mollified check.
+        action_points: points of the finite-MDP operators' action grid on ``[-1, 1]``.
+        gamma: those operators' discount.
+        k: their sigmoid slope.
+        n_pairs: random pairs of Q tables against the grid constant.
+        continuum_omegas: ``(lowest, highest, count)`` of the log-spaced frequencies of the
+            continuum sine ratio.
+    """
+
+    grid_points: int = 20001
+    omegas: tuple[float, ...] = (10.0, 100.0, 1000.0)
+    delta: float = 1e-6
+    eps: float = 0.1
+    action_points: int = 41
+    gamma: float = 0.9
+    k: float = 1.0
+    n_pairs: int = 2000
+    continuum_omegas: tuple[float, float, int] = (0.1, 1e3, 400)
+
+    @classmethod
+    def for_run(cls, quick: bool) -> Lemma31Settings:
+        """The settings of a full run, or of a quick one (fewer random pairs)."""
+        return cls(n_pairs=200) if quick else cls()
 
 
 Q_LEMMA31 = (
@@ -65,8 +100,9 @@ def mollified_verdict(
     return decide(eps > 0, on_grid and in_continuum)
 
 
-def check(inputs: CheckInputs) -> list[ClaimResult]:
-    """The Lemma 3.1 claims on the exactly mollified risk and without a mollifier."""
+def check(inputs: CheckInputs, settings: Lemma31Settings | None = None) -> list[ClaimResult]:
+    """The Lemma 3.1 claims on the exactly mollified risk and without a mollifier
+    (``settings``: :meth:`Lemma31Settings.for_run` of ``inputs.quick`` when not given)."""
     from gdc_theory.contraction import GDCOperator, pair_ratio, random_mdp, tightness_pair
     from gdc_theory.mollified_risk import (
         L_kappa_continuum,
@@ -76,10 +112,11 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         smoothed_sine_ratio,
     )
 
+    s = Lemma31Settings.for_run(inputs.quick) if settings is None else settings
     c = inputs.config.c
-    grid = np.linspace(-1.0, 1.0, 20001)
-    omegas = [10.0, 100.0, 1000.0]
-    raw = sine_probe(grid, c, omegas)
+    grid = np.linspace(-1.0, 1.0, s.grid_points)
+    omegas = list(s.omegas)
+    raw = sine_probe(grid, c, omegas, delta=s.delta)
     closed = [smoothed_sine_ratio(w, 0.0, c) for w in omegas]
     verdict = no_mollifier_verdict(c, omegas, raw)
     res = [
@@ -98,8 +135,8 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             },
             {
                 "Q1": "0",
-                "Q2": f"1e-6 sin(omega a) on [-1, 1], omega = {omegas}",
-                "sup_norm_Q1_minus_Q2": 1e-6,
+                "Q2": f"{sci(s.delta)} sin(omega a) on [-1, 1], omega = {omegas}",
+                "sup_norm_Q1_minus_Q2": s.delta,
                 "kappa_change_over_sup_norm": raw.tolist(),
                 "growth": "ratio = omega sqrt(1 + c^2 omega^2) >= c omega^2: unbounded",
             }
@@ -109,25 +146,25 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             notes="No constant exists: the ratio grows like c omega^2.",
         )
     ]
-    eps, n = 0.1, 41
+    eps, n, gamma, k = s.eps, s.action_points, s.gamma, s.k
     g = np.linspace(-1.0, 1.0, n)
     rng = np.random.default_rng(inputs.seed)
     P = np.zeros((2, n, 2))
     P[0, :, 1] = P[1, :, 0] = 1.0
-    op = GDCOperator(P, np.ones((2, n)), 0.9, g, k=1.0, c=max(c, 1e-12), eps=eps)
+    op = GDCOperator(P, np.ones((2, n)), gamma, g, k=k, c=max(c, 1e-12), eps=eps)
     gap = discretisation_gap(eps, max(c, 1e-12), g)
     Q1, Q2, kappa0 = tightness_pair(op, 0, n // 2)
-    op_t = GDCOperator(P, np.ones((2, n)), 0.9, g, k=1.0, c=max(c, 1e-12), eps=eps, kappa0=kappa0)
+    op_t = GDCOperator(P, np.ones((2, n)), gamma, g, k=k, c=max(c, 1e-12), eps=eps, kappa0=kappa0)
     P2, R2 = random_mdp(2, g, rng)
-    op_r = GDCOperator(P2, R2, 0.9, g, k=1.0, c=c, eps=eps)
+    op_r = GDCOperator(P2, R2, gamma, g, k=k, c=c, eps=eps)
     worst = 0.0
-    for _ in range(200 if inputs.quick else 2000):
+    for _ in range(s.n_pairs):
         q1 = rng.normal(size=(2, n))
         q2 = q1 + 10 ** rng.uniform(-6, 0) * rng.choice([-1.0, 1.0], size=(2, n))
         worst = max(
             worst, float(np.abs(op_r.kappa(q1) - op_r.kappa(q2)).max() / np.abs(q1 - q2).max())
         )
-    ws = np.geomspace(0.1, 1e3, 400)
+    ws = np.geomspace(*s.continuum_omegas)
     cont_sine = max(smoothed_sine_ratio(float(w), eps, c) for w in ws)
     L_cont = L_kappa_continuum_exact(eps, c)
     res.append(

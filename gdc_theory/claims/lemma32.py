@@ -6,12 +6,14 @@ Contents:
       :mod:`gdc_theory.hessian_lipschitz`).
     * :func:`gradient_verdict`, :func:`hessian_verdict` - each claim's verdict from its numbers
       (``check`` and the tests call them).
+    * :class:`Lemma32Settings` - the settings of the checks.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -19,7 +21,32 @@ import torch
 from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 from gdc_theory.critics import ConcatCritic, first_mlp
 
-__all__ = ["check", "gradient_verdict", "hessian_verdict"]
+__all__ = ["Lemma32Settings", "check", "gradient_verdict", "hessian_verdict"]
+
+
+@dataclass(frozen=True)
+class Lemma32Settings:
+    """The settings of the Lemma 3.2 checks (:meth:`for_run` gives those of a run).
+
+    Attributes:
+        sdp_max_width: the widest layer LipSDP-Neuron certifies whole; a wider critic gets
+            the compositional certificate.
+        hessian_points: states of the batch the Hessian-Lipschitz constant is sampled at.
+        eps: the Gaussian mollifier's bandwidth of a ReLU critic's Hessian.
+        n_samples: Stein samples of that mollified Hessian.
+        constants: the constants ``C`` of the printed form the witness family is tried with.
+    """
+
+    sdp_max_width: int = 64
+    hessian_points: int = 64
+    eps: float = 0.05
+    n_samples: int = 256
+    constants: tuple[float, ...] = (1e-3, 1.0, 1e3)
+
+    @classmethod
+    def for_run(cls, quick: bool) -> Lemma32Settings:
+        """The settings of a full run, or of a quick one (fewer points and samples)."""
+        return cls(hessian_points=16, n_samples=64) if quick else cls()
 
 
 Q_LEMMA32 = (
@@ -59,8 +86,9 @@ def hessian_verdict(lipschitz_at_t1: float, rows: Sequence[Mapping[str, Any]]) -
     return decide(lipschitz_at_t1 > 0, not _all_violated(rows))
 
 
-def check(inputs: CheckInputs) -> list[ClaimResult]:
-    """The Lemma 3.2 claims on the first MLP head of ``inputs.critic``."""
+def check(inputs: CheckInputs, settings: Lemma32Settings | None = None) -> list[ClaimResult]:
+    """The Lemma 3.2 claims on the first MLP head of ``inputs.critic``
+    (``settings``: :meth:`Lemma32Settings.for_run` of ``inputs.quick`` when not given)."""
     from gdc_theory.gradient_lipschitz import (
         lipsdp_certificate,
         lipsdp_compositional,
@@ -74,6 +102,8 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
     )
     from gdc_theory.mlp import layers_to_module, mlp_layers
 
+    if settings is None:
+        settings = Lemma32Settings.for_run(inputs.quick)
     critic, obs, act = inputs.critic, inputs.obs, inputs.actions
     layers = mlp_layers(first_mlp(critic))
     od = obs.shape[-1]
@@ -84,7 +114,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
     )
     product = float(spectral_norm_product(layers, sl))
     widest = max(L.W.shape[0] for L in layers)
-    if widest <= 64:
+    if widest <= settings.sdp_max_width:
         sdp = lipsdp_certificate(layers, sl)
         sdp_bound, sdp_kind, sdp_ok = float(sdp.bound), "lipsdp_neuron", bool(sdp.certified)
     else:
@@ -114,10 +144,10 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
             hypotheses="activations with bounded derivatives (ReLU: slope in [0, 1])",
         )
     ]
-    n_h = 16 if inputs.quick else 64
+    n_h = settings.hessian_points
     relu = any(L.activation == "relu" for L in layers)
     s_obs, s_act = obs[:n_h].double(), act[:n_h].double()
-    eps = 0.05
+    eps = settings.eps
     if relu:
 
         def lip(ls: Any) -> float:
@@ -127,7 +157,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
                 s_obs,
                 s_act,
                 eps,
-                n_samples=64 if inputs.quick else 256,
+                n_samples=settings.n_samples,
                 seed=inputs.seed,
             )
 
@@ -141,7 +171,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
 
         what = "smooth critic: exact autodiff Hessians"
     s1 = lip(layers)
-    rows = printed_hessian_form_witness(lip, layers, (1e-3, 1.0, 1e3), sl)
+    rows = printed_hessian_form_witness(lip, layers, settings.constants, sl)
     out.append(
         ClaimResult(
             "Lemma 3.2 (Hessian)",

@@ -4,16 +4,44 @@ Contents:
     * :func:`check` - the claim ``App. K margin`` (numbers from :mod:`gdc_theory.margin`
       and a sine bump of :mod:`gdc_theory.estimator_risk`).
     * :func:`margin_verdict` - its verdict from its numbers (``check`` and the tests call it).
+    * :class:`MarginSettings` - the settings of the check.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 from gdc_theory.estimator_risk import SineBump
 
-__all__ = ["check", "margin_verdict"]
+__all__ = ["MarginSettings", "check", "margin_verdict"]
+
+
+@dataclass(frozen=True)
+class MarginSettings:
+    """The settings of the App. K check (:meth:`for_run` gives those of a run; the discount is
+    ``inputs.gamma``, :class:`~gdc_theory.claims.base.CheckInputs`).
+
+    Attributes:
+        tau: the lag ``tau`` of the margin (K.1).
+        C_tau: its constant ``C_tau``.
+        n_perturbations: critic perturbations of the estimate of ``L_kappa``.
+        delta: the sine bump's amplitude (the sup-norm change of Q).
+        omega_without_mollifier: the bump's frequency when there is no mollifier (otherwise
+            ``sqrt(2)/eps``).
+    """
+
+    tau: float = 0.0
+    C_tau: float = 1.0
+    n_perturbations: int = 16
+    delta: float = 1e-4
+    omega_without_mollifier: float = 100.0
+
+    @classmethod
+    def for_run(cls, quick: bool) -> MarginSettings:
+        """The settings of a full run, or of a quick one (fewer perturbations)."""
+        return cls(n_perturbations=4) if quick else cls()
 
 
 Q_APPK = (
@@ -36,11 +64,13 @@ def margin_verdict(perturbation_L: float, sine_ratio: float) -> Verdict:
     return decide(math.isfinite(perturbation_L), not sine_ratio > perturbation_L)
 
 
-def check(inputs: CheckInputs) -> list[ClaimResult]:
-    """The App. K claim on ``inputs.critic``'s batch."""
+def check(inputs: CheckInputs, settings: MarginSettings | None = None) -> list[ClaimResult]:
+    """The App. K claim on ``inputs.critic``'s batch (``settings``:
+    :meth:`MarginSettings.for_run` of ``inputs.quick`` when not given)."""
     from gdc_theory.estimator_risk import risk_kappa
     from gdc_theory.margin import contraction_margin
 
+    s = MarginSettings.for_run(inputs.quick) if settings is None else settings
     cfg = inputs.config
     critic, obs, act = inputs.critic, inputs.obs, inputs.actions
     m = contraction_margin(
@@ -48,16 +78,16 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         cfg,
         obs,
         act,
-        0.99,
+        inputs.gamma,
         inputs.R_inf,
-        tau=0.0,
-        C_tau=1.0,
+        tau=s.tau,
+        C_tau=s.C_tau,
         seed=inputs.seed,
-        n_perturbations=4 if inputs.quick else 16,
+        n_perturbations=s.n_perturbations,
     )
     eps_abs = m.eps_abs
-    omega = 100.0 if cfg.mollifier == "none" else math.sqrt(2.0) / eps_abs
-    delta = 1e-4
+    omega = s.omega_without_mollifier if cfg.mollifier == "none" else math.sqrt(2.0) / eps_abs
+    delta = s.delta
     bump = SineBump(critic, delta, omega)
     k0 = risk_kappa(critic, obs, act, cfg, None, inputs.seed).detach()
     k1 = risk_kappa(bump, obs, act, cfg, None, inputs.seed).detach()

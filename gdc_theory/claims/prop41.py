@@ -8,15 +8,18 @@ Contents:
     * :func:`printed_verdict`, :func:`corrected_models_verdict`, :func:`rollouts_verdict`,
       :func:`calibrated_margin_verdict` - each claim's verdict from its numbers (``check`` and
       the tests call them); :func:`coverage_tolerance` - the calibrated margin's tolerance.
+    * :class:`Prop41Settings` - the settings of the checks.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 
 __all__ = [
+    "Prop41Settings",
     "calibrated_margin_verdict",
     "check",
     "corrected_models_verdict",
@@ -32,6 +35,31 @@ Q_PROP41 = (
     'C_tau_a V_max tau_a) (4.1)" (Proposition 4.1, under Assumption 4.1: boundary speed <= '
     "V_max, predictor error <= eps_p, reaction lag tau_a >= 0)"
 )
+
+
+@dataclass(frozen=True)
+class Prop41Settings:
+    """The settings of the Proposition 4.1 checks (:meth:`for_run` gives those of a run).
+
+    Attributes:
+        n_models: random exact quadratic models for the printed and the corrected bounds.
+        n_episodes: rollout episodes of ``GDC/DynamicOptimalTrap-v0``.
+        alpha: the calibrated margin's miscoverage.
+        lag_steps: its reaction lag ``tau_a``, in steps.
+        n_calibration, n_test: its calibration and held-out episodes.
+    """
+
+    n_models: int = 3000
+    n_episodes: int = 3
+    alpha: float = 0.1
+    lag_steps: int = 5
+    n_calibration: int = 100
+    n_test: int = 100
+
+    @classmethod
+    def for_run(cls, quick: bool) -> Prop41Settings:
+        """The settings of a full run, or of a quick one (fewer models and episodes)."""
+        return cls(n_models=300, n_episodes=1) if quick else cls()
 
 
 def printed_verdict(hypotheses_met: bool, violated_for_all: bool) -> Verdict:
@@ -72,8 +100,9 @@ def calibrated_margin_verdict(q: float, test_coverage: float, alpha: float, n_te
     return decide(math.isfinite(q), test_coverage >= (1 - alpha) - tol)
 
 
-def check(inputs: CheckInputs) -> list[ClaimResult]:
-    """The Proposition 4.1 claims: exact models, rollouts of ``inputs.dynamic_critic``."""
+def check(inputs: CheckInputs, settings: Prop41Settings | None = None) -> list[ClaimResult]:
+    """The Proposition 4.1 claims: exact models, rollouts of ``inputs.dynamic_critic``
+    (``settings``: :meth:`Prop41Settings.for_run` of ``inputs.quick`` when not given)."""
     from gdc_theory.rollout_margin import calibrated_margin, rollout_check
     from gdc_theory.safety_margin import (
         printed_C_tau_a_needed,
@@ -81,8 +110,8 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         static_boundary_witness,
     )
 
-    quick = inputs.quick
-    model, nums = search_printed_violation(seed=inputs.seed, n_models=300 if quick else 3000)
+    s = Prop41Settings.for_run(inputs.quick) if settings is None else settings
+    model, nums = search_printed_violation(seed=inputs.seed, n_models=s.n_models)
     sw = static_boundary_witness()
     verdict = printed_verdict(sw["hypotheses_met"], sw["violated_for_all"])
     printed = ClaimResult(
@@ -123,7 +152,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         "V_max",
     )
     roll = rollout_check(
-        inputs.dynamic_critic, n_episodes=1 if quick else 3, seed=inputs.seed, dQ_min=inputs.dQ_min
+        inputs.dynamic_critic, n_episodes=s.n_episodes, seed=inputs.seed, dQ_min=inputs.dQ_min
     )
     rollouts = ClaimResult(
         "Proposition 4.1 (corrected, rollouts)",
@@ -148,10 +177,10 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         "critic; the calibrated margin below is the usable form.",
     )
     cm = calibrated_margin(
-        alpha=0.1,
-        lag_steps=5,
-        n_calibration=100,
-        n_test=100,
+        alpha=s.alpha,
+        lag_steps=s.lag_steps,
+        n_calibration=s.n_calibration,
+        n_test=s.n_test,
         seed=inputs.seed,
     )
     tol = coverage_tolerance(cm.alpha, cm.n_test)
@@ -159,7 +188,7 @@ def check(inputs: CheckInputs) -> list[ClaimResult]:
         "Proposition 4.1 (calibrated margin)",
         "data-driven replacement: d(t) >= d(t - tau_a) - q with q the split-conformal "
         "(1 - alpha) quantile of d(t - tau_a) - d(t) over calibration episodes; P >= 1 - alpha "
-        "on a fresh episode (alpha = 0.1, tau_a = 5 steps)",
+        f"on a fresh episode (alpha = {s.alpha:g}, tau_a = {s.lag_steps} steps)",
         calibrated_margin_verdict(cm.q, cm.test_coverage, cm.alpha, cm.n_test),
         {
             "q": cm.q,

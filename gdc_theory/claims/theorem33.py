@@ -8,6 +8,7 @@ Contents:
       :func:`fixed_sigma_verdict`, :func:`additive_lag_verdict`,
       :func:`inexact_iteration_verdict` - each claim's verdict from its numbers (``check`` and
       the tests call them).
+    * :class:`Theorem33Settings` - the settings of the checks.
 
 A ratio ``||T Q1 - T Q2|| / ||Q1 - Q2||`` found by a search carries its floating-point
 uncertainty ``rounding`` (:class:`~gdc_theory.contraction.ModulusWitness`): a bound is refuted
@@ -17,16 +18,18 @@ only by a ratio above it by more than that, and confirmed by one below it plus t
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
+from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide, sci
 
 if TYPE_CHECKING:
     from gdc_theory.contraction import Theorem33Findings
 
 __all__ = [
+    "Theorem33Settings",
     "additive_lag_verdict",
     "algorithm1_verdict",
     "check",
@@ -48,6 +51,50 @@ Q_E3 = (
     "gamma + k/4 L_kappa ||R||_inf + C_tau tau, if rho < 1 (i.e., Eq. (A.3)), then T_G^tgt is a "
     "contraction. By Banach's fixed-point theorem, the fixed point is unique\" (App. E.3)"
 )
+
+
+@dataclass(frozen=True)
+class Theorem33Settings:
+    """The settings of the Theorem 3.3 checks (:meth:`for_run` gives those of a run; the
+    source's discount is ``inputs.gamma``, :class:`~gdc_theory.claims.base.CheckInputs`).
+
+    Attributes:
+        source_eps: the source's bandwidth (before the feature-std factor ``1/sqrt(3)``).
+        n_restarts, n_local: the modulus search at the source's settings.
+        eq24_action_points: points of eq. 2.4's action grid on ``[-1, 1]``.
+        eq24_states: states of eq. 2.4's random MDP.
+        eq24_gamma: eq. 2.4's discount.
+        eq24_eps: eq. 2.4's bandwidth.
+        eq24_slope_term: ``k/4 L_kappa ||R||_inf`` after eq. 2.4's rewards are scaled.
+        eq24_restarts, eq24_local: eq. 2.4's modulus search.
+        eq24_pairs: eq. 2.4's random pairs of Q tables.
+        lag_rho, lag_b: the modulus and the additive term of the lag map.
+        inexact_rho, inexact_b: the contraction modulus and the error bound of the inexact
+            iteration.
+    """
+
+    source_eps: float = 1e-3
+    n_restarts: int = 48
+    n_local: int = 48
+    eq24_action_points: int = 41
+    eq24_states: int = 3
+    eq24_gamma: float = 0.5
+    eq24_eps: float = 0.1
+    eq24_slope_term: float = 0.4
+    eq24_restarts: int = 64
+    eq24_local: int = 16
+    eq24_pairs: int = 1000
+    lag_rho: float = 0.5
+    lag_b: float = 0.1
+    inexact_rho: float = 0.9
+    inexact_b: float = 0.05
+
+    @classmethod
+    def for_run(cls, quick: bool) -> Theorem33Settings:
+        """The settings of a full run, or of a quick one (shorter searches)."""
+        if quick:
+            return cls(n_restarts=12, n_local=8, eq24_restarts=16, eq24_pairs=100)
+        return cls()
 
 
 def source_settings_verdict(hypothesis_met: bool, ratio: float, rounding: float) -> Verdict:
@@ -103,19 +150,22 @@ def inexact_iteration_verdict(max_excess_over_bound: float, equality_case_gap: f
     return decide(True, max_excess_over_bound <= 1e-9 and equality_case_gap <= 1e-9)
 
 
-def _source_settings(inputs: CheckInputs, f: Theorem33Findings) -> ClaimResult:
+def _source_settings(
+    inputs: CheckInputs, s: Theorem33Settings, f: Theorem33Findings
+) -> ClaimResult:
     cfg = inputs.config
     d = f.to_dict()
     return ClaimResult(
         "Theorem 3.3 (source settings)",
-        Q_THM33 + " At gamma = 0.99, eps = 1e-3 (times 1/sqrt(3)), rewards in [-1, 1].",
+        Q_THM33 + f" At gamma = {inputs.gamma:g}, eps = {sci(s.source_eps)} (times 1/sqrt(3)), "
+        "rewards in [-1, 1].",
         source_settings_verdict(f.hypothesis_met, f.witness.ratio, f.witness.rounding),
         {
             "printed_rho_at_tau0": f.printed_rho,
             "printed_rho_continuum_at_tau0": f.printed_rho_continuum,
             "L_kappa_discrete": f.L_kappa,
             "L_kappa_continuum": f.L_kappa_continuum,
-            "gamma": 0.99,
+            "gamma": inputs.gamma,
             "k": cfg.k,
             "c": cfg.c,
             "eps_abs": d["settings"]["eps_abs"],
@@ -153,7 +203,7 @@ def _algorithm1() -> ClaimResult:
     )
 
 
-def _eq24(inputs: CheckInputs) -> ClaimResult:
+def _eq24(inputs: CheckInputs, s: Theorem33Settings) -> ClaimResult:
     from gdc_theory.contraction import (
         GDCOperator,
         pair_ratio,
@@ -162,19 +212,19 @@ def _eq24(inputs: CheckInputs) -> ClaimResult:
         search_modulus,
     )
 
-    cfg, quick = inputs.config, inputs.quick
+    cfg, gamma, eps = inputs.config, s.eq24_gamma, s.eq24_eps
     # eq. 2.4: sigma at (s, a); (3.2) met by scaling the rewards
-    n = 41
-    g = np.linspace(-1.0, 1.0, n)
+    g = np.linspace(-1.0, 1.0, s.eq24_action_points)
     rng = np.random.default_rng(inputs.seed)
-    P, R = random_mdp(3, g, rng)
-    probe = GDCOperator(P, R, 0.5, g, k=cfg.k, c=cfg.c, eps=0.1)
-    scale = 0.4 / (cfg.k / 4.0 * max(probe.L_kappa(), printed_rho(probe)["L_kappa_continuum"]))
-    op = GDCOperator(P, R * scale, 0.5, g, k=cfg.k, c=cfg.c, eps=0.1, evaluate_at="current")
+    P, R = random_mdp(s.eq24_states, g, rng)
+    probe = GDCOperator(P, R, gamma, g, k=cfg.k, c=cfg.c, eps=eps)
+    L_kappa = max(probe.L_kappa(), printed_rho(probe)["L_kappa_continuum"])
+    scale = s.eq24_slope_term / (cfg.k / 4.0 * L_kappa)
+    op = GDCOperator(P, R * scale, gamma, g, k=cfg.k, c=cfg.c, eps=eps, evaluate_at="current")
     rho = printed_rho(op)
-    found = search_modulus(op, seed=inputs.seed, n_restarts=16 if quick else 64, n_local=16)
+    found = search_modulus(op, seed=inputs.seed, n_restarts=s.eq24_restarts, n_local=s.eq24_local)
     worst = found.ratio
-    for _ in range(100 if quick else 1000):
+    for _ in range(s.eq24_pairs):
         q1 = rng.normal(size=op.shape)
         q2 = q1 + 10 ** rng.uniform(-6, 0) * rng.normal(size=op.shape)
         worst = max(worst, pair_ratio(op, q1, q2))
@@ -188,26 +238,26 @@ def _eq24(inputs: CheckInputs) -> ClaimResult:
             "certified_modulus": op.certified_modulus(),
             "max_ratio_found": worst,
         },
-        hypotheses="(3.2) with tau = 0 (rewards scaled so that k/4 L_kappa ||R|| = 0.4, gamma = "
-        "0.5)",
+        hypotheses="(3.2) with tau = 0 (rewards scaled so that k/4 L_kappa ||R|| = "
+        f"{s.eq24_slope_term:g}, gamma = {gamma:g})",
         notes="The proof's bound holds for this variant: gamma + k/4 L_kappa ||R+||_inf is a "
         "modulus (attained, see the tests).",
     )
 
 
-def _fixed_sigma(f: Theorem33Findings) -> ClaimResult:
+def _fixed_sigma(inputs: CheckInputs, f: Theorem33Findings) -> ClaimResult:
     return ClaimResult(
         "Theorem 3.3 (fixed sigma)",
         "with sigma frozen, T_G is a Bellman operator with reward R - sigma max(R, 0), hence a "
         "gamma-contraction, and the modulus gamma is attained",
         fixed_sigma_verdict(
-            0.99,
+            inputs.gamma,
             f.fixed_sigma_max_ratio,
             f.fixed_sigma_rounding,
             f.fixed_sigma_ratio_constant_shift,
         ),
         {
-            "gamma": 0.99,
+            "gamma": inputs.gamma,
             "search_max_ratio": f.fixed_sigma_max_ratio,
             "constant_shift_ratio": f.fixed_sigma_ratio_constant_shift,
         },
@@ -215,10 +265,10 @@ def _fixed_sigma(f: Theorem33Findings) -> ClaimResult:
     )
 
 
-def _additive_lag(inputs: CheckInputs) -> ClaimResult:
+def _additive_lag(inputs: CheckInputs, s: Theorem33Settings) -> ClaimResult:
     from gdc_theory.lag import lag_witness
 
-    lw = lag_witness(0.5, 0.1, seed=inputs.seed)
+    lw = lag_witness(s.lag_rho, s.lag_b, seed=inputs.seed)
     verdict = additive_lag_verdict(lw.hypothesis_met, lw.has_fixed_point)
     return ClaimResult(
         "Theorem 3.3 (additive lag)",
@@ -248,10 +298,10 @@ def _additive_lag(inputs: CheckInputs) -> ClaimResult:
     )
 
 
-def _inexact_iteration(inputs: CheckInputs) -> ClaimResult:
+def _inexact_iteration(inputs: CheckInputs, s: Theorem33Settings) -> ClaimResult:
     from gdc_theory.lag import inexact_iteration_check
 
-    ii = inexact_iteration_check(seed=inputs.seed)
+    ii = inexact_iteration_check(rho=s.inexact_rho, b=s.inexact_b, seed=inputs.seed)
     return ClaimResult(
         "Theorem 3.3 (inexact iteration)",
         "corrected lag statement: Q_{k+1} = T Q_k + e_k, T a rho-contraction, ||e_k|| <= b: "
@@ -259,27 +309,31 @@ def _inexact_iteration(inputs: CheckInputs) -> ClaimResult:
         "T(x) = rho x, e_k = b",
         inexact_iteration_verdict(ii["max_excess_over_bound"], ii["equality_case_gap"]),
         ii,
-        hypotheses="T a rho-contraction (frozen-switch GDC operator, rho = gamma = 0.9)",
+        hypotheses="T a rho-contraction (frozen-switch GDC operator, rho = gamma = "
+        f"{s.inexact_rho:g})",
     )
 
 
-def check(inputs: CheckInputs) -> list[ClaimResult]:
-    """The Theorem 3.3 claims, on finite MDPs (the critic is not used)."""
+def check(inputs: CheckInputs, settings: Theorem33Settings | None = None) -> list[ClaimResult]:
+    """The Theorem 3.3 claims, on finite MDPs (the critic is not used; ``settings``:
+    :meth:`Theorem33Settings.for_run` of ``inputs.quick`` when not given)."""
     from gdc_theory.contraction import theorem33_counterexample
 
-    cfg, quick = inputs.config, inputs.quick
+    s = Theorem33Settings.for_run(inputs.quick) if settings is None else settings
+    cfg = inputs.config
     f = theorem33_counterexample(
+        gamma=inputs.gamma,
         k=cfg.k,
         c=cfg.c,
-        eps=1e-3,
+        eps=s.source_eps,
         seed=inputs.seed,
-        n_restarts=12 if quick else 48,
-        n_local=8 if quick else 48,
+        n_restarts=s.n_restarts,
+        n_local=s.n_local,
     )
-    source = _source_settings(inputs, f)
+    source = _source_settings(inputs, s, f)
     alg1 = _algorithm1()
-    current = _eq24(inputs)
-    fixed = _fixed_sigma(f)
-    lag = _additive_lag(inputs)
-    inexact = _inexact_iteration(inputs)
+    current = _eq24(inputs, s)
+    fixed = _fixed_sigma(inputs, f)
+    lag = _additive_lag(inputs, s)
+    inexact = _inexact_iteration(inputs, s)
     return [source, alg1, current, fixed, lag, inexact]

@@ -16,6 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch.func import grad, hessian, vmap
 
+from gdc_theory.claims import theorem33
+from gdc_theory.claims.base import CheckInputs
 from gdc_theory.claims.estimator import first_order_sup_verdict
 from gdc_theory.claims.lemma31 import no_mollifier_verdict
 from gdc_theory.claims.lemma32 import hessian_verdict
@@ -207,6 +209,35 @@ def test_theory_report_json_and_table(report):
         assert row[len(c.claim) :].strip().startswith(c.verdict + "  ")
     with pytest.raises(KeyError, match=r"Lemma 9\.9"):
         report["Lemma 9.9"]
+
+
+def test_theory_the_discount_is_an_input_of_the_checks(report):
+    # App. K's logged margin, recomputed: 1 - (gamma + k/4 L ||R||_inf + C_tau tau), gamma = 0.99
+    m = report["App. K margin"].numbers
+    k = report.settings["config"]["k"]
+    assert m["perturbation_margin"] == pytest.approx(
+        1.0 - (0.99 + k / 4 * m["perturbation_L"] * m["R_inf"]), rel=1e-12
+    )
+    assert report["Theorem 3.3 (source settings)"].numbers["gamma"] == 0.99
+    # another discount reaches the operator, the verdict and the statement
+    inputs = CheckInputs(
+        critic=None,
+        config=GDCConfig.preset("table10"),
+        obs=None,
+        actions=None,
+        seed=0,
+        quick=True,
+        R_inf=1.0,
+        dynamic_critic=None,
+        dynamic_critic_kind="",
+        dQ_min=1.0,
+        gamma=0.95,
+    )
+    by = {c.claim: c for c in theorem33.check(inputs)}
+    source, fixed = by["Theorem 3.3 (source settings)"], by["Theorem 3.3 (fixed sigma)"]
+    assert "At gamma = 0.95, eps = 1e-3" in source.statement and source.numbers["gamma"] == 0.95
+    assert fixed.numbers["constant_shift_ratio"] == pytest.approx(0.95, abs=1e-9)
+    assert fixed.verdict == "holds" and fixed.numbers["gamma"] == 0.95
 
 
 def test_theory_verdict_rules_at_their_edges():
