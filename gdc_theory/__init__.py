@@ -17,6 +17,8 @@ not, with a witness (``THEORY.md`` is generated from :func:`verify`'s report):
 * :mod:`.mlp`, :mod:`.symbolic` - MLP layer lists; exact constants with sympy.
 * :mod:`.report` - :func:`verify`, the report behind ``gdc verify``; :mod:`.render` writes
   ``THEORY.md`` from its JSON.
+* :mod:`.claims` - the report's checks, one module per claim, each with the functions that
+  decide its verdicts; :mod:`.critics` - the critics it checks.
 * :mod:`.strategies` - hypothesis strategies for the tests (need hypothesis when called).
 
 Names are loaded on first use, so ``import gdc_theory`` imports neither torch, sympy nor cvxpy.

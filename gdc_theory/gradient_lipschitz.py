@@ -412,16 +412,16 @@ def lipsdp_certificate(
     hidden layer eliminated (Schur complement, see ``_LipSDPProblem``; scalar
     output only), ``"full"`` the textbook LMI, and ``"auto"`` the reduced one
     while its dense ``W^T diag(t) W`` term has at most 3e5 coefficients
-    (``n_{L-2}^2 n_{L-1}``: widths up to ~64 for two hidden layers; measured:
-    at 128 it is no faster than the full LMI, at 256 much slower). The numpy
+    (``n_{L-2}^2 n_{L-1}``: widths up to ~64 for two hidden layers;
+    ``benchmarks/bench_theory.py --formulation`` times both at larger widths). The numpy
     check is always on the full LMI. If the check fails at the solver's
     multipliers (hidden block not negative definite), the solve is repeated
     warm-started with the margin times 10; if it passes only after raising
     ``rho`` by more than 1%, with the SCS tolerance divided by 10; at most
     ``retries`` times, and the smallest verified ``rho`` is kept. The default
     margin ``1e-4`` (relative to the normalised problem) costs about 0.1% of
-    the bound and avoids most retries: with ``1e-5`` SCS's default accuracy
-    left the hidden block slightly indefinite at width 128.
+    the bound and avoids most retries (a smaller margin, such as ``1e-5``, can
+    leave the hidden block slightly indefinite at SCS's default accuracy).
     Slope intervals come from
     :func:`gdc_theory.symbolic.activation_slope_bounds` (ReLU, tanh, softplus
     ``[0, 1]``, sigmoid ``[0, 1/4]``, SiLU ``[-0.0998, 1.0998]``).

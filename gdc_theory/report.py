@@ -131,7 +131,7 @@ def verify(
         config: a :class:`gdc_wrappers.GDCConfig` (default: preset ``"table10"``).
         env_id: the environment whose states and actions form the batch.
         seed: seed of everything random.
-        quick: small critic, batch and searches (about a minute on one core).
+        quick: small critic, batch and searches.
         hidden: hidden widths of the fresh critic.
         n_batch: batch size of states/actions for the critic-based checks.
         checks: subset of ``("lemma31", "estimator", "lemma32", "theorem33", "prop41",

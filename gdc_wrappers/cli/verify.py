@@ -1,9 +1,10 @@
 """``gdc verify``: check the theory claims of the source and print what holds and what does not.
 
-Usage: ``gdc verify [--model PATH [--trust-model]] [--quick] [--seed N] [--json OUT]``. With
-``--model`` the critic is ``min(q1, q2)`` of a saved Stable-Baselines3 SAC zip, loaded without
-unpickling anything unless ``--trust-model``; without it a fresh critic. The table goes to
-stdout; ``--json`` also writes the full report (numbers and witnesses).
+Usage: ``gdc verify [--model PATH [--trust-model]] [--quick] [--seed N] [--json OUT]
+[--preset NAME] [--env ID]``. With ``--model`` the critic is ``min(q1, q2)`` of a saved
+Stable-Baselines3 SAC zip, loaded without unpickling anything unless ``--trust-model``;
+without it a fresh critic. The table goes to stdout; ``--json`` also writes the full report
+(numbers and witnesses).
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--env",
-        "--env-id",  # the 0.1.0 spelling, kept
+        "--env-id",  # a second spelling of --env
         dest="env_id",
         default="GDC/OptimalTrap-v0",
         help="environment of the critic (default: GDC/OptimalTrap-v0)",
