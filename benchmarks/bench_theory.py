@@ -5,14 +5,14 @@ with ``w`` in 32, 64, 128 and the paper's 256, it prints, for the
 action-Lipschitz constant (``action_slice`` = the action columns):
 
 - ``full``: LipSDP-Neuron on the whole network (cvxpy + SCS), re-verified in
-  numpy (:func:`gdc_theory.lipschitz.lipsdp_certificate`), and its wall-clock
+  numpy (:func:`gdc_theory.gradient_lipschitz.lipsdp_certificate`), and its wall-clock
   and CPU time; ``--formulation`` ``auto`` (default), ``reduced`` (exact: the
   last hidden layer eliminated by a Schur complement) or ``full`` (the
   textbook LMI);
 - ``comp``: the compositional bound (one-hidden-layer LipSDP block, then the
-  exact bound of the last block; :func:`gdc_theory.lipschitz.lipsdp_compositional`);
+  exact bound of the last block; :func:`gdc_theory.gradient_lipschitz.lipsdp_compositional`);
 - ``prod``: Lemma 3.2's product of spectral norms;
-- ``sampled``: a sampled lower bound (:func:`gdc_theory.lipschitz.sampled_gradient_lipschitz`);
+- ``sampled``: a sampled lower bound (:func:`gdc_theory.gradient_lipschitz.sampled_gradient_lipschitz`);
 - the ratios ``full/sampled``, ``prod/full`` and ``comp/full``.
 
 Run ``python benchmarks/bench_theory.py`` (``--quick``: widths 32 and 64 and
@@ -29,13 +29,13 @@ import time
 import torch
 from torch import nn
 
-from gdc_theory.lipschitz import (
+from gdc_theory.gradient_lipschitz import (
     lipsdp_certificate,
     lipsdp_compositional,
-    mlp_layers,
     sampled_gradient_lipschitz,
     spectral_norm_product,
 )
+from gdc_theory.mlp import mlp_layers
 
 __all__ = ["main", "make_critic"]
 
