@@ -15,9 +15,11 @@ Contents:
     * :class:`SineBump`, :func:`decide` - from :mod:`gdc_theory.estimator_risk` and
       :mod:`gdc_theory.claims.base`.
 
-The checks live one module per claim in :mod:`gdc_theory.claims`. Each check catches its own
-exceptions and reports ``"error"`` with the message, so one failing check never hides the
-others. No verdict is written down: each is computed from the numbers (:func:`decide`).
+The checks live one module per claim in :mod:`gdc_theory.claims`. A check that raises is
+reported as ``"error"`` with the message, so one failing check never hides the others. No
+verdict is written down: each is computed from the numbers by its claim's verdict function
+(such as :func:`~gdc_theory.claims.theorem33.source_settings_verdict`), which the tests call
+as well.
 
 Example:
     >>> report = verify(quick=True, seed=0)  # doctest: +SKIP

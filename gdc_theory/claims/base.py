@@ -128,8 +128,8 @@ class CheckInputs:
         dynamic_critic_kind: which critic that is, in words.
         dQ_min: Proposition 4.1's minimum value drop at failure (the crash penalty of the
             rollouts' environment).
-        gamma: the source's discount (Table 10): Theorem 3.3 at the source's settings and
-            with a fixed sigma, and App. K's margin.
+        gamma: the source's discount: Theorem 3.3 at the source's settings and with a fixed
+            sigma, and App. K's margin.
     """
 
     critic: torch.nn.Module
