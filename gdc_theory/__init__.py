@@ -17,6 +17,8 @@ not, with a witness (``THEORY.md`` is generated from :func:`verify`'s report):
 * :mod:`.mlp`, :mod:`.symbolic` - MLP layer lists; exact constants with sympy.
 * :mod:`.report` - :func:`verify`, the report behind ``gdc verify``; :mod:`.render` writes
   ``THEORY.md`` from its JSON.
+* :mod:`.claims` - the report's checks, one module per claim, each with the functions that
+  decide its verdicts; :mod:`.critics` - the critics it checks.
 * :mod:`.strategies` - hypothesis strategies for the tests (need hypothesis when called).
 
 Names are loaded on first use, so ``import gdc_theory`` imports neither torch, sympy nor cvxpy.
@@ -90,16 +92,26 @@ _LAZY: dict[str, str] = {
     "ContractionMargin": ".margin",
     "contraction_margin": ".margin",
     # mlp
+    "EPS64": ".mlp",
+    "REDUCED_DENSE_LIMIT": ".mlp",
     "Layer": ".mlp",
+    "act_consts": ".mlp",
+    "as_critic": ".mlp",
+    "check_layers": ".mlp",
+    "columns": ".mlp",
     "layers_to_module": ".mlp",
     "mlp_layers": ".mlp",
+    "param_dtype": ".mlp",
+    "restricted": ".mlp",
     "spectral_norms": ".mlp",
+    "up": ".mlp",
     # mollified_risk
     "ActionMollifier": ".mollified_risk",
     "L_kappa_continuum": ".mollified_risk",
     "L_kappa_continuum_exact": ".mollified_risk",
     "L_kappa_mollified": ".mollified_risk",
     "discretisation_gap": ".mollified_risk",
+    "finite_positive": ".mollified_risk",
     "sine_probe": ".mollified_risk",
     "smoothed_sine_ratio": ".mollified_risk",
     # render
