@@ -1,7 +1,9 @@
 """One dataclass with every knob of Geodesic Duality Control, and named presets.
 
 Classes:
-    * :class:`GDCConfig` - risk metric, switch, mollifier, Lanczos, controller and schedule settings.
+    * :class:`GDCConfig` - risk metric, switch, mollifier, Lanczos, controller and schedule
+      settings; :meth:`GDCConfig.coerce` turns a config, a dict of its fields or ``None``
+      into one.
 
 Presets (:meth:`GDCConfig.preset`) cite the table of the source they come from.
 The source's own defaults disagree with each other (Table 9: ``k=1, c=1.0,
@@ -195,6 +197,36 @@ class GDCConfig:
         if unknown:
             raise ValueError(f"unknown GDCConfig fields {sorted(unknown)}")
         return cls(**values)
+
+    @classmethod
+    def coerce(cls, value: GDCConfig | dict[str, Any] | None) -> GDCConfig:
+        """``value`` as a config: a :class:`GDCConfig` as it is, a dict of its fields through
+        :meth:`from_dict`, ``None`` as the defaults ``GDCConfig()``.
+
+        Raises:
+            TypeError: ``value`` is none of these (the message names what was received).
+            ValueError: a dict with unknown fields or invalid values.
+
+        Example:
+            >>> GDCConfig.coerce({"k": 2.0}).k, GDCConfig.coerce(None) == GDCConfig()
+            (2.0, True)
+            >>> GDCConfig.coerce("softplus")
+            Traceback (most recent call last):
+                ...
+            TypeError: expected a GDCConfig, a dict of its fields or None, received str 'softplus'
+        """
+        if value is None:
+            return cls()
+        if isinstance(value, GDCConfig):
+            return value
+        if isinstance(value, dict):
+            return cls.from_dict(value)
+        shown = repr(value)
+        shown = shown if len(shown) <= 80 else shown[:77] + "..."
+        raise TypeError(
+            "expected a GDCConfig, a dict of its fields or None, "
+            f"received {type(value).__name__} {shown}"
+        )
 
     @property
     def sigmoid_max_slope(self) -> float:

@@ -39,7 +39,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.utils import polyak_update
 
 from ..config import GDCConfig
-from .buffers import GDCReplayBuffer, NextAction, _as_config
+from .buffers import GDCReplayBuffer, NextAction
 from .sac import _refuse_unsupported, attach_gdc
 from .safe_load import PlainSaveLoad
 
@@ -89,7 +89,7 @@ class AGDCSAC(PlainSaveLoad, SAC):
         if not isinstance(shared_target, bool):
             raise TypeError(f"shared_target must be True or False, received {shared_target!r}")
         self.shared_target = shared_target
-        config = _as_config(gdc_config)
+        config = GDCConfig.coerce(gdc_config)
         _refuse_unsupported(env, sac_kwargs)
         rb_kwargs = dict(sac_kwargs.pop("replay_buffer_kwargs", None) or {})
         rb_kwargs.update(config=config, adaptive=adaptive, next_action=next_action)

@@ -125,16 +125,6 @@ class TargetBatch(NamedTuple):
     next_q: torch.Tensor
 
 
-def _as_config(config: GDCConfig | dict[str, Any] | None) -> GDCConfig:
-    if config is None:
-        return GDCConfig()
-    if isinstance(config, GDCConfig):
-        return config
-    if isinstance(config, dict):
-        return GDCConfig.from_dict(config)
-    raise TypeError(f"config must be a GDCConfig, a dict or None, received {type(config).__name__}")
-
-
 def sample_arrays(
     buffer: ReplayBuffer, costs: np.ndarray, batch_inds: np.ndarray, env: VecNormalize | None
 ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
@@ -225,7 +215,7 @@ class GDCReplayBuffer(ReplayBuffer):
             optimize_memory_usage=optimize_memory_usage,
             handle_timeout_termination=handle_timeout_termination,
         )
-        self.config = _as_config(config)
+        self.config = GDCConfig.coerce(config)
         self.adaptive = bool(adaptive)
         self.cost_key = cost_key
         self.cost_default = None if cost_default is None else float(cost_default)

@@ -17,7 +17,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.vec_env import VecEnv
 
 from ..config import GDCConfig
-from .buffers import GDCReplayBuffer, NextAction, _as_config
+from .buffers import GDCReplayBuffer, NextAction
 from .state import GDCState
 
 __all__ = ["attach_gdc", "load_agdc_sac", "make_agdc_sac"]
@@ -117,7 +117,7 @@ def make_agdc_sac(
     return AGDCSAC(
         policy,
         env,
-        gdc_config=_as_config(config),
+        gdc_config=GDCConfig.coerce(config),
         adaptive=adaptive,
         next_action=next_action,
         seed=seed,

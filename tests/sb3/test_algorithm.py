@@ -72,3 +72,26 @@ def test_a_0_1_0_sac_zip_loads_as_agdcsac_when_trusted():
 def test_other_buffers_are_refused():
     with pytest.raises(ValueError, match="replay_buffer_class"):
         _model(replay_buffer_class=ReplayBuffer)
+
+
+@pytest.mark.parametrize("bad", ["softplus", 3, [("k", 1.0)]])
+def test_a_config_that_is_not_one_is_refused_naming_what_was_given(bad):
+    with pytest.raises(
+        TypeError, match=rf"GDCConfig, a dict of its fields or None, received {type(bad).__name__}"
+    ):
+        _model_with_config(bad)
+
+
+def test_a_config_dict_is_a_config():
+    model = _model_with_config(CFG.to_dict())
+    assert model.gdc_config == CFG and model.replay_buffer.config == CFG
+
+
+def _model_with_config(config):
+    return AGDCSAC(
+        "MlpPolicy",
+        gym.make(ENV_ID),
+        gdc_config=config,
+        buffer_size=100,
+        policy_kwargs={"net_arch": [8]},
+    )
