@@ -3,8 +3,8 @@
 Modules:
     * :mod:`~gdc_wrappers.sb3.buffers` - :class:`GDCReplayBuffer` (stores costs, relabels rewards).
     * :mod:`~gdc_wrappers.sb3.state` - :class:`GDCState` (controller and sampler, saved with the model).
-    * :mod:`~gdc_wrappers.sb3.algorithm` - :class:`AGDCSAC`, the SB3 algorithm class.
-    * :mod:`~gdc_wrappers.sb3.sac` - :func:`make_agdc_sac`, :func:`attach_gdc`, :func:`load_agdc_sac`.
+    * :mod:`~gdc_wrappers.sb3.sac` - :class:`AGDCSAC`, the SB3 algorithm class, and
+      :func:`make_agdc_sac`, :func:`attach_gdc`, :func:`load_agdc_sac`.
     * :mod:`~gdc_wrappers.sb3.callbacks` - :class:`GDCCallback`, :class:`HardTargetSync`,
       :class:`EpisodeOutcomes`.
     * :mod:`~gdc_wrappers.sb3.safe_load` - loading zips without unpickling (the default of
@@ -16,10 +16,9 @@ The names below are this package's public API for good: saved SB3 zips refer to
 
 from __future__ import annotations
 
-from .algorithm import AGDCSAC
 from .buffers import GDCReplayBuffer, sample_arrays
 from .callbacks import EpisodeOutcomes, GDCCallback, HardTargetSync
-from .sac import attach_gdc, load_agdc_sac, make_agdc_sac
+from .sac import AGDCSAC, attach_gdc, load_agdc_sac, make_agdc_sac
 from .state import GDCState
 
 __all__ = [

@@ -1,26 +1,57 @@
-"""Build, attach and load A-GDC-SAC models (thin helpers around SB3's ``SAC``).
+"""A-GDC-SAC as an SB3 algorithm class and the helpers that build, attach and load it.
+
+Classes:
+    * :class:`AGDCSAC` - SB3's ``SAC`` whose replay buffer is a
+      :class:`~gdc_wrappers.sb3.buffers.GDCReplayBuffer` attached to the model in
+      ``_setup_model`` (so also after ``AGDCSAC.load``) and after ``load_replay_buffer``.
 
 Functions:
-    * :func:`make_agdc_sac` - an :class:`~gdc_wrappers.sb3.algorithm.AGDCSAC` (an SB3 ``SAC``).
+    * :func:`make_agdc_sac` - an :class:`AGDCSAC` (an SB3 ``SAC``).
     * :func:`attach_gdc` - (re)connect a model's buffer with its critic target, actor and state.
     * :func:`load_agdc_sac` - ``AGDCSAC.load`` (safe by default; its buffer is attached on load).
+
+SB3's own algorithms build their networks and buffers in ``_setup_model`` and list
+what ``save`` leaves out in ``_excluded_save_params``; this class does the same with
+the GDC state: ``_setup_model`` attaches the buffer to the model's target critic, actor
+and :class:`~gdc_wrappers.sb3.state.GDCState` (the controller saved with the model, or a
+fresh one), so a loaded model trains with GDC without any callback.
+
+Saving and loading: ``save`` also writes plain (JSON) copies of everything SB3 pickles
+(:func:`~gdc_wrappers.sb3.safe_load.plain_save_data`, under ``_gdc_plain``), and ``load``
+rebuilds those entries from the plain copies, so loading never unpickles (runs code
+from) the file; ``load(..., trusted=True)`` is SB3's own loading, for files you made
+yourself (and zips saved before the plain copies existed, e.g. by 0.1.0).
+
+Training step: ``train`` is SAC's update (critic, actor, temperature, Polyak target) with
+the target of Algorithm 1, line 8: one draw ``a' ~ pi(s')`` serves both the risk
+``kappa(s', a')`` and the soft target ``min Q_tgt(s', a') - alpha log pi(a'|s')``, and the
+twin target critics' values at ``(s', a')`` that the risk evaluated to pick each sample's
+smaller critic are the target's values (:meth:`GDCReplayBuffer.sample_with_target`).
+SB3's ``SAC.train`` would draw a second ``a'`` and evaluate the target critics again: an
+extra actor and twin-critic forward per update, for a target with the same expectation.
+``shared_target=False`` keeps SB3's own ``SAC.train`` (the buffer then shapes at sample
+time, as with any SB3 SAC).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
+import torch
+import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import SAC
+from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
 from ..config import GDCConfig
 from .buffers import GDCReplayBuffer, NextAction
+from .safe_load import PlainSaveLoad
 from .state import GDCState
 
-__all__ = ["attach_gdc", "load_agdc_sac", "make_agdc_sac"]
+__all__ = ["AGDCSAC", "attach_gdc", "load_agdc_sac", "make_agdc_sac"]
 
 
 def _derived_seed(config: GDCConfig, model_seed: int | None) -> int:
@@ -87,6 +118,145 @@ def _refuse_unsupported(env: Any, sac_kwargs: dict[str, Any]) -> None:
         raise TypeError(f"A-GDC-SAC does not support Dict observation spaces, received {space}")
 
 
+class AGDCSAC(PlainSaveLoad, SAC):
+    """Soft Actor-Critic with GDC-shaped targets and the A-GDC threshold controller.
+
+    Takes SB3 ``SAC``'s arguments plus:
+
+    Args:
+        gdc_config: :class:`~gdc_wrappers.config.GDCConfig` (or its dict; default
+            ``GDCConfig()``).
+        adaptive: A-GDC controller (``True``) or a fixed ``gdc_config.kappa0``.
+        next_action: ``"sample"`` (``a' ~ pi(s')``) or ``"mean"``; see the buffer.
+        shared_target: the update's target reuses the risk's ``a'`` and target-critic
+            values (default); ``False`` runs SB3's ``SAC.train`` unchanged.
+
+    ``replay_buffer_class`` is always :class:`GDCReplayBuffer` (another class, n-step
+    returns, HER and ``Dict`` observations are refused); ``replay_buffer_kwargs`` may add
+    e.g. ``cost_key``, ``cost_default`` or a ``curvature_schedule``.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import gdc_envs
+        >>> from gdc_wrappers.config import GDCConfig
+        >>> model = AGDCSAC("MlpPolicy", gym.make("GDC/OptimalTrap-v0"),
+        ...                 gdc_config=GDCConfig(c=0.0, warmup_steps=5), seed=0,
+        ...                 learning_starts=50, policy_kwargs={"net_arch": [16, 16]})
+        >>> _ = model.learn(80)
+        >>> model.gdc_state.controller.n_updates > 0, model.replay_buffer.attached
+        (True, True)
+    """
+
+    def __init__(
+        self,
+        policy: Any,
+        env: Any,
+        *,
+        gdc_config: GDCConfig | dict[str, Any] | None = None,
+        adaptive: bool = True,
+        next_action: NextAction = "sample",
+        shared_target: bool = True,
+        **sac_kwargs: Any,
+    ) -> None:
+        if not isinstance(shared_target, bool):
+            raise TypeError(f"shared_target must be True or False, received {shared_target!r}")
+        self.shared_target = shared_target
+        config = GDCConfig.coerce(gdc_config)
+        _refuse_unsupported(env, sac_kwargs)
+        rb_kwargs = dict(sac_kwargs.pop("replay_buffer_kwargs", None) or {})
+        rb_kwargs.update(config=config, adaptive=adaptive, next_action=next_action)
+        sac_kwargs.pop("replay_buffer_class", None)
+        self.gdc_config = config
+        super().__init__(
+            policy,
+            env,
+            replay_buffer_class=GDCReplayBuffer,
+            replay_buffer_kwargs=rb_kwargs,
+            **sac_kwargs,
+        )
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        # After SB3's load, `gdc_state` is the saved one (restored with the other
+        # attributes before this runs), so the controller resumes exactly.
+        state = attach_gdc(self)
+        self.gdc_config = state.config  # also for 0.1.0 zips, which did not save it
+
+    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        """SB3's ``load_replay_buffer``, then the loaded buffer is attached (no callback needed)."""
+        super().load_replay_buffer(path, truncate_last_traj)
+        attach_gdc(self)
+
+    # ------------------------------------------------------------------ train
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """``gradient_steps`` SAC updates on GDC-shaped targets (see the module docstring).
+
+        Logs what SB3's ``SAC.train`` logs (``train/actor_loss``, ``train/critic_loss``,
+        ``train/ent_coef``, ``train/ent_coef_loss``, ``train/n_updates``).
+        """
+        if not getattr(self, "shared_target", True):
+            return super().train(gradient_steps, batch_size)
+        buffer = cast(GDCReplayBuffer, self.replay_buffer)
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        logs: dict[str, list[float]] = {"actor": [], "critic": [], "alpha": [], "alpha_loss": []}
+        for step in range(gradient_steps):
+            if self.use_sde:  # fresh gSDE noise before any draw of this update (also a')
+                self.actor.reset_noise()
+            batch = buffer.sample_with_target(batch_size, env=self._vec_normalize_env)
+            data = batch.samples
+            # The policy's action at s first, as SB3 does (the same use of torch's global RNG).
+            actions_pi, log_prob = self.actor.action_log_prob(data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+            alpha = self._temperature_step(log_prob, logs)
+            with torch.no_grad():
+                soft_next = batch.next_q - alpha * batch.next_log_prob
+                target = data.rewards + (1.0 - data.dones) * self.gamma * soft_next
+            q_now = self.critic(data.observations, data.actions)
+            critic_loss = cast(torch.Tensor, 0.5 * sum(F.mse_loss(q, target) for q in q_now))
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+            logs["critic"].append(critic_loss.item())
+
+            q_pi = torch.cat(self.critic(data.observations, actions_pi), dim=1)
+            actor_loss = (alpha * log_prob - q_pi.min(dim=1, keepdim=True).values).mean()
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            logs["actor"].append(actor_loss.item())
+
+            if step % self.target_update_interval == 0:
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", float(np.mean(logs["alpha"])))
+        self.logger.record("train/actor_loss", float(np.mean(logs["actor"])))
+        self.logger.record("train/critic_loss", float(np.mean(logs["critic"])))
+        if logs["alpha_loss"]:
+            self.logger.record("train/ent_coef_loss", float(np.mean(logs["alpha_loss"])))
+
+    def _temperature_step(
+        self, log_prob: torch.Tensor, logs: dict[str, list[float]]
+    ) -> torch.Tensor:
+        """The entropy temperature of this update (detached), after its own step when learned."""
+        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
+            alpha = self.ent_coef_tensor
+        else:
+            alpha = torch.exp(self.log_ent_coef.detach())
+            loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()
+            self.ent_coef_optimizer.zero_grad()
+            loss.backward()
+            self.ent_coef_optimizer.step()
+            logs["alpha_loss"].append(loss.item())
+        logs["alpha"].append(float(alpha))
+        return alpha
+
+
 def make_agdc_sac(
     env: Any,
     config: GDCConfig | None = None,
@@ -97,7 +267,7 @@ def make_agdc_sac(
     policy: str | type = "MlpPolicy",
     **sac_kwargs: Any,
 ) -> SAC:
-    """An :class:`~gdc_wrappers.sb3.algorithm.AGDCSAC` (SB3 ``SAC`` with GDC-shaped targets).
+    """An :class:`~gdc_wrappers.sb3.sac.AGDCSAC` (SB3 ``SAC`` with GDC-shaped targets).
 
     A thin helper: ``AGDCSAC(policy, env, gdc_config=config, seed=seed, ...)``. Its replay
     buffer is a :class:`GDCReplayBuffer`, already attached, so ``model.learn(n)`` trains
@@ -112,8 +282,6 @@ def make_agdc_sac(
         policy: SB3 policy (``"MlpPolicy"``).
         **sac_kwargs: anything else ``SAC`` takes (``policy_kwargs``, ``learning_rate``, ...).
     """
-    from .algorithm import AGDCSAC
-
     return AGDCSAC(
         policy,
         env,
@@ -130,10 +298,8 @@ def load_agdc_sac(path: Any, env: Any = None, *, trusted: bool = False, **kwargs
     controller resumes exactly.
 
     Safe by default: nothing is unpickled from the file (see
-    :meth:`~gdc_wrappers.sb3.algorithm.AGDCSAC.load`). ``trusted=True`` unpickles (runs code
+    :meth:`~gdc_wrappers.sb3.sac.AGDCSAC.load`). ``trusted=True`` unpickles (runs code
     from the file): only for files you made yourself, e.g. zips saved by 0.1.0, whose class
     was a plain ``SAC`` and whose controller state is a pickle.
     """
-    from .algorithm import AGDCSAC
-
     return AGDCSAC.load(path, env=env, trusted=trusted, **kwargs)
