@@ -80,7 +80,14 @@ from ..config import GDCConfig
 from ..core.hook import ShapedBatch, gdc_shaped_rewards
 from .state import GDCState
 
-__all__ = ["GDCReplayBuffer", "TargetBatch", "critic_heads", "sample_arrays"]
+__all__ = [
+    "GDCReplayBuffer",
+    "GDCSamples",
+    "TargetBatch",
+    "batch_stats",
+    "critic_heads",
+    "sample_arrays",
+]
 
 
 def critic_heads(critic: Any) -> Any:
@@ -107,6 +114,25 @@ def critic_heads(critic: Any) -> Any:
 NextAction = str  # "sample" | "mean"
 
 
+class GDCSamples(NamedTuple):
+    """One shaped batch and what its shaping computed (:meth:`GDCReplayBuffer.shaped_samples`).
+
+    Attributes:
+        samples: SB3 ``ReplayBufferSamples`` whose ``rewards`` are the shaped ``R_G``.
+        shaped: the :class:`~gdc_wrappers.core.hook.ShapedBatch` of the risk switch.
+        next_actions: ``(B, d)`` the ``a'`` the risk was read at.
+        next_log_prob: ``(B,)`` ``log pi(a'|s')`` for ``next_action="sample"``, else ``None``.
+        stats: this batch's statistics (:func:`batch_stats`), also added to the
+            :class:`~gdc_wrappers.sb3.state.GDCState` the buffer is attached to.
+    """
+
+    samples: ReplayBufferSamples
+    shaped: ShapedBatch
+    next_actions: torch.Tensor
+    next_log_prob: torch.Tensor | None
+    stats: dict[str, float]
+
+
 class TargetBatch(NamedTuple):
     """One sampled batch with what the A-GDC SAC target needs (:meth:`GDCReplayBuffer.sample_with_target`).
 
@@ -123,6 +149,33 @@ class TargetBatch(NamedTuple):
     next_actions: torch.Tensor
     next_log_prob: torch.Tensor
     next_q: torch.Tensor
+
+
+def batch_stats(shaped: ShapedBatch, rewards: torch.Tensor, costs: np.ndarray) -> dict[str, float]:
+    """The statistics of one shaped batch, as :class:`GDCSamples` holds them.
+
+    Keys: ``kappa_mean``, ``sigma_mean``, ``grad_norm_mean``, ``curvature_mean`` (over the
+    samples with a finite ``kappa``; NaN when there are none), ``fallback_share``,
+    ``batch_cost`` (the mean cost) and ``positive_removed`` (the share of the batch's
+    positive reward that shaping removed).
+    """
+    kappa = shaped.kappa
+    finite = torch.isfinite(kappa)
+    positive = rewards.clamp(min=0.0).sum()
+    removed = (rewards - shaped.rewards).sum()
+    return {
+        "kappa_mean": float(kappa[finite].mean()) if bool(finite.any()) else math.nan,
+        "sigma_mean": float(shaped.sigma.mean()),
+        "grad_norm_mean": float(shaped.risk.grad_norm[finite].mean())
+        if bool(finite.any())
+        else math.nan,
+        "curvature_mean": float(shaped.risk.curvature[finite].mean())
+        if bool(finite.any())
+        else math.nan,
+        "fallback_share": shaped.fallback_share,
+        "batch_cost": float(np.mean(costs)),
+        "positive_removed": float(removed / positive) if float(positive) > 0 else 0.0,
+    }
 
 
 def sample_arrays(
@@ -225,12 +278,6 @@ class GDCReplayBuffer(ReplayBuffer):
         self.gdc_state: GDCState | None = None
         self._critic: Callable[..., Any] | None = None
         self._actor: Any = None
-        self.last_batch: ShapedBatch | None = None
-        self.last_next_actions: torch.Tensor | None = None
-        #: ``(B,)`` ``log pi(a'|s')`` of the last ``a'`` (``None`` for ``next_action="mean"``).
-        self.last_next_log_prob: torch.Tensor | None = None
-        self._stats: dict[str, float] = {}
-        self._n_stats = 0
 
     # ---------------------------------------------------------------- attach
     def attach(self, critic_target: Any, actor: Any, state: GDCState) -> None:
@@ -249,8 +296,6 @@ class GDCReplayBuffer(ReplayBuffer):
         # ``save_replay_buffer`` must not pickle the model's networks through this buffer.
         state = self.__dict__.copy()
         state["_critic"] = state["_actor"] = None
-        for name in ("last_batch", "last_next_actions", "last_next_log_prob"):
-            state[name] = None
         return state
 
     # ------------------------------------------------------------------- add
@@ -289,6 +334,21 @@ class GDCReplayBuffer(ReplayBuffer):
         dist = actor.action_dist.proba_distribution(mean, log_std)
         return actions, dist.log_prob(actions, gaussian)
 
+    def _batch_indices(self, batch_size: int) -> np.ndarray:
+        """``batch_size`` row indices, drawn from numpy's global RNG by the rule of SB3's
+        ``ReplayBuffer.sample``: uniform over the filled rows; with
+        ``optimize_memory_usage`` a full buffer skips row ``pos``, whose next observation
+        has been overwritten."""
+        if self.optimize_memory_usage and self.full:
+            offsets = np.random.randint(1, self.buffer_size, size=batch_size)  # noqa: NPY002
+            return (offsets + self.pos) % self.buffer_size
+        upper = self.buffer_size if self.full else self.pos
+        return np.random.randint(0, upper, size=batch_size)  # noqa: NPY002
+
+    def sample_shaped(self, batch_size: int, env: VecNormalize | None = None) -> GDCSamples:
+        """``sample`` (the same indices and random draws) with what the shaping computed."""
+        return self.shaped_samples(self._batch_indices(batch_size), env)
+
     def sample_with_target(self, batch_size: int, env: VecNormalize | None = None) -> TargetBatch:
         """``sample`` (same indices, same controller update) plus the pieces of the SAC target.
 
@@ -299,9 +359,9 @@ class GDCReplayBuffer(ReplayBuffer):
         With ``next_action="mean"`` the risk's ``a'`` is deterministic, so the target draws
         its own sample (SB3's ``action_log_prob``) and evaluates the target critics.
         """
-        samples = self.sample(batch_size, env=env)  # sets last_batch, last_next_* for it
-        shaped, next_actions = cast(ShapedBatch, self.last_batch), self.last_next_actions
-        next_log_prob = self.last_next_log_prob
+        batch = self.sample_shaped(batch_size, env=env)
+        samples, shaped = batch.samples, batch.shaped
+        next_actions, next_log_prob = batch.next_actions, batch.next_log_prob
         next_obs = samples.next_observations
         with torch.no_grad():
             next_q = None
@@ -312,18 +372,26 @@ class GDCReplayBuffer(ReplayBuffer):
             if next_q is None:
                 values = self._critic(next_obs, next_actions)  # type: ignore[misc]
                 next_q = torch.cat(tuple(values), dim=1).min(dim=1).values
-        assert next_actions is not None
         return TargetBatch(
             samples, shaped, next_actions, next_log_prob.reshape(-1, 1), next_q.reshape(-1, 1)
         )
 
-    def _get_samples(
-        self, batch_inds: np.ndarray, env: VecNormalize | None = None
-    ) -> ReplayBufferSamples:
+    def shaped_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> GDCSamples:
+        """The rows ``batch_inds`` shaped with GDC: one controller update.
+
+        Lays the rows out as SB3's ``_get_samples`` does (:func:`sample_arrays`), draws
+        ``a'`` at ``s'``, reads the risk there with the target critic, updates the controller
+        with the batch's costs and relabels the rewards; the batch's statistics are added
+        to the attached :class:`~gdc_wrappers.sb3.state.GDCState`.
+
+        Raises:
+            RuntimeError: the buffer is not attached to a model.
+        """
         if not self.attached:
             raise RuntimeError(
-                "GDCReplayBuffer is not attached to a model: call attach_gdc(model) or train with "
-                "model.learn(..., callback=GDCCallback())"
+                "GDCReplayBuffer is not attached to a model: build the model with AGDCSAC "
+                "(make_agdc_sac), load it with AGDCSAC.load (load_agdc_sac), or call "
+                "attach_gdc(model)"
             )
         data, costs = self._raw_batch(batch_inds, env)
         obs, actions, next_obs, dones, rewards = (self.to_torch(x) for x in data)
@@ -349,55 +417,13 @@ class GDCReplayBuffer(ReplayBuffer):
                 action_low=-torch.ones(actions.shape[1], device=actions.device),
                 action_high=torch.ones(actions.shape[1], device=actions.device),
             )
-        self.last_batch, self.last_next_actions = shaped, next_actions
-        self.last_next_log_prob = next_log_prob
-        self._accumulate(shaped, rewards, costs)
-        return ReplayBufferSamples(obs, actions, next_obs, dones, shaped.rewards)
+        stats = batch_stats(shaped, rewards, costs)
+        state.record_batch(stats)
+        samples = ReplayBufferSamples(obs, actions, next_obs, dones, shaped.rewards)
+        return GDCSamples(samples, shaped, next_actions, next_log_prob, stats)
 
-    # ------------------------------------------------------------------ stats
-    def _accumulate(self, shaped: ShapedBatch, rewards: torch.Tensor, costs: np.ndarray) -> None:
-        kappa = shaped.kappa
-        finite = torch.isfinite(kappa)
-        positive = rewards.clamp(min=0.0).sum()
-        removed = (rewards - shaped.rewards).sum()
-        values = {
-            "kappa_mean": float(kappa[finite].mean()) if bool(finite.any()) else math.nan,
-            "sigma_mean": float(shaped.sigma.mean()),
-            "grad_norm_mean": float(shaped.risk.grad_norm[finite].mean())
-            if bool(finite.any())
-            else math.nan,
-            "curvature_mean": float(shaped.risk.curvature[finite].mean())
-            if bool(finite.any())
-            else math.nan,
-            "fallback_share": shaped.fallback_share,
-            "batch_cost": float(np.mean(costs)),
-            "positive_removed": float(removed / positive) if float(positive) > 0 else 0.0,
-        }
-        for key, value in values.items():
-            self._stats[key] = self._stats.get(key, 0.0) + value
-        self._n_stats += 1
-
-    def pop_stats(self) -> dict[str, float]:
-        """Means of the per-batch statistics since the last call, plus the current threshold.
-
-        Keys: ``kappa_mean``, ``sigma_mean``, ``grad_norm_mean``, ``curvature_mean``,
-        ``fallback_share``, ``batch_cost``, ``positive_removed`` (share of the batch's
-        positive reward removed by shaping), ``kappa0``, ``cost_ema``, ``kappa_max``,
-        ``in_warmup``, ``n_batches``. Empty when nothing was sampled since the last call.
-        """
-        if self._n_stats == 0:
-            return {}
-        out = {k: v / self._n_stats for k, v in self._stats.items()}
-        out["n_batches"] = float(self._n_stats)
-        state = self.gdc_state
-        ctrl = state.controller if state is not None else None
-        if ctrl is not None:
-            out["kappa0"] = float(ctrl.kappa0)
-            out["cost_ema"] = float(ctrl.cost_ema)
-            kmax = ctrl.kappa_max
-            out["kappa_max"] = math.nan if kmax is None else float(kmax)
-            out["in_warmup"] = float(ctrl.in_warmup)
-        elif state is not None:
-            out["kappa0"] = float(state.config.kappa0)
-        self._stats, self._n_stats = {}, 0
-        return out
+    def _get_samples(
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> ReplayBufferSamples:
+        # SB3's ``sample`` (hence ``SAC.train``) comes here: the shaped samples only.
+        return self.shaped_samples(batch_inds, env).samples

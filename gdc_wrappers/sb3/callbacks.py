@@ -47,7 +47,8 @@ class GDCCallback(BaseCallback):
 
     def _record(self) -> None:
         buffer = self.model.replay_buffer
-        stats = buffer.pop_stats() if isinstance(buffer, GDCReplayBuffer) else {}
+        state = buffer.gdc_state if isinstance(buffer, GDCReplayBuffer) else None
+        stats = state.pop_stats() if state is not None else {}
         if not stats:
             return
         stats["timesteps"] = float(self.num_timesteps)

@@ -6,6 +6,8 @@ Classes:
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -47,12 +49,46 @@ class GDCState:
         self.sampler_seed = int(sampler_seed)
         self.generator = torch.Generator().manual_seed(self.sampler_seed)
         self.risk_generator = torch.Generator().manual_seed(_risk_seed(self.sampler_seed))
+        self._batch_sums: dict[str, float] = {}
+        self._n_batches = 0
 
     def generator_for(self, device: torch.device) -> torch.Generator:
         """The sampler generator on ``device`` (a device change re-seeds it from ``sampler_seed``)."""
         if self.generator.device != torch.device(device):
             self.generator = torch.Generator(device=device).manual_seed(self.sampler_seed)
         return self.generator
+
+    def record_batch(self, stats: Mapping[str, float]) -> None:
+        """Add one shaped batch's statistics to the sums :meth:`pop_stats` averages."""
+        for key, value in stats.items():
+            self._batch_sums[key] = self._batch_sums.get(key, 0.0) + value
+        self._n_batches += 1
+
+    def pop_stats(self) -> dict[str, float]:
+        """Means of the batch statistics recorded since the last call, plus the current threshold.
+
+        Keys: those of :func:`~gdc_wrappers.sb3.buffers.batch_stats` (``kappa_mean``,
+        ``sigma_mean``, ``grad_norm_mean``, ``curvature_mean``, ``fallback_share``,
+        ``batch_cost``, ``positive_removed``), then ``n_batches``, ``kappa0`` and, with a
+        controller, ``cost_ema``, ``kappa_max`` (NaN before it is set) and ``in_warmup``.
+        Empty when no batch was recorded since the last call. The sums are not part of
+        :meth:`state_dict`.
+        """
+        if self._n_batches == 0:
+            return {}
+        out = {k: v / self._n_batches for k, v in self._batch_sums.items()}
+        out["n_batches"] = float(self._n_batches)
+        ctrl = self.controller
+        if ctrl is not None:
+            out["kappa0"] = float(ctrl.kappa0)
+            out["cost_ema"] = float(ctrl.cost_ema)
+            kmax = ctrl.kappa_max
+            out["kappa_max"] = math.nan if kmax is None else float(kmax)
+            out["in_warmup"] = float(ctrl.in_warmup)
+        else:
+            out["kappa0"] = float(self.config.kappa0)
+        self._batch_sums, self._n_batches = {}, 0
+        return out
 
     def state_dict(self) -> dict[str, Any]:
         """Plain, JSON-serialisable state."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from gdc_wrappers.sb3 import (
     load_agdc_sac,
     make_agdc_sac,
 )
-from gdc_wrappers.sb3.buffers import critic_heads
+from gdc_wrappers.sb3.buffers import batch_stats, critic_heads
 
 ENV_ID = "GDC/OptimalTrap-v0"
 SMALL = {"policy_kwargs": {"net_arch": [16, 16]}, "batch_size": 64}
@@ -81,7 +82,8 @@ def test_relabelled_rewards_equal_the_functional_hook(next_action: str) -> None:
     twin = copy_controller(model)
     inds = np.arange(0, 256, 2)
     risk_state = buf.gdc_state.risk_generator.get_state()
-    samples = buf._get_samples(inds)
+    batch = buf.shaped_samples(inds)
+    samples = batch.samples
     raw = rows(buf, inds)
     if next_action == "mean":
         with torch.no_grad():
@@ -92,7 +94,7 @@ def test_relabelled_rewards_equal_the_functional_hook(next_action: str) -> None:
         with torch.no_grad():
             mean, log_std, _ = model.actor.get_action_dist_params(raw["next_observations"])
         next_actions = torch.tanh(mean + log_std.exp() * torch.randn(mean.shape, generator=gen))
-    torch.testing.assert_close(buf.last_next_actions, next_actions, rtol=0, atol=0)
+    torch.testing.assert_close(batch.next_actions, next_actions, rtol=0, atol=0)
     expected = gdc_shaped_rewards(
         raw["rewards"][:, None],
         raw["next_observations"],
@@ -104,9 +106,67 @@ def test_relabelled_rewards_equal_the_functional_hook(next_action: str) -> None:
         generator=torch.Generator().set_state(risk_state),
     )
     assert torch.equal(samples.rewards, expected.rewards)
+    assert torch.equal(batch.shaped.kappa, expected.kappa)
     assert samples.rewards.shape == (len(inds), 1)
     assert buf.gdc_state.controller.state_dict() == twin.state_dict()
     assert torch.equal(samples.next_observations, raw["next_observations"])
+
+
+@pytest.mark.parametrize(
+    ("optimize_memory_usage", "buffer_size"),
+    [(False, 1000), (False, 150), (True, 1000), (True, 150)],
+    ids=["filling", "full", "memory-filling", "memory-full"],
+)
+def test_sample_shaped_is_sb3s_sample_with_what_the_shaping_computed(
+    optimize_memory_usage: bool, buffer_size: int
+) -> None:
+    model = filled(
+        n=200,
+        buffer_size=buffer_size,
+        optimize_memory_usage=optimize_memory_usage,
+        replay_buffer_kwargs={"handle_timeout_termination": not optimize_memory_usage},
+    )
+    assert model.replay_buffer.full == (buffer_size < 200)
+    twin = copy.deepcopy(model)
+    attach_gdc(twin)
+    np.random.seed(7)  # noqa: NPY002  (SB3 draws the rows from numpy's global RNG)
+    plain = model.replay_buffer.sample(64)  # SB3's ReplayBuffer.sample
+    np.random.seed(7)  # noqa: NPY002
+    got = twin.replay_buffer.sample_shaped(64)
+    for name in ("observations", "actions", "next_observations", "dones", "rewards"):
+        assert torch.equal(getattr(got.samples, name), getattr(plain, name)), name
+    assert twin.gdc_state.state_dict() == model.gdc_state.state_dict()  # one update each
+
+
+def test_each_batch_returns_its_statistics_and_the_state_keeps_their_means() -> None:
+    model = filled()
+    buf, state = model.replay_buffer, model.gdc_state
+    a, b = buf.shaped_samples(np.arange(64)), buf.shaped_samples(np.arange(64, 128))
+    rewards = torch.as_tensor(buf.rewards[64:128, :1])
+    assert b.stats == batch_stats(b.shaped, rewards, buf.costs[64:128, 0])
+    assert set(a.stats) == {
+        "kappa_mean",
+        "sigma_mean",
+        "grad_norm_mean",
+        "curvature_mean",
+        "fallback_share",
+        "batch_cost",
+        "positive_removed",
+    }
+    ctrl = state.controller
+    means = state.pop_stats()
+    assert ctrl.kappa_max is None and np.isnan(means.pop("kappa_max"))  # still in warm-up
+    assert means == {
+        **{k: (a.stats[k] + b.stats[k]) / 2 for k in a.stats},
+        "n_batches": 2.0,
+        "kappa0": ctrl.kappa0,
+        "cost_ema": ctrl.cost_ema,
+        "in_warmup": 1.0,
+    }
+    assert state.pop_stats() == {}  # popped
+    fixed = filled(GDCConfig(c=0.0, kappa0=0.3), adaptive=False)
+    fixed.replay_buffer.shaped_samples(np.arange(8))
+    assert fixed.gdc_state.pop_stats()["kappa0"] == 0.3
 
 
 def test_non_positive_rewards_are_unchanged() -> None:
@@ -126,10 +186,11 @@ def test_sigma_one_removes_positive_rewards_from_the_target() -> None:
         for q in model.critic_target.q_networks:
             q[-1].weight.mul_(1e4)
     inds = np.arange(buf.pos)
-    samples = buf._get_samples(inds)
+    batch = buf.shaped_samples(inds)
+    samples = batch.samples
     raw = torch.as_tensor(buf.rewards[inds, 0])
     assert bool((raw > 0).any())
-    assert torch.equal(buf.last_batch.sigma, torch.ones(len(inds)))
+    assert torch.equal(batch.shaped.sigma, torch.ones(len(inds)))
     assert torch.equal(samples.rewards[:, 0], torch.clamp(raw, max=0.0))
 
 
@@ -251,6 +312,11 @@ def test_dummy_vec_env_with_two_envs_logs_gdc_values(tmp_path: Path) -> None:
         assert key in header
     last = cb.history[-1]
     assert 0.0 <= last["sigma_mean"] <= 1.0 and np.isfinite(last["kappa_mean"])
+    assert set(last) == {
+        *("kappa_mean", "sigma_mean", "grad_norm_mean", "curvature_mean", "fallback_share"),
+        *("batch_cost", "positive_removed", "n_batches", "kappa0", "cost_ema", "kappa_max"),
+        *("in_warmup", "timesteps"),
+    }
 
 
 def test_subproc_vec_env_with_vec_normalize_shapes_the_normalised_reward() -> None:

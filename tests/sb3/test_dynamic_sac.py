@@ -48,25 +48,25 @@ def test_schedule_gets_obs_and_next_obs_and_sets_c_per_sample():
     model = model_with(schedule)
     buffer = model.replay_buffer
     np.random.seed(1)  # noqa: NPY002  (SB3 samples with the global generator)
-    batch = buffer.sample(32)
+    got = buffer.sample_shaped(32)
+    batch, shaped = got.samples, got.shaped
     history = schedule.seen[-1]
     torch.testing.assert_close(history[:, 0], batch.observations)
     torch.testing.assert_close(history[:, 1], batch.next_observations)
     c = schedule(history)
     assert c.std() > 0  # the boundary moved at different speeds across the batch
     # Recompute with an independent controller copy: same c per sample, same kappa.
-    shaped = buffer.last_batch
     again = gdc_shaped_rewards(
         batch.rewards * 0 + 1.0,  # any rewards: kappa does not depend on them
         batch.next_observations,
-        buffer.last_next_actions,
+        got.next_actions,
         model.critic_target,
         buffer.gdc_state.config,
         c=c,
     )
     torch.testing.assert_close(again.kappa, shaped.kappa)
     plain = gdc_shaped_rewards(
-        batch.rewards, batch.next_observations, buffer.last_next_actions, model.critic_target, CFG
+        batch.rewards, batch.next_observations, got.next_actions, model.critic_target, CFG
     )
     assert not torch.allclose(plain.kappa, shaped.kappa)
 
@@ -80,7 +80,7 @@ def test_fitted_predictor_schedule_trains_and_rejects_bad_input():
     schedule = DynamicRiskSchedule(predictor, CurvatureSchedule(0.5, 1.0, 1.0))
     model = model_with(schedule, n=150)
     model.learn(20, reset_num_timesteps=False)
-    assert model.replay_buffer.last_batch is not None
+    assert model.gdc_state.controller.n_updates == model._n_updates > 0
     with pytest.raises(TypeError, match="curvature_schedule"):
         make_agdc_sac(
             gym.make(ENV_ID), CFG, replay_buffer_kwargs={"curvature_schedule": 3}, **SMALL

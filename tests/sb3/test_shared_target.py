@@ -18,8 +18,8 @@ from stable_baselines3 import SAC
 import gdc_envs  # noqa: F401
 from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.core.hook import gdc_shaped_rewards
-from gdc_wrappers.sb3 import AGDCSAC, attach_gdc
-from gdc_wrappers.sb3.buffers import critic_heads
+from gdc_wrappers.sb3 import AGDCSAC, GDCReplayBuffer, attach_gdc
+from gdc_wrappers.sb3.buffers import GDCSamples, critic_heads
 
 ENV_ID = "GDC/OptimalTrap-v0"
 
@@ -40,17 +40,30 @@ def _model(config: GDCConfig, **kw) -> AGDCSAC:
     return model
 
 
+def _recording(buffer: GDCReplayBuffer) -> list[GDCSamples]:
+    """Every shaped batch ``buffer`` returns from now on, in order (also through ``sample``)."""
+    seen: list[GDCSamples] = []
+    shape = buffer.shaped_samples
+
+    def shaped_samples(batch_inds, env=None):
+        seen.append(shape(batch_inds, env))
+        return seen[-1]
+
+    buffer.shaped_samples = shaped_samples
+    return seen
+
+
 def _reference_with_buffer_draw(model: AGDCSAC) -> AGDCSAC:
     """A deep copy whose SB3 target takes the buffer's a' and log-prob instead of a new draw."""
     ref = copy.deepcopy(model)
     attach_gdc(ref)
     own = ref.actor.action_log_prob
+    shaped = _recording(ref.replay_buffer)  # SB3's sample -> _get_samples -> shaped_samples
 
     def next_from_buffer(obs: torch.Tensor):
         if torch.is_grad_enabled():  # the policy's action at s (the actor loss)
             return own(obs)
-        buf = ref.replay_buffer
-        return buf.last_next_actions, buf.last_next_log_prob  # the target's a' ~ pi(s')
+        return shaped[-1].next_actions, shaped[-1].next_log_prob  # the target's a' ~ pi(s')
 
     ref.actor.action_log_prob = next_from_buffer
     return ref
@@ -121,9 +134,10 @@ def test_update_differs_from_sb3_train_with_its_own_draw():
 def test_target_batch_reuses_the_risks_draw_and_values():
     model = _model(GDCConfig.preset("softplus", warmup_steps=5))
     buf = model.replay_buffer
+    shaped = _recording(buf)
     batch = buf.sample_with_target(64)
     data = batch.samples
-    assert batch.next_actions is buf.last_next_actions
+    assert len(shaped) == 1 and batch.next_actions is shaped[0].next_actions
     with torch.no_grad():
         q = torch.cat(model.critic_target(data.next_observations, batch.next_actions), dim=1)
         mean, log_std, _ = model.actor.get_action_dist_params(data.next_observations)
@@ -133,7 +147,7 @@ def test_target_batch_reuses_the_risks_draw_and_values():
     expected = dist.log_prob(batch.next_actions).reshape(-1, 1)
     assert torch.allclose(batch.next_log_prob, expected, atol=1e-3, rtol=1e-4)
     # The shaped rewards are the buffer's own shaping of this batch.
-    assert torch.equal(data.rewards, buf.last_batch.rewards)
+    assert data.rewards is shaped[0].samples.rewards and batch.shaped is shaped[0].shaped
 
 
 def test_min_critic_values_are_the_critics_values():
@@ -161,9 +175,11 @@ def test_min_critic_values_are_the_critics_values():
 def test_mean_next_action_draws_its_own_target_sample():
     model = _model(GDCConfig(c=0.0, warmup_steps=5), next_action="mean")
     buf = model.replay_buffer
+    shaped = _recording(buf)
     batch = buf.sample_with_target(64)
     # The risk's a' is tanh(mean); the target's is a sample, with its log-prob.
-    assert not torch.equal(batch.next_actions, buf.last_next_actions)
+    assert shaped[0].next_log_prob is None
+    assert not torch.equal(batch.next_actions, shaped[0].next_actions)
     assert batch.next_log_prob.shape == (64, 1) and batch.next_q.shape == (64, 1)
     with torch.no_grad():
         q = torch.cat(model.critic_target(batch.samples.next_observations, batch.next_actions), 1)
