@@ -3,8 +3,8 @@
 Classes:
     * :class:`GDCReplayBuffer` - a ``ReplayBuffer`` that stores ``info["cost"]`` next to the
       raw reward and relabels rewards at sample time with :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards`.
-    * :class:`GDCCallback` - attaches the buffer to the model at training start and logs
-      ``gdc/...`` values through the SB3 logger (TensorBoard works as in any SB3 run).
+    * :class:`GDCCallback` - logs ``gdc/...`` values through the SB3 logger (TensorBoard
+      works as in any SB3 run).
     * :class:`GDCState` - the controller and the next-action sampler; saved with the model.
     * :class:`HardTargetSync` - hard target copies every N gradient updates (SB3's own
       ``target_update_interval`` has no effect at one gradient step per call).
@@ -44,7 +44,7 @@ Saving: the model attribute ``gdc_state`` (a :class:`GDCState`) is serialised by
 ``model.save`` as a plain dict (config, controller ``state_dict()``, sampler state);
 ``AGDCSAC.load`` restores it from that plain data without unpickling anything
 (:mod:`~gdc_wrappers.sb3.safe_load`), SB3's own ``SAC.load`` from its pickled copy, and
-:func:`attach_gdc` (or a :class:`GDCCallback` at the next ``learn``) reconnects the fresh
+:func:`attach_gdc` (which ``AGDCSAC`` calls on load) reconnects the fresh
 buffer to it, so the controller resumes exactly.
 
 Not supported (refused with a clear error): n-step buffers, HER and any other replay
@@ -218,8 +218,9 @@ class GDCReplayBuffer(ReplayBuffer):
             ``(B,)``, e.g. a :class:`~gdc_wrappers.core.schedule.DynamicRiskSchedule`; ``None``
             keeps ``config.c``.
 
-    The buffer must be attached (:func:`attach_gdc`, done by :func:`make_agdc_sac` and by
-    :class:`GDCCallback`) before it is sampled; an unattached buffer refuses to sample
+    The buffer must be attached (:func:`~gdc_wrappers.sb3.sac.attach_gdc`, which
+    :class:`~gdc_wrappers.sb3.sac.AGDCSAC` calls when built and loaded) before it is
+    sampled; an unattached buffer refuses to sample
     rather than silently train plain SAC. Every ``sample`` call is one controller update
     (SAC samples once per gradient step).
     """

@@ -1,7 +1,7 @@
-"""SB3 callbacks of A-GDC: attach-and-log, and hard target copies.
+"""SB3 callbacks of A-GDC: they observe training and log, and copy targets; none attaches GDC.
 
 Classes:
-    * :class:`GDCCallback` - attaches the GDC buffer at training start and logs ``gdc/...``.
+    * :class:`GDCCallback` - logs the GDC statistics as ``gdc/...`` and keeps their history.
     * :class:`HardTargetSync` - hard target copies every N gradient updates (SB3's own
       ``target_update_interval`` has no effect at one gradient step per call).
     * :class:`EpisodeOutcomes` - counts the training episodes that succeed or crash, and
@@ -17,13 +17,17 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from ..config import GDCConfig
 from .buffers import GDCReplayBuffer
-from .sac import attach_gdc
 
 __all__ = ["EpisodeOutcomes", "GDCCallback", "HardTargetSync"]
 
 
 class GDCCallback(BaseCallback):
-    """Attach the GDC buffer at training start and log ``gdc/...`` through the SB3 logger.
+    """Log the GDC statistics (``gdc/...``) through the SB3 logger and keep them in :attr:`history`.
+
+    It only observes: the model's :class:`~gdc_wrappers.sb3.buffers.GDCReplayBuffer` must
+    already be attached to it (:class:`~gdc_wrappers.sb3.sac.AGDCSAC` attaches it when built
+    and loaded; :func:`~gdc_wrappers.sb3.sac.attach_gdc` attaches any SAC's). At training
+    start it checks that, and that the state has ``config`` when one is given.
 
     Recorded after every rollout with SB3's ``record_mean``, so each logged ``gdc/...``
     value is the mean over the logging interval (of the per-rollout means over its
@@ -32,9 +36,19 @@ class GDCCallback(BaseCallback):
     ``gdc/fallback_share``, ``gdc/batch_cost``, ``gdc/positive_removed``, ``gdc/kappa0``,
     ``gdc/cost_ema``, ``gdc/kappa_max``, ``gdc/in_warmup``.
 
+    Each record pops the statistics the model's
+    :class:`~gdc_wrappers.sb3.state.GDCState` collected since the last one
+    (:meth:`~gdc_wrappers.sb3.state.GDCState.pop_stats`) and appends them, with
+    ``timesteps``, to :attr:`history`.
+
     Args:
-        config: passed to :func:`attach_gdc` (``None``: the buffer's or the saved one).
+        config: the config the model's GDC state must have (``None``: any).
         verbose: SB3 verbosity.
+
+    Raises:
+        ValueError: (at training start) the model has no ``GDCReplayBuffer``, or its state's
+            config differs from ``config``.
+        RuntimeError: (at training start) the buffer is not attached.
     """
 
     def __init__(self, config: GDCConfig | None = None, verbose: int = 0) -> None:
@@ -43,7 +57,23 @@ class GDCCallback(BaseCallback):
         self.history: list[dict[str, float]] = []
 
     def _on_training_start(self) -> None:
-        attach_gdc(self.model, self.config)
+        buffer = self.model.replay_buffer
+        if not isinstance(buffer, GDCReplayBuffer):
+            raise ValueError(
+                "GDCCallback logs a GDCReplayBuffer's statistics; this model uses "
+                f"{type(buffer).__name__} (build it with make_agdc_sac or AGDCSAC)"
+            )
+        if not buffer.attached:
+            raise RuntimeError(
+                "GDCCallback: the model's GDCReplayBuffer is not attached; load the model with "
+                "AGDCSAC.load (load_agdc_sac) or call attach_gdc(model) before learn"
+            )
+        state = buffer.gdc_state
+        if self.config is not None and state is not None and self.config != state.config:
+            raise ValueError(
+                "GDCCallback: config differs from the model's GDC state "
+                f"(the model's: {state.config}, given: {self.config})"
+            )
 
     def _record(self) -> None:
         buffer = self.model.replay_buffer

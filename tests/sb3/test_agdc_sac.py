@@ -235,13 +235,17 @@ def test_save_load_round_trip_restores_the_controller(tmp_path: Path) -> None:
     b = loaded.replay_buffer._get_samples(inds).rewards
     assert torch.equal(a, b)
     assert restored.state_dict() == state.state_dict()
-    # SAC.load alone keeps the state; a callback re-attaches it at the next learn.
+    # SAC.load alone keeps the state; attach_gdc attaches it (a callback only observes).
     plain = SAC.load(tmp_path / "agdc.zip", env=gym.make(ENV_ID))
     assert plain.gdc_state.state_dict() == saved
     with pytest.raises(RuntimeError, match="not attached"):
         plain.replay_buffer._get_samples(inds)
-    plain.learn(5, callback=GDCCallback(), reset_num_timesteps=False)
-    assert plain.replay_buffer.gdc_state is plain.gdc_state
+    with pytest.raises(RuntimeError, match=r"not attached.*attach_gdc"):
+        plain.learn(5, callback=GDCCallback(), reset_num_timesteps=False)
+    attach_gdc(plain)
+    cb = GDCCallback(config=CFG)
+    plain.learn(110, callback=cb, reset_num_timesteps=False)
+    assert plain.replay_buffer.gdc_state is plain.gdc_state and cb.history
 
 
 def test_seeded_training_is_reproducible() -> None:
@@ -283,6 +287,24 @@ def test_unsupported_setups_are_refused() -> None:
     model = make_agdc_sac(env, CFG, seed=0)
     with pytest.raises(ValueError, match="differs"):
         attach_gdc(model, CFG.replace(k=1.0))
+    with pytest.raises(ValueError, match="differs"):
+        model.learn(10, callback=GDCCallback(CFG.replace(k=1.0)))
+
+
+def test_the_callback_only_observes(monkeypatch: pytest.MonkeyPatch) -> None:
+    model = make_agdc_sac(gym.make(ENV_ID), CFG, seed=0, learning_starts=50, **SMALL)
+    state = model.gdc_state
+
+    def attach(*args: object) -> None:
+        raise AssertionError("attached again")
+
+    monkeypatch.setattr(model.replay_buffer, "attach", attach)
+    cb = GDCCallback()
+    model.learn(120, callback=cb)
+    assert model.gdc_state is state and model.replay_buffer.gdc_state is state
+    assert cb.history[-1]["timesteps"] == 120.0
+    assert sum(h["n_batches"] for h in cb.history) == state.controller.n_updates
+    assert state.controller.n_updates == model._n_updates > 0
 
 
 def test_missing_cost_is_a_clear_error() -> None:
