@@ -2,22 +2,23 @@
 
 Classes:
     * :class:`GDCReplayBuffer` - a ``ReplayBuffer`` that stores ``info["cost"]`` next to the
-      raw reward and relabels rewards at sample time with :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards`.
-    * :class:`GDCCallback` - logs ``gdc/...`` values through the SB3 logger (TensorBoard
-      works as in any SB3 run).
-    * :class:`GDCState` - the controller and the next-action sampler; saved with the model.
-    * :class:`HardTargetSync` - hard target copies every N gradient updates (SB3's own
-      ``target_update_interval`` has no effect at one gradient step per call).
+      raw reward and relabels rewards at sample time with
+      :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards`.
+    * :class:`GDCSamples` - one shaped batch with what its shaping computed (the risk's
+      ``a'``, its log-probability, the batch's statistics).
+    * :class:`TargetBatch` - a shaped batch with the pieces of the SAC target at the risk's ``a'``.
 
 Functions:
-    * :func:`make_agdc_sac` - an SB3 ``SAC`` that trains A-GDC-SAC.
-    * :func:`attach_gdc` - (re)connect a model's buffer with its critic target, actor and state.
-    * :func:`load_agdc_sac` - ``SAC.load`` plus :func:`attach_gdc`.
+    * :func:`batch_stats` - the statistics of one shaped batch (``kappa_mean``, ...).
+    * :func:`sample_arrays` - the rows of a batch laid out as SB3's ``_get_samples`` does,
+      with their costs.
+    * :func:`critic_heads` - an SB3 critic as one callable per Q-network.
 
 How it hooks in. SB3's SAC target is
 ``replay_data.rewards + (1 - dones) * discounts * next_q``; SAC calls
-``replay_buffer.sample`` once per gradient step, so relabelling the rewards in
-``_get_samples`` is exactly Algorithm 1: for each sampled batch,
+``replay_buffer.sample`` once per gradient step, and the buffer's ``_get_samples``
+(what ``sample`` calls) relabels the rewards, which is exactly Algorithm 1: for each
+sampled batch (:meth:`GDCReplayBuffer.shaped_samples`),
 
 1. ``a' ~ pi(.|s')`` from the model's *current* actor, with noise from the state's own
    seeded ``torch.Generator`` (``next_action="sample"``, the default: reproducible and it
@@ -26,13 +27,18 @@ How it hooks in. SB3's SAC target is
 2. ``kappa`` from the model's *current* ``critic_target``, read from the minimum over its
    q-networks (the function the target uses);
 3. the batch's costs update the :class:`~gdc_wrappers.core.controller.AdaptiveThreshold`,
-   then ``sigma`` and ``R_G`` replace ``rewards`` in the returned samples.
+   then ``sigma`` and ``R_G`` replace ``rewards`` in the returned samples, and the batch's
+   statistics go to the :class:`~gdc_wrappers.sb3.state.GDCState` (which
+   :class:`~gdc_wrappers.sb3.callbacks.GDCCallback` logs).
 
-SB3's ``SAC.train`` then draws its own ``a'`` for ``next_q``, so the risk is read at an
-independent draw of the same policy (a sample of ``pi(s')``, as Algorithm 1 asks).
-``AGDCSAC.train`` instead calls :meth:`GDCReplayBuffer.sample_with_target`, which also
-returns ``log pi(a'|s')`` and ``min Q_tgt(s', a')`` at the risk's own draw, so one ``a'``
-serves both (Algorithm 1, line 8) and the target critics are evaluated once.
+The shaped batch is returned, never kept: :meth:`GDCReplayBuffer.sample_shaped` gives it
+whole (:class:`GDCSamples`), ``sample`` only its SB3 samples. SB3's ``SAC.train`` then
+draws its own ``a'`` for ``next_q``, so the risk is read at an independent draw of the
+same policy (a sample of ``pi(s')``, as Algorithm 1 asks).
+:meth:`~gdc_wrappers.sb3.sac.AGDCSAC.train` instead calls
+:meth:`GDCReplayBuffer.sample_with_target`, which adds ``log pi(a'|s')`` and
+``min Q_tgt(s', a')`` at the risk's own draw, so one ``a'`` serves both (Algorithm 1,
+line 8) and the target critics are evaluated once.
 
 ``VecNormalize``: the buffer keeps the raw reward (SB3 stores the original reward);
 at sample time it is normalised exactly as SB3 would (``env.normalize_reward``) and the
@@ -40,12 +46,11 @@ at sample time it is normalised exactly as SB3 would (``env.normalize_reward``) 
 Normalisation divides by a positive scale and clips symmetrically, so it never flips
 the sign that decides what ``R_G`` leaves alone.
 
-Saving: the model attribute ``gdc_state`` (a :class:`GDCState`) is serialised by
-``model.save`` as a plain dict (config, controller ``state_dict()``, sampler state);
-``AGDCSAC.load`` restores it from that plain data without unpickling anything
-(:mod:`~gdc_wrappers.sb3.safe_load`), SB3's own ``SAC.load`` from its pickled copy, and
-:func:`attach_gdc` (which ``AGDCSAC`` calls on load) reconnects the fresh
-buffer to it, so the controller resumes exactly.
+Saving: the buffer is not saved with the model; the model attribute ``gdc_state`` is
+(see :class:`~gdc_wrappers.sb3.state.GDCState`), and
+:func:`~gdc_wrappers.sb3.sac.attach_gdc` (which ``AGDCSAC`` calls on load) connects the
+fresh buffer to it, so the controller resumes exactly. ``save_replay_buffer`` pickles
+the buffer without the model's networks.
 
 Not supported (refused with a clear error): n-step buffers, HER and any other replay
 buffer class, ``Dict`` observation spaces, gSDE with ``next_action="sample"``.
@@ -54,12 +59,13 @@ Example:
     >>> import gymnasium as gym
     >>> import gdc_envs
     >>> from gdc_wrappers.config import GDCConfig
-    >>> from gdc_wrappers.sb3 import GDCCallback, make_agdc_sac
+    >>> from gdc_wrappers.sb3 import make_agdc_sac
     >>> model = make_agdc_sac(gym.make("GDC/OptimalTrap-v0"), GDCConfig(c=0.0, warmup_steps=5),
     ...                       seed=0, learning_starts=50, policy_kwargs={"net_arch": [16, 16]})
-    >>> _ = model.learn(80, callback=GDCCallback())
-    >>> model.replay_buffer.gdc_state.controller.n_updates > 0
-    True
+    >>> _ = model.learn(60)
+    >>> batch = model.replay_buffer.sample_shaped(8)
+    >>> batch.samples.rewards.shape, batch.shaped.sigma.shape, sorted(batch.stats)[:2]
+    (torch.Size([8, 1]), torch.Size([8]), ['batch_cost', 'curvature_mean'])
 """
 
 from __future__ import annotations
@@ -207,7 +213,8 @@ class GDCReplayBuffer(ReplayBuffer):
     ``replay_buffer_kwargs``:
 
     Args:
-        config: :class:`GDCConfig` (or its dict) of the risk metric, switch and controller.
+        config: :class:`~gdc_wrappers.config.GDCConfig` (or its dict) of the risk metric,
+            switch and controller.
         adaptive: A-GDC threshold controller (``True``) or a fixed ``config.kappa0``.
         cost_key: the ``info`` key that holds the per-step cost (values in ``[0, 1]`` for the
             A-GDC controller, e.g. ``1`` for a hard-boundary crossing).
@@ -282,7 +289,10 @@ class GDCReplayBuffer(ReplayBuffer):
 
     # ---------------------------------------------------------------- attach
     def attach(self, critic_target: Any, actor: Any, state: GDCState) -> None:
-        """Connect the model's target critic, actor and GDC state (see :func:`attach_gdc`)."""
+        """Connect the model's target critic, actor and GDC state.
+
+        :func:`~gdc_wrappers.sb3.sac.attach_gdc` calls it (the one caller).
+        """
         if self.next_action == "sample" and getattr(actor, "use_sde", False):
             raise ValueError(
                 "next_action='sample' draws a' from the squashed Gaussian; with gSDE use next_action='mean'"

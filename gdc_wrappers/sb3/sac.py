@@ -10,23 +10,26 @@ Functions:
     * :func:`attach_gdc` - (re)connect a model's buffer with its critic target, actor and state.
     * :func:`load_agdc_sac` - ``AGDCSAC.load`` (safe by default; its buffer is attached on load).
 
-SB3's own algorithms build their networks and buffers in ``_setup_model`` and list
-what ``save`` leaves out in ``_excluded_save_params``; this class does the same with
-the GDC state: ``_setup_model`` attaches the buffer to the model's target critic, actor
-and :class:`~gdc_wrappers.sb3.state.GDCState` (the controller saved with the model, or a
-fresh one), so a loaded model trains with GDC without any callback.
+The module has the shape of SB3's ``sac/sac.py``: the algorithm class, which the
+modules it builds on (buffer, state, callbacks, safe loading) do not import. SB3's own
+algorithms build their networks and buffers in ``_setup_model``; :class:`AGDCSAC` does
+the same with the GDC state: ``_setup_model`` attaches the buffer (:func:`attach_gdc`,
+the one place that does) to the model's target critic, actor and
+:class:`~gdc_wrappers.sb3.state.GDCState` (the controller saved with the model, or a
+fresh one), so a built or loaded model trains with GDC without any callback.
 
-Saving and loading: ``save`` also writes plain (JSON) copies of everything SB3 pickles
+Saving and loading: ``AGDCSAC.save`` also writes plain (JSON) copies of everything SB3 pickles
 (:func:`~gdc_wrappers.sb3.safe_load.plain_save_data`, under ``_gdc_plain``), and ``load``
 rebuilds those entries from the plain copies, so loading never unpickles (runs code
 from) the file; ``load(..., trusted=True)`` is SB3's own loading, for files you made
-yourself (and zips saved before the plain copies existed, e.g. by 0.1.0).
+yourself (and zips without the plain copies, e.g. 0.1.0's).
 
 Training step: ``train`` is SAC's update (critic, actor, temperature, Polyak target) with
 the target of Algorithm 1, line 8: one draw ``a' ~ pi(s')`` serves both the risk
 ``kappa(s', a')`` and the soft target ``min Q_tgt(s', a') - alpha log pi(a'|s')``, and the
 twin target critics' values at ``(s', a')`` that the risk evaluated to pick each sample's
-smaller critic are the target's values (:meth:`GDCReplayBuffer.sample_with_target`).
+smaller critic are the target's values
+(:meth:`~gdc_wrappers.sb3.buffers.GDCReplayBuffer.sample_with_target`).
 SB3's ``SAC.train`` would draw a second ``a'`` and evaluate the target critics again: an
 extra actor and twin-critic forward per update, for a target with the same expectation.
 ``shared_target=False`` keeps SB3's own ``SAC.train`` (the buffer then shapes at sample
@@ -69,9 +72,10 @@ def attach_gdc(model: Any, config: GDCConfig | None = None) -> GDCState:
     creates it from ``config`` or the buffer's config. Idempotent.
 
     Raises:
-        ValueError: the model's replay buffer is not a :class:`GDCReplayBuffer` (HER,
-            n-step and plain buffers are refused), the model has no ``critic_target``/``actor``,
-            or ``config`` disagrees with the saved state.
+        ValueError: the model's replay buffer is not a
+            :class:`~gdc_wrappers.sb3.buffers.GDCReplayBuffer` (HER, n-step and plain buffers
+            are refused), the model has no ``critic_target``/``actor``, or ``config``
+            disagrees with the saved state.
     """
     buffer = getattr(model, "replay_buffer", None)
     if not isinstance(buffer, GDCReplayBuffer):
@@ -131,9 +135,10 @@ class AGDCSAC(PlainSaveLoad, SAC):
         shared_target: the update's target reuses the risk's ``a'`` and target-critic
             values (default); ``False`` runs SB3's ``SAC.train`` unchanged.
 
-    ``replay_buffer_class`` is always :class:`GDCReplayBuffer` (another class, n-step
-    returns, HER and ``Dict`` observations are refused); ``replay_buffer_kwargs`` may add
-    e.g. ``cost_key``, ``cost_default`` or a ``curvature_schedule``.
+    ``replay_buffer_class`` is always :class:`~gdc_wrappers.sb3.buffers.GDCReplayBuffer`
+    (another class, n-step returns, HER and ``Dict`` observations are refused);
+    ``replay_buffer_kwargs`` may add e.g. ``cost_key``, ``cost_default`` or a
+    ``curvature_schedule``.
 
     Example:
         >>> import gymnasium as gym
@@ -267,18 +272,19 @@ def make_agdc_sac(
     policy: str | type = "MlpPolicy",
     **sac_kwargs: Any,
 ) -> SAC:
-    """An :class:`~gdc_wrappers.sb3.sac.AGDCSAC` (SB3 ``SAC`` with GDC-shaped targets).
+    """An :class:`AGDCSAC` (SB3 ``SAC`` with GDC-shaped targets).
 
     A thin helper: ``AGDCSAC(policy, env, gdc_config=config, seed=seed, ...)``. Its replay
-    buffer is a :class:`GDCReplayBuffer`, already attached, so ``model.learn(n)`` trains
-    with GDC; pass ``callback=GDCCallback()`` to also log the ``gdc/...`` values.
+    buffer is a :class:`~gdc_wrappers.sb3.buffers.GDCReplayBuffer`, already attached, so
+    ``model.learn(n)`` trains with GDC; pass ``callback=GDCCallback()`` to also log the
+    ``gdc/...`` values.
 
     Args:
         env: a Gymnasium env, a ``VecEnv`` (Dummy/Subproc, ``VecNormalize``), or an env id.
         config: GDC settings (default ``GDCConfig()``).
         seed: SAC seed (the next-action sampler seed is derived from it and ``config.seed``).
         adaptive: A-GDC controller (``True``) or a fixed ``config.kappa0``.
-        next_action: see :class:`GDCReplayBuffer`.
+        next_action: see :class:`~gdc_wrappers.sb3.buffers.GDCReplayBuffer`.
         policy: SB3 policy (``"MlpPolicy"``).
         **sac_kwargs: anything else ``SAC`` takes (``policy_kwargs``, ``learning_rate``, ...).
     """
@@ -298,7 +304,7 @@ def load_agdc_sac(path: Any, env: Any = None, *, trusted: bool = False, **kwargs
     controller resumes exactly.
 
     Safe by default: nothing is unpickled from the file (see
-    :meth:`~gdc_wrappers.sb3.sac.AGDCSAC.load`). ``trusted=True`` unpickles (runs code
+    :meth:`AGDCSAC.load`). ``trusted=True`` unpickles (runs code
     from the file): only for files you made yourself, e.g. zips saved by 0.1.0, whose class
     was a plain ``SAC`` and whose controller state is a pickle.
     """

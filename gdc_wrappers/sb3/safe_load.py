@@ -17,7 +17,7 @@ data, so nothing is unpickled:
   ``ep_success_buffer``: ``None`` (SB3's ``_setup_learn`` rebuilds them).
 
 Any other serialised key, or one that cannot be rebuilt (a callable learning-rate
-schedule, a ``curvature_schedule`` object, a zip saved before the plain copies existed),
+schedule, a ``curvature_schedule`` object, a zip without the plain copies),
 is refused with a :class:`RefusedModelError` that names it. ``trusted=True`` keeps SB3's
 own loading (it unpickles: only for files you made yourself).
 
@@ -25,7 +25,8 @@ Functions:
     * :func:`load_model` - ``algorithm.load`` with safe ``custom_objects`` (or trusted).
     * :func:`safe_custom_objects` - the ``custom_objects`` for one zip's ``data``.
     * :func:`read_data` / :func:`serialized_keys` - the zip's ``data`` JSON, parsed only.
-    * :func:`plain_save_data` - the plain copies :class:`AGDCSAC` saves under ``_gdc_plain``.
+    * :func:`plain_save_data` - the plain copies :class:`~gdc_wrappers.sb3.sac.AGDCSAC` saves
+      under ``_gdc_plain``.
 
 Classes:
     * :class:`RefusedModelError` - a file that cannot be loaded without unpickling.

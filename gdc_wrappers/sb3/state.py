@@ -33,8 +33,8 @@ class GDCState:
     Two generators, both seeded from ``sampler_seed``: ``generator`` draws ``a' ~ pi(s')``;
     ``risk_generator`` (CPU) draws the Stein mollifier's directions and Lanczos start
     vectors, so consecutive batches are smoothed along fresh directions and a run is
-    reproducible from its seed. A state saved before ``risk_state`` existed loads with
-    the risk generator freshly seeded.
+    reproducible from its seed. A state without ``risk_state`` loads with the risk
+    generator freshly seeded.
 
     Args:
         config: GDC settings.

@@ -1,4 +1,4 @@
-"""A model saved by gdc 0.1.0 (before the package was regrouped) loads and resumes.
+"""A model saved by gdc 0.1.0 loads and resumes.
 
 Its controller state is a pickle (0.1.0 wrote no plain copies), so it loads only with
 ``trusted=True``; the safe default refuses it and says so.
