@@ -1,20 +1,31 @@
-"""A model saved by gdc 0.1.0 loads and resumes.
+"""Saved models load and resume: one saved by gdc 0.1.0, one in this release's format.
 
-Its controller state is a pickle (0.1.0 wrote no plain copies), so it loads only with
-``trusted=True``; the safe default refuses it and says so.
+``agdc_sac_0.1.0.zip``: its controller state is a pickle (0.1.0 wrote no plain copies), so
+it loads only with ``trusted=True``; the safe default refuses it and says so.
+
+``agdc_sac_plain.zip``: saved by ``AGDCSAC.save``, with the plain copies (format version 1)
+that the safe default loads from without unpickling anything; ``trusted=True`` (SB3's
+loading) gives the same model. Each ``.json`` beside a zip holds the values it must load
+with.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import pickle
 from pathlib import Path
+from typing import Any
 
+import cloudpickle
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import gdc_envs  # noqa: F401
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.sb3 import GDCReplayBuffer, load_agdc_sac
+from gdc_wrappers.sb3 import AGDCSAC, GDCReplayBuffer, load_agdc_sac
+from gdc_wrappers.sb3.safe_load import PLAIN_KEY, read_data
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -46,3 +57,38 @@ def test_a_0_1_0_zip_is_refused_by_the_safe_default():
         load_agdc_sac(DATA / "agdc_sac_0.1.0.zip", env=gym.make("GDC/OptimalTrap-v0"))
     message = str(err.value)
     assert "gdc_state" in message and "trusted=True" in message and "--trust-model" in message
+
+
+def _state_digest(model: Any) -> str:
+    state = model.gdc_state.state_dict()
+    return hashlib.sha256(json.dumps(state, sort_keys=True).encode()).hexdigest()
+
+
+def test_a_zip_with_the_plain_copies_loads_without_unpickling_and_trains_on(monkeypatch):
+    saved = json.loads((DATA / "agdc_sac_plain.json").read_text())
+    path = DATA / "agdc_sac_plain.zip"
+    assert read_data(path)[PLAIN_KEY]["version"] == 1
+
+    def refuse(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("something was unpickled")
+
+    monkeypatch.setattr(cloudpickle, "loads", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    model = load_agdc_sac(path, env=gym.make("GDC/OptimalTrap-v0"))
+    no_env = AGDCSAC.load(path)  # the spaces come from the plain copies
+    monkeypatch.undo()
+    trusted = load_agdc_sac(path, env=gym.make("GDC/OptimalTrap-v0"), trusted=True)
+    obs = np.asarray(saved["observations"], dtype=np.float32)
+    for loaded in (model, no_env, trusted):
+        assert isinstance(loaded, AGDCSAC) and loaded.replay_buffer.attached
+        assert loaded.num_timesteps == saved["num_timesteps"]
+        assert _state_digest(loaded) == saved["gdc_state_sha256"]  # controller and generators
+        controller = loaded.gdc_state.controller.state_dict()
+        assert {k: controller[k] for k in saved["controller"]} == saved["controller"]
+        assert loaded.gdc_state.config == GDCConfig.from_dict(saved["config"])
+        assert loaded.gdc_config == loaded.gdc_state.config
+        actions = loaded.predict(obs, deterministic=True)[0]
+        np.testing.assert_array_equal(actions, np.asarray(saved["actions"], dtype=np.float32))
+    before = model.gdc_state.controller.n_updates
+    model.learn(60, reset_num_timesteps=False)
+    assert model.gdc_state.controller.n_updates > before
