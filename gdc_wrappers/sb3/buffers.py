@@ -227,9 +227,10 @@ class GDCReplayBuffer(ReplayBuffer):
 
     The buffer must be attached (:func:`~gdc_wrappers.sb3.sac.attach_gdc`, which
     :class:`~gdc_wrappers.sb3.sac.AGDCSAC` calls when built and loaded) before it is
-    sampled; an unattached buffer refuses to sample
-    rather than silently train plain SAC. Every ``sample`` call is one controller update
-    (SAC samples once per gradient step).
+    sampled; an unattached buffer refuses to sample rather than silently train plain SAC.
+    Every sampled batch is one controller update (SAC samples once per gradient step):
+    ``sample`` returns its SB3 samples, :meth:`sample_shaped` (given a batch size) and
+    :meth:`shaped_samples` (given the rows) the whole :class:`GDCSamples`.
     """
 
     def __init__(

@@ -264,14 +264,14 @@ class AGDCSAC(PlainSaveLoad, SAC):
 
 def make_agdc_sac(
     env: Any,
-    config: GDCConfig | None = None,
+    config: GDCConfig | dict[str, Any] | None = None,
     seed: int | None = None,
     *,
     adaptive: bool = True,
     next_action: NextAction = "sample",
     policy: str | type = "MlpPolicy",
     **sac_kwargs: Any,
-) -> SAC:
+) -> AGDCSAC:
     """An :class:`AGDCSAC` (SB3 ``SAC`` with GDC-shaped targets).
 
     A thin helper: ``AGDCSAC(policy, env, gdc_config=config, seed=seed, ...)``. Its replay
@@ -281,7 +281,8 @@ def make_agdc_sac(
 
     Args:
         env: a Gymnasium env, a ``VecEnv`` (Dummy/Subproc, ``VecNormalize``), or an env id.
-        config: GDC settings (default ``GDCConfig()``).
+        config: GDC settings, or a dict of them (default ``GDCConfig()``; see
+            :meth:`~gdc_wrappers.config.GDCConfig.coerce`).
         seed: SAC seed (the next-action sampler seed is derived from it and ``config.seed``).
         adaptive: A-GDC controller (``True``) or a fixed ``config.kappa0``.
         next_action: see :class:`~gdc_wrappers.sb3.buffers.GDCReplayBuffer`.
@@ -299,13 +300,13 @@ def make_agdc_sac(
     )
 
 
-def load_agdc_sac(path: Any, env: Any = None, *, trusted: bool = False, **kwargs: Any) -> SAC:
+def load_agdc_sac(path: Any, env: Any = None, *, trusted: bool = False, **kwargs: Any) -> AGDCSAC:
     """``AGDCSAC.load(path, env, trusted=trusted)``: the buffer is attached on load and the
     controller resumes exactly.
 
-    Safe by default: nothing is unpickled from the file (see
-    :meth:`AGDCSAC.load`). ``trusted=True`` unpickles (runs code
-    from the file): only for files you made yourself, e.g. zips saved by 0.1.0, whose class
-    was a plain ``SAC`` and whose controller state is a pickle.
+    Safe by default: nothing is unpickled from the file (see :meth:`AGDCSAC.load`).
+    ``trusted=True`` unpickles (runs code from the file): only for files you made yourself,
+    e.g. zips saved by 0.1.0, whose class was a plain ``SAC`` and whose controller state is
+    a pickle.
     """
     return AGDCSAC.load(path, env=env, trusted=trusted, **kwargs)
