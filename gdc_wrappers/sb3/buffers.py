@@ -2,22 +2,23 @@
 
 Classes:
     * :class:`GDCReplayBuffer` - a ``ReplayBuffer`` that stores ``info["cost"]`` next to the
-      raw reward and relabels rewards at sample time with :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards`.
-    * :class:`GDCCallback` - attaches the buffer to the model at training start and logs
-      ``gdc/...`` values through the SB3 logger (TensorBoard works as in any SB3 run).
-    * :class:`GDCState` - the controller and the next-action sampler; saved with the model.
-    * :class:`HardTargetSync` - hard target copies every N gradient updates (SB3's own
-      ``target_update_interval`` has no effect at one gradient step per call).
+      raw reward and relabels rewards at sample time with
+      :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards`.
+    * :class:`GDCSamples` - one shaped batch with what its shaping computed (the risk's
+      ``a'``, its log-probability, the batch's statistics).
+    * :class:`TargetBatch` - a shaped batch with the pieces of the SAC target at the risk's ``a'``.
 
 Functions:
-    * :func:`make_agdc_sac` - an SB3 ``SAC`` that trains A-GDC-SAC.
-    * :func:`attach_gdc` - (re)connect a model's buffer with its critic target, actor and state.
-    * :func:`load_agdc_sac` - ``SAC.load`` plus :func:`attach_gdc`.
+    * :func:`batch_stats` - the statistics of one shaped batch (``kappa_mean``, ...).
+    * :func:`sample_arrays` - the rows of a batch laid out as SB3's ``_get_samples`` does,
+      with their costs.
+    * :func:`critic_heads` - an SB3 critic as one callable per Q-network.
 
 How it hooks in. SB3's SAC target is
 ``replay_data.rewards + (1 - dones) * discounts * next_q``; SAC calls
-``replay_buffer.sample`` once per gradient step, so relabelling the rewards in
-``_get_samples`` is exactly Algorithm 1: for each sampled batch,
+``replay_buffer.sample`` once per gradient step, and the buffer's ``_get_samples``
+(what ``sample`` calls) relabels the rewards, which is exactly Algorithm 1: for each
+sampled batch (:meth:`GDCReplayBuffer.shaped_samples`),
 
 1. ``a' ~ pi(.|s')`` from the model's *current* actor, with noise from the state's own
    seeded ``torch.Generator`` (``next_action="sample"``, the default: reproducible and it
@@ -26,13 +27,18 @@ How it hooks in. SB3's SAC target is
 2. ``kappa`` from the model's *current* ``critic_target``, read from the minimum over its
    q-networks (the function the target uses);
 3. the batch's costs update the :class:`~gdc_wrappers.core.controller.AdaptiveThreshold`,
-   then ``sigma`` and ``R_G`` replace ``rewards`` in the returned samples.
+   then ``sigma`` and ``R_G`` replace ``rewards`` in the returned samples, and the batch's
+   statistics go to the :class:`~gdc_wrappers.sb3.state.GDCState` (which
+   :class:`~gdc_wrappers.sb3.callbacks.GDCCallback` logs).
 
-SB3's ``SAC.train`` then draws its own ``a'`` for ``next_q``, so the risk is read at an
-independent draw of the same policy (a sample of ``pi(s')``, as Algorithm 1 asks).
-``AGDCSAC.train`` instead calls :meth:`GDCReplayBuffer.sample_with_target`, which also
-returns ``log pi(a'|s')`` and ``min Q_tgt(s', a')`` at the risk's own draw, so one ``a'``
-serves both (Algorithm 1, line 8) and the target critics are evaluated once.
+The shaped batch is returned, never kept: :meth:`GDCReplayBuffer.sample_shaped` gives it
+whole (:class:`GDCSamples`), ``sample`` only its SB3 samples. SB3's ``SAC.train`` then
+draws its own ``a'`` for ``next_q``, so the risk is read at an independent draw of the
+same policy (a sample of ``pi(s')``, as Algorithm 1 asks).
+:meth:`~gdc_wrappers.sb3.sac.AGDCSAC.train` instead calls
+:meth:`GDCReplayBuffer.sample_with_target`, which adds ``log pi(a'|s')`` and
+``min Q_tgt(s', a')`` at the risk's own draw, so one ``a'`` serves both (Algorithm 1,
+line 8) and the target critics are evaluated once.
 
 ``VecNormalize``: the buffer keeps the raw reward (SB3 stores the original reward);
 at sample time it is normalised exactly as SB3 would (``env.normalize_reward``) and the
@@ -40,12 +46,11 @@ at sample time it is normalised exactly as SB3 would (``env.normalize_reward``) 
 Normalisation divides by a positive scale and clips symmetrically, so it never flips
 the sign that decides what ``R_G`` leaves alone.
 
-Saving: the model attribute ``gdc_state`` (a :class:`GDCState`) is serialised by
-``model.save`` as a plain dict (config, controller ``state_dict()``, sampler state);
-``AGDCSAC.load`` restores it from that plain data without unpickling anything
-(:mod:`~gdc_wrappers.sb3.safe_load`), SB3's own ``SAC.load`` from its pickled copy, and
-:func:`attach_gdc` (or a :class:`GDCCallback` at the next ``learn``) reconnects the fresh
-buffer to it, so the controller resumes exactly.
+Saving: the buffer is not saved with the model; the model attribute ``gdc_state`` is
+(see :class:`~gdc_wrappers.sb3.state.GDCState`), and
+:func:`~gdc_wrappers.sb3.sac.attach_gdc` (which ``AGDCSAC`` calls on load) connects the
+fresh buffer to it, so the controller resumes exactly. ``save_replay_buffer`` pickles
+the buffer without the model's networks.
 
 Not supported (refused with a clear error): n-step buffers, HER and any other replay
 buffer class, ``Dict`` observation spaces, gSDE with ``next_action="sample"``.
@@ -54,12 +59,13 @@ Example:
     >>> import gymnasium as gym
     >>> import gdc_envs
     >>> from gdc_wrappers.config import GDCConfig
-    >>> from gdc_wrappers.sb3 import GDCCallback, make_agdc_sac
+    >>> from gdc_wrappers.sb3 import make_agdc_sac
     >>> model = make_agdc_sac(gym.make("GDC/OptimalTrap-v0"), GDCConfig(c=0.0, warmup_steps=5),
     ...                       seed=0, learning_starts=50, policy_kwargs={"net_arch": [16, 16]})
-    >>> _ = model.learn(80, callback=GDCCallback())
-    >>> model.replay_buffer.gdc_state.controller.n_updates > 0
-    True
+    >>> _ = model.learn(60)
+    >>> batch = model.replay_buffer.sample_shaped(8)
+    >>> batch.samples.rewards.shape, batch.shaped.sigma.shape, sorted(batch.stats)[:2]
+    (torch.Size([8, 1]), torch.Size([8]), ['batch_cost', 'curvature_mean'])
 """
 
 from __future__ import annotations
@@ -80,7 +86,14 @@ from ..config import GDCConfig
 from ..core.hook import ShapedBatch, gdc_shaped_rewards
 from .state import GDCState
 
-__all__ = ["GDCReplayBuffer", "TargetBatch", "critic_heads", "sample_arrays"]
+__all__ = [
+    "GDCReplayBuffer",
+    "GDCSamples",
+    "TargetBatch",
+    "batch_stats",
+    "critic_heads",
+    "sample_arrays",
+]
 
 
 def critic_heads(critic: Any) -> Any:
@@ -107,6 +120,25 @@ def critic_heads(critic: Any) -> Any:
 NextAction = str  # "sample" | "mean"
 
 
+class GDCSamples(NamedTuple):
+    """One shaped batch and what its shaping computed (:meth:`GDCReplayBuffer.shaped_samples`).
+
+    Attributes:
+        samples: SB3 ``ReplayBufferSamples`` whose ``rewards`` are the shaped ``R_G``.
+        shaped: the :class:`~gdc_wrappers.core.hook.ShapedBatch` of the risk switch.
+        next_actions: ``(B, d)`` the ``a'`` the risk was read at.
+        next_log_prob: ``(B,)`` ``log pi(a'|s')`` for ``next_action="sample"``, else ``None``.
+        stats: this batch's statistics (:func:`batch_stats`), also added to the
+            :class:`~gdc_wrappers.sb3.state.GDCState` the buffer is attached to.
+    """
+
+    samples: ReplayBufferSamples
+    shaped: ShapedBatch
+    next_actions: torch.Tensor
+    next_log_prob: torch.Tensor | None
+    stats: dict[str, float]
+
+
 class TargetBatch(NamedTuple):
     """One sampled batch with what the A-GDC SAC target needs (:meth:`GDCReplayBuffer.sample_with_target`).
 
@@ -125,14 +157,31 @@ class TargetBatch(NamedTuple):
     next_q: torch.Tensor
 
 
-def _as_config(config: GDCConfig | dict[str, Any] | None) -> GDCConfig:
-    if config is None:
-        return GDCConfig()
-    if isinstance(config, GDCConfig):
-        return config
-    if isinstance(config, dict):
-        return GDCConfig.from_dict(config)
-    raise TypeError(f"config must be a GDCConfig, a dict or None, received {type(config).__name__}")
+def batch_stats(shaped: ShapedBatch, rewards: torch.Tensor, costs: np.ndarray) -> dict[str, float]:
+    """The statistics of one shaped batch, as :class:`GDCSamples` holds them.
+
+    Keys: ``kappa_mean``, ``sigma_mean``, ``grad_norm_mean``, ``curvature_mean`` (over the
+    samples with a finite ``kappa``; NaN when there are none), ``fallback_share``,
+    ``batch_cost`` (the mean cost) and ``positive_removed`` (the share of the batch's
+    positive reward that shaping removed).
+    """
+    kappa = shaped.kappa
+    finite = torch.isfinite(kappa)
+    positive = rewards.clamp(min=0.0).sum()
+    removed = (rewards - shaped.rewards).sum()
+    return {
+        "kappa_mean": float(kappa[finite].mean()) if bool(finite.any()) else math.nan,
+        "sigma_mean": float(shaped.sigma.mean()),
+        "grad_norm_mean": float(shaped.risk.grad_norm[finite].mean())
+        if bool(finite.any())
+        else math.nan,
+        "curvature_mean": float(shaped.risk.curvature[finite].mean())
+        if bool(finite.any())
+        else math.nan,
+        "fallback_share": shaped.fallback_share,
+        "batch_cost": float(np.mean(costs)),
+        "positive_removed": float(removed / positive) if float(positive) > 0 else 0.0,
+    }
 
 
 def sample_arrays(
@@ -164,7 +213,8 @@ class GDCReplayBuffer(ReplayBuffer):
     ``replay_buffer_kwargs``:
 
     Args:
-        config: :class:`GDCConfig` (or its dict) of the risk metric, switch and controller.
+        config: :class:`~gdc_wrappers.config.GDCConfig` (or its dict) of the risk metric,
+            switch and controller.
         adaptive: A-GDC threshold controller (``True``) or a fixed ``config.kappa0``.
         cost_key: the ``info`` key that holds the per-step cost (values in ``[0, 1]`` for the
             A-GDC controller, e.g. ``1`` for a hard-boundary crossing).
@@ -175,10 +225,12 @@ class GDCReplayBuffer(ReplayBuffer):
             ``(B,)``, e.g. a :class:`~gdc_wrappers.core.schedule.DynamicRiskSchedule`; ``None``
             keeps ``config.c``.
 
-    The buffer must be attached (:func:`attach_gdc`, done by :func:`make_agdc_sac` and by
-    :class:`GDCCallback`) before it is sampled; an unattached buffer refuses to sample
-    rather than silently train plain SAC. Every ``sample`` call is one controller update
-    (SAC samples once per gradient step).
+    The buffer must be attached (:func:`~gdc_wrappers.sb3.sac.attach_gdc`, which
+    :class:`~gdc_wrappers.sb3.sac.AGDCSAC` calls when built and loaded) before it is
+    sampled; an unattached buffer refuses to sample rather than silently train plain SAC.
+    Every sampled batch is one controller update (SAC samples once per gradient step):
+    ``sample`` returns its SB3 samples, :meth:`sample_shaped` (given a batch size) and
+    :meth:`shaped_samples` (given the rows) the whole :class:`GDCSamples`.
     """
 
     def __init__(
@@ -225,7 +277,7 @@ class GDCReplayBuffer(ReplayBuffer):
             optimize_memory_usage=optimize_memory_usage,
             handle_timeout_termination=handle_timeout_termination,
         )
-        self.config = _as_config(config)
+        self.config = GDCConfig.coerce(config)
         self.adaptive = bool(adaptive)
         self.cost_key = cost_key
         self.cost_default = None if cost_default is None else float(cost_default)
@@ -235,16 +287,13 @@ class GDCReplayBuffer(ReplayBuffer):
         self.gdc_state: GDCState | None = None
         self._critic: Callable[..., Any] | None = None
         self._actor: Any = None
-        self.last_batch: ShapedBatch | None = None
-        self.last_next_actions: torch.Tensor | None = None
-        #: ``(B,)`` ``log pi(a'|s')`` of the last ``a'`` (``None`` for ``next_action="mean"``).
-        self.last_next_log_prob: torch.Tensor | None = None
-        self._stats: dict[str, float] = {}
-        self._n_stats = 0
 
     # ---------------------------------------------------------------- attach
     def attach(self, critic_target: Any, actor: Any, state: GDCState) -> None:
-        """Connect the model's target critic, actor and GDC state (see :func:`attach_gdc`)."""
+        """Connect the model's target critic, actor and GDC state.
+
+        :func:`~gdc_wrappers.sb3.sac.attach_gdc` calls it (the one caller).
+        """
         if self.next_action == "sample" and getattr(actor, "use_sde", False):
             raise ValueError(
                 "next_action='sample' draws a' from the squashed Gaussian; with gSDE use next_action='mean'"
@@ -259,8 +308,6 @@ class GDCReplayBuffer(ReplayBuffer):
         # ``save_replay_buffer`` must not pickle the model's networks through this buffer.
         state = self.__dict__.copy()
         state["_critic"] = state["_actor"] = None
-        for name in ("last_batch", "last_next_actions", "last_next_log_prob"):
-            state[name] = None
         return state
 
     # ------------------------------------------------------------------- add
@@ -299,6 +346,21 @@ class GDCReplayBuffer(ReplayBuffer):
         dist = actor.action_dist.proba_distribution(mean, log_std)
         return actions, dist.log_prob(actions, gaussian)
 
+    def _batch_indices(self, batch_size: int) -> np.ndarray:
+        """``batch_size`` row indices, drawn from numpy's global RNG by the rule of SB3's
+        ``ReplayBuffer.sample``: uniform over the filled rows; with
+        ``optimize_memory_usage`` a full buffer skips row ``pos``, whose next observation
+        has been overwritten."""
+        if self.optimize_memory_usage and self.full:
+            offsets = np.random.randint(1, self.buffer_size, size=batch_size)  # noqa: NPY002
+            return (offsets + self.pos) % self.buffer_size
+        upper = self.buffer_size if self.full else self.pos
+        return np.random.randint(0, upper, size=batch_size)  # noqa: NPY002
+
+    def sample_shaped(self, batch_size: int, env: VecNormalize | None = None) -> GDCSamples:
+        """``sample`` (the same indices and random draws) with what the shaping computed."""
+        return self.shaped_samples(self._batch_indices(batch_size), env)
+
     def sample_with_target(self, batch_size: int, env: VecNormalize | None = None) -> TargetBatch:
         """``sample`` (same indices, same controller update) plus the pieces of the SAC target.
 
@@ -309,9 +371,9 @@ class GDCReplayBuffer(ReplayBuffer):
         With ``next_action="mean"`` the risk's ``a'`` is deterministic, so the target draws
         its own sample (SB3's ``action_log_prob``) and evaluates the target critics.
         """
-        samples = self.sample(batch_size, env=env)  # sets last_batch, last_next_* for it
-        shaped, next_actions = cast(ShapedBatch, self.last_batch), self.last_next_actions
-        next_log_prob = self.last_next_log_prob
+        batch = self.sample_shaped(batch_size, env=env)
+        samples, shaped = batch.samples, batch.shaped
+        next_actions, next_log_prob = batch.next_actions, batch.next_log_prob
         next_obs = samples.next_observations
         with torch.no_grad():
             next_q = None
@@ -322,18 +384,26 @@ class GDCReplayBuffer(ReplayBuffer):
             if next_q is None:
                 values = self._critic(next_obs, next_actions)  # type: ignore[misc]
                 next_q = torch.cat(tuple(values), dim=1).min(dim=1).values
-        assert next_actions is not None
         return TargetBatch(
             samples, shaped, next_actions, next_log_prob.reshape(-1, 1), next_q.reshape(-1, 1)
         )
 
-    def _get_samples(
-        self, batch_inds: np.ndarray, env: VecNormalize | None = None
-    ) -> ReplayBufferSamples:
+    def shaped_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> GDCSamples:
+        """The rows ``batch_inds`` shaped with GDC: one controller update.
+
+        Lays the rows out as SB3's ``_get_samples`` does (:func:`sample_arrays`), draws
+        ``a'`` at ``s'``, reads the risk there with the target critic, updates the controller
+        with the batch's costs and relabels the rewards; the batch's statistics are added
+        to the attached :class:`~gdc_wrappers.sb3.state.GDCState`.
+
+        Raises:
+            RuntimeError: the buffer is not attached to a model.
+        """
         if not self.attached:
             raise RuntimeError(
-                "GDCReplayBuffer is not attached to a model: call attach_gdc(model) or train with "
-                "model.learn(..., callback=GDCCallback())"
+                "GDCReplayBuffer is not attached to a model: build the model with AGDCSAC "
+                "(make_agdc_sac), load it with AGDCSAC.load (load_agdc_sac), or call "
+                "attach_gdc(model)"
             )
         data, costs = self._raw_batch(batch_inds, env)
         obs, actions, next_obs, dones, rewards = (self.to_torch(x) for x in data)
@@ -359,55 +429,13 @@ class GDCReplayBuffer(ReplayBuffer):
                 action_low=-torch.ones(actions.shape[1], device=actions.device),
                 action_high=torch.ones(actions.shape[1], device=actions.device),
             )
-        self.last_batch, self.last_next_actions = shaped, next_actions
-        self.last_next_log_prob = next_log_prob
-        self._accumulate(shaped, rewards, costs)
-        return ReplayBufferSamples(obs, actions, next_obs, dones, shaped.rewards)
+        stats = batch_stats(shaped, rewards, costs)
+        state.record_batch(stats)
+        samples = ReplayBufferSamples(obs, actions, next_obs, dones, shaped.rewards)
+        return GDCSamples(samples, shaped, next_actions, next_log_prob, stats)
 
-    # ------------------------------------------------------------------ stats
-    def _accumulate(self, shaped: ShapedBatch, rewards: torch.Tensor, costs: np.ndarray) -> None:
-        kappa = shaped.kappa
-        finite = torch.isfinite(kappa)
-        positive = rewards.clamp(min=0.0).sum()
-        removed = (rewards - shaped.rewards).sum()
-        values = {
-            "kappa_mean": float(kappa[finite].mean()) if bool(finite.any()) else math.nan,
-            "sigma_mean": float(shaped.sigma.mean()),
-            "grad_norm_mean": float(shaped.risk.grad_norm[finite].mean())
-            if bool(finite.any())
-            else math.nan,
-            "curvature_mean": float(shaped.risk.curvature[finite].mean())
-            if bool(finite.any())
-            else math.nan,
-            "fallback_share": shaped.fallback_share,
-            "batch_cost": float(np.mean(costs)),
-            "positive_removed": float(removed / positive) if float(positive) > 0 else 0.0,
-        }
-        for key, value in values.items():
-            self._stats[key] = self._stats.get(key, 0.0) + value
-        self._n_stats += 1
-
-    def pop_stats(self) -> dict[str, float]:
-        """Means of the per-batch statistics since the last call, plus the current threshold.
-
-        Keys: ``kappa_mean``, ``sigma_mean``, ``grad_norm_mean``, ``curvature_mean``,
-        ``fallback_share``, ``batch_cost``, ``positive_removed`` (share of the batch's
-        positive reward removed by shaping), ``kappa0``, ``cost_ema``, ``kappa_max``,
-        ``in_warmup``, ``n_batches``. Empty when nothing was sampled since the last call.
-        """
-        if self._n_stats == 0:
-            return {}
-        out = {k: v / self._n_stats for k, v in self._stats.items()}
-        out["n_batches"] = float(self._n_stats)
-        state = self.gdc_state
-        ctrl = state.controller if state is not None else None
-        if ctrl is not None:
-            out["kappa0"] = float(ctrl.kappa0)
-            out["cost_ema"] = float(ctrl.cost_ema)
-            kmax = ctrl.kappa_max
-            out["kappa_max"] = math.nan if kmax is None else float(kmax)
-            out["in_warmup"] = float(ctrl.in_warmup)
-        elif state is not None:
-            out["kappa0"] = float(state.config.kappa0)
-        self._stats, self._n_stats = {}, 0
-        return out
+    def _get_samples(
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> ReplayBufferSamples:
+        # SB3's ``sample`` (hence ``SAC.train``) comes here: the shaped samples only.
+        return self.shaped_samples(batch_inds, env).samples
