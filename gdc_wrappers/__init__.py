@@ -82,7 +82,7 @@ _LAZY: dict[str, str] = {
     "VARIANTS": ".lab.runner.agents",
     "build_agent": ".lab.runner.agents",
     "collect_boundary_data": ".lab.runner.boundary_data",
-    "risk_field": ".lab.reports.plotting",
+    "risk_field": ".lab.runner.probes",
     "plot_trajectories": ".lab.reports.plotting",
 }
 

@@ -44,7 +44,7 @@ MOVED: dict[str, tuple[str, ...]] = {
     "experiments": ("lab.experiments",),
     "sweep": ("lab.runner.sweep",),
     "figures": ("lab.reports.summaries",),
-    "plotting": ("lab.reports.plotting",),
+    "plotting": ("lab.reports.plotting", "lab.runner.probes"),
     "commands": ("cli",),
     "commands.compare": ("cli.compare",),
     "commands.envs": ("cli.envs",),

@@ -2,15 +2,14 @@
 
 Functions:
     * :func:`add_parser` / :func:`run` - the subcommand.
-    * :func:`summarize` - per-variant means over seeds with 95% bootstrap CIs
-      (:func:`gdc_wrappers.lab.reports.comparison.summarize`, re-exported).
-    * :func:`evaluate` - deterministic evaluation episodes of a trained agent
-      (:func:`gdc_wrappers.lab.runner.evaluation.evaluate`, re-exported).
+    * :func:`~gdc_wrappers.lab.reports.comparison.summarize` (re-exported) - per-variant
+      means over seeds with 95% bootstrap CIs.
+    * :func:`~gdc_wrappers.lab.runner.evaluation.evaluate` (re-exported) - deterministic
+      evaluation episodes of a trained agent.
 
-Each (variant, seed) run is a ``"compare"`` job of the sweep runner
-(:func:`gdc_wrappers.lab.reports.comparison.compare_job`): its result is written to
-``<out>/runs/`` as soon as it finishes, so an interrupted comparison loses no finished
-run and the same command resumes it. Writes ``<out>/compare.json`` (settings, every
+The run itself is :func:`gdc_wrappers.lab.compare.run_compare`: each (variant, seed) is a
+``"compare"`` job whose record is written to ``<out>/runs/`` as soon as it finishes, so an
+interrupted comparison loses no finished run and the same command resumes it. Writes ``<out>/compare.json`` (settings, every
 run's per-episode results at the training risk and at each risk of the grid, the
 summaries), ``<out>/compare.png`` (evaluation trajectories over the arena on the risk
 field ``kappa(s, pi(s))`` of the first GDC variant's seed-0 critic) and
@@ -20,8 +19,6 @@ field ``kappa(s, pi(s))`` of the first GDC variant's seed-0 critic) and
 from __future__ import annotations
 
 import argparse
-import json
-import time
 from typing import Any
 
 from ..lab.reports.comparison import summarize
@@ -169,194 +166,52 @@ def parse_risks(text: str | None, env_id: str) -> list[float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..lab.reports import comparison as lab
-    from ..lab.runner.agents import DEFAULT_CONFIG, VARIANTS, default_net
-    from ..lab.runner.sweep import Job, load_results, run_sweep
-    from ._checks import (
-        UsageError,
-        atomic_path,
-        atomic_write_text,
-        check_env,
-        check_output_dir,
-        check_variants,
-    )
+    from ..lab.compare import CompareOptions, run_compare
+    from ..lab.reports import comparison
+    from ..lab.runner.agents import VARIANTS, default_net
+    from ._checks import UsageError, check_env, check_output_dir, check_variants
 
-    if args.net is None:
-        args.net = default_net(args.env)
-    wall = time.perf_counter()
     variants = check_variants(args.variants, list(VARIANTS))
-    seeds = list(args.seeds)
     try:
         eval_risks = parse_risks(args.eval_risks, args.env)
     except ValueError as err:
         raise UsageError(str(err)) from None
     out = check_output_dir(args.out, "--out")
     check_env(args.env)
-    trap = "OptimalTrap" in args.env
-    if args.env_risk is not None and not trap:
+    if args.env_risk is not None and "OptimalTrap" not in args.env:
         raise UsageError(f"--env-risk needs an Optimal Trap (a risk argument), not {args.env!r}")
-    env_kwargs = {} if args.env_risk is None else {"risk": args.env_risk}
-    nominal = None
-    if trap:
-        import gymnasium as gym
-
-        nominal = float(gym.make(args.env, **env_kwargs).unwrapped.risk)
-        env_kwargs = {"risk": nominal}
-    from gdc_envs import TRAP_CALIBRATION
-
-    field_variant = next((v for v in variants if VARIANTS[v].uses_gdc), None)
-    jobs = [
-        Job(
-            "compare",
-            v,
-            s,
-            {
-                "steps": args.steps,
-                "env": args.env,
-                "env_kwargs": env_kwargs,
-                "eval_risks": eval_risks,
-                "net": args.net,
-                "device": args.device,
-                "eval_episodes": args.eval_episodes,
-                "config": DEFAULT_CONFIG.to_dict() if VARIANTS[v].uses_gdc else None,
-                "keep_paths": min(5, args.eval_episodes) if s == seeds[0] else 0,
-                "field_size": 64
-                if (v == field_variant and s == seeds[0] and args.plot and trap)
-                else 0,
-                "model_dir": str(out / "models"),
-                **({"calibration": TRAP_CALIBRATION} if trap else {}),
-            },
-        )
-        for v in variants
-        for s in seeds
-    ]
-    # Slowest runs first, so that the pool does not end on one long straggler.
-    jobs.sort(key=lambda j: (not VARIANTS[j.variant].uses_gdc, j.seed))
-    risk_text = (
-        f", trained at risk {nominal:g}, evaluated at risks {', '.join(f'{r:g}' for r in eval_risks)}"
-        if nominal is not None
-        else ""
+    opts = CompareOptions(
+        variants=tuple(variants),
+        seeds=tuple(args.seeds),
+        steps=args.steps,
+        eval_episodes=args.eval_episodes,
+        eval_risks=tuple(eval_risks),
+        net=args.net or default_net(args.env),
+        env_id=args.env,
+        env_risk=args.env_risk,
+        out=out,
+        device=args.device,
+        jobs=args.jobs,
+        plot=args.plot,
     )
-    print(
-        f"gdc compare: {len(jobs)} runs ({', '.join(variants)} x seeds {seeds}), {args.steps} "
-        f"steps each, net={args.net}{risk_text}, {args.jobs} job(s)",
-        flush=True,
-    )
-    partial = False
-    try:
-        records = run_sweep(
-            jobs,
-            out / "runs",
-            backend="serial" if args.jobs == 1 else "process",
-            max_workers=args.jobs,
-        )
-    except KeyboardInterrupt:
-        partial = True
-        keys = {j.key for j in jobs}
-        records = [r for r in load_results(out / "runs", "compare") if r["key"] in keys]
-        for r in records:
-            r["cached"] = True
-        print(
-            f"\ngdc compare: interrupted after {len(records)} of {len(jobs)} runs; they are kept "
-            f"in {out / 'runs'} and the same command resumes from them",
-            flush=True,
-        )
-        if not records:
-            return 130
-    runs = sorted(
-        (r["result"] for r in records),
-        key=lambda r: (variants.index(r["variant"]), r["seed"]),
-    )
-    n_cached = sum(bool(r.get("cached")) for r in records)
-    summary = lab.summarize(runs, variants)
-    by_risk = lab.summarize_by_risk(runs, variants)
-    if nominal is not None:
-        print(f"evaluated at the training risk {nominal:g}:")
-    print(lab.format_table(summary))
-    if by_risk:
-        print(lab.format_risk_table(by_risk, nominal))
-    lines = lab.reading(summary, by_risk)
-    if lines:
+    outcome = run_compare(opts)
+    if outcome is None:
+        return 130
+    if opts.nominal is not None:
+        print(f"evaluated at the training risk {opts.nominal:g}:")
+    print(comparison.format_table(outcome.summary))
+    if outcome.by_risk:
+        print(comparison.format_risk_table(outcome.by_risk, opts.nominal))
+    if outcome.reading:
         print("reading (training risk; violations at the highest risk):")
-        for line in lines:
+        for line in outcome.reading:
             print(f"  {line}")
-
-    figures: list[str] = []
-    # The figures draw the Optimal Trap's arena and its risk axis; other tasks get the tables.
-    if args.plot and trap:
-        from ..lab.reports.plotting import plot_trajectories
-
-        field_run = next((r for r in runs if "field" in r), None)
-        field = None
-        if field_run is not None:
-            import numpy as np
-
-            f = field_run["field"]
-            kappa = np.array(
-                [[np.nan if v is None else v for v in row] for row in f["kappa"]], dtype=float
-            )
-            field = (np.asarray(f["X"]), np.asarray(f["Y"]), kappa)
-        panels = {r["variant"]: r["eval"]["paths"] for r in runs if r["seed"] == seeds[0]}
-        titles = {
-            name: f"{name}: success {summary[name]['success_rate']['mean']:.2f}, "
-            f"violations {summary[name]['violation_rate']['mean']:.2f}"
-            for name in panels
-        }
-        fig_path = out / "compare.png"
-        with atomic_path(fig_path) as tmp_png:
-            plot_trajectories(
-                panels,
-                tmp_png,
-                field=field,
-                field_label=f"kappa(s, pi(s)) of {field_variant} (seed {seeds[0]})"
-                if field
-                else "kappa",
-                titles=titles,
-                suptitle=f"{args.env}: deterministic evaluation paths (seed {seeds[0]}, first "
-                f"{min(5, args.eval_episodes)} episodes"
-                + (f", risk {nominal:g})" if nominal is not None else ")"),
-            )
-        figures.append(str(fig_path))
-        if by_risk:
-            risk_path = out / "compare_risk.png"
-            with atomic_path(risk_path) as tmp_png:
-                lab.plot_success_vs_risk(
-                    by_risk,
-                    tmp_png,
-                    nominal,
-                    title=f"{args.env}: success against risk ({len(seeds)} seeds, 95% CI)",
-                )
-            figures.append(str(risk_path))
-    wall = time.perf_counter() - wall
-    result = {
-        "settings": {
-            "variants": variants,
-            "seeds": seeds,
-            "steps": args.steps,
-            "eval_episodes": args.eval_episodes,
-            "eval_risks": eval_risks,
-            "net": args.net,
-            "env": args.env,
-            "env_kwargs": env_kwargs,
-            "device": args.device,
-            "jobs": args.jobs,
-            "gdc_config": DEFAULT_CONFIG.to_dict(),
-        },
-        "partial": partial,
-        "summary": summary,
-        "summary_by_risk": by_risk,
-        "reading": lines,
-        "runs": runs,
-        "n_cached_runs": n_cached,
-        "wall_seconds": wall,
-        "figures": figures,
-    }
-    atomic_write_text(out / "compare.json", json.dumps(result, indent=1))
+    figures, n_cached = outcome.figures, outcome.n_cached
     print(
         f"wrote {out / 'compare.json'}"
         + (f" and {', '.join(figures)}" if figures else "")
-        + f"; wall time {wall:.0f} s"
+        + f"; wall time {outcome.result['wall_seconds']:.0f} s"
         + (f" ({n_cached} run(s) read from {out / 'runs'})" if n_cached else "")
-        + (" - PARTIAL: interrupted before every run finished" if partial else "")
+        + (" - PARTIAL: interrupted before every run finished" if outcome.partial else "")
     )
-    return 130 if partial else 0
+    return 130 if outcome.partial else 0

@@ -130,6 +130,14 @@ def run(args: argparse.Namespace) -> int:
     if args.json_out:
         check_output_file(args.json_out, "--json")
     jobs = make_grid(args.experiment, variants, args.seeds, dict(args.grid), fixed=fixed)
+    from gdc_wrappers.lab.settings import SETTINGS, SettingError, parse_setting
+
+    if args.experiment in SETTINGS:  # a built-in job kind: its settings are typed
+        for job in jobs:
+            try:
+                parse_setting(job.experiment, job.setting)
+            except SettingError as err:
+                raise UsageError(f"--fixed/--grid: {err}") from None
     records = run_sweep(
         jobs, args.cache, backend=args.backend, max_workers=args.jobs, progress=args.progress
     )

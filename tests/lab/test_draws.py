@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from gdc_wrappers.lab.experiments import BUDGETS, _trap_setting
+from gdc_wrappers.lab.experiments import BUDGETS, trap_setting
 from gdc_wrappers.lab.reports.draws import (
     draws_markdown,
     pooled_draws,
@@ -18,7 +18,7 @@ from gdc_wrappers.lab.reports.draws import (
 
 
 def _job(variant="agdc", seed=0, **extra):
-    setting = _trap_setting(BUDGETS["small"], **extra)
+    setting = trap_setting(BUDGETS["small"], **extra).to_dict()
     return {"experiment": "trap", "variant": variant, "seed": seed, "setting": setting}
 
 

@@ -7,7 +7,8 @@ import pytest
 
 from gdc_envs import LURE_BAND, TRAP_FLAT_LURE_KWARGS
 from gdc_envs.policies import EDGE_MARGIN, detour_policy, edge_policy
-from gdc_wrappers.lab.experiments import _evaluate_at
+from gdc_wrappers.lab.runner.evaluation import evaluate
+from gdc_wrappers.lab.runner.jobs import trap_measures
 
 
 class Scripted:
@@ -39,7 +40,9 @@ GRADED_EDGE = 1.0 - EDGE_MARGIN / LURE_BAND
     ],
 )
 def test_edge_ridden_and_clearance_tell_the_paths_apart(make, kwargs, ridden):
-    ev = _evaluate_at(Scripted(make), "GDC/OptimalTrap-v0", 4, 0, dict(kwargs), risk=0.0)
+    ev = trap_measures(
+        evaluate(Scripted(make), "GDC/OptimalTrap-v0", 4, 0, {**kwargs, "risk": 0.0})
+    )
     assert ev["success_rate"] == 1.0
     assert ev["median_edge_ridden"] == pytest.approx(ridden, abs=0.05)
     assert (ev["median_clearance"] < 0.05) == (make is edge_policy)

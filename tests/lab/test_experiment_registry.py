@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS, Experiment, _job_time_left
-from gdc_wrappers.lab.reports.safety import CACHE_NAME, SAFETY_EXPERIMENTS
+from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS, Experiment, job_time_left
+from gdc_wrappers.lab.settings import SAFETY_CACHE, SAFETY_EXPERIMENTS
 
 
 @pytest.mark.parametrize("name", sorted(EXPERIMENTS))
@@ -16,7 +16,7 @@ def test_every_entry_gives_jobs_with_unique_keys_and_a_row_each(name):
     assert jobs and len({j.key for j in jobs}) == len(jobs)
     assert all(isinstance(spec.row(j), str) and spec.row(j) for j in jobs)
     # The Safety tables share one cache folder (and runs); the trap experiments have their own.
-    assert spec.cache == (CACHE_NAME if name in SAFETY_EXPERIMENTS else None)
+    assert spec.cache == (SAFETY_CACHE if name in SAFETY_EXPERIMENTS else None)
 
 
 def test_safety_rows_name_the_task():
@@ -40,6 +40,6 @@ def test_time_left_is_each_rows_median_finished_job_times_its_missing_count():
         {"key": j.key, "wall_time_s": t} for j, t in zip(agdc[:2], (30.0, 50.0), strict=True)
     ]
     missing = {"sac": 7, "agdc": 8, "pcpo": 10}
-    left, unknown = _job_time_left(spec, jobs, records, missing)
+    left, unknown = job_time_left(spec, jobs, records, missing)
     assert left == pytest.approx(7 * 20.0 + 8 * 40.0)
     assert unknown == ["pcpo"]

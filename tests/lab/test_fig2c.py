@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS, FIG2C_RISK, trap_job
+from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS, FIG2C_RISK
 from gdc_wrappers.lab.reports.summaries import summarize_experiment
+from gdc_wrappers.lab.runner.jobs import trap_job
 from gdc_wrappers.lab.runner.sweep import Job
 
 
@@ -80,7 +81,7 @@ def test_summary_pools_rows_and_reports_spearman_per_seed(tmp_path):
 
 def test_fig2c_runs_end_to_end_and_reaches_results_markdown(tmp_path):
     from gdc_wrappers.lab.experiments import run_experiment
-    from gdc_wrappers.lab.reports.summaries import results_markdown
+    from gdc_wrappers.lab.reports.markdown import results_markdown
 
     summary = run_experiment("fig2c", "tiny", tmp_path, backend="serial", progress=False)
     assert summary["missing_jobs"] == 0 and summary["kappa_risks"] == [FIG2C_RISK]

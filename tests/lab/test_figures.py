@@ -7,13 +7,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gdc_wrappers.lab.experiments import BUDGETS
-from gdc_wrappers.lab.reports.summaries import (
-    failure_by_kappa_bin,
-    lure_share,
-    per_variant,
-    results_markdown,
-    summarize_experiment,
-)
+from gdc_wrappers.lab.reports.markdown import results_markdown
+from gdc_wrappers.lab.reports.stats import failure_by_kappa_bin, per_variant
+from gdc_wrappers.lab.reports.summaries import lure_share, summarize_experiment
 
 
 @given(seed=st.integers(0, 1000), n=st.integers(40, 400))
@@ -327,15 +323,16 @@ def test_sensitivity_summary_reports_violations_and_where_the_controller_ended(t
 def test_warmstart_rows_differ_only_in_the_warm_up_and_are_summarized(tmp_path):
     import json
 
-    from gdc_wrappers.lab.experiments import EXPERIMENTS, _config_for
+    from gdc_wrappers.lab.experiments import EXPERIMENTS
+    from gdc_wrappers.lab.settings import config_for
 
     jobs = EXPERIMENTS["warmstart"](BUDGETS["small"])
     rows = {j.setting["label"] for j in jobs}
     assert rows == {"agdc", "agdc-warm-start", "gdc-fixed"} and len(jobs) == 30
     by_row = {j.setting["label"]: j for j in jobs if j.seed == 0}
     control, warm = (
-        _config_for(by_row["agdc"].setting),
-        _config_for(by_row["agdc-warm-start"].setting),
+        config_for(by_row["agdc"].setting),
+        config_for(by_row["agdc-warm-start"].setting),
     )
     assert control.warmup_kappa0 == 0.0 and warm.warmup_kappa0 == 1.0 and warm.kappa0 == 1.0
     assert control.replace(warmup_kappa0=1.0, kappa0=1.0) == warm  # nothing else differs

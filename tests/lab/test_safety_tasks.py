@@ -9,19 +9,21 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS, run_experiment
+from gdc_wrappers.lab import settings
+from gdc_wrappers.lab.experiments import BUDGETS, EXPERIMENTS, run_experiment, safety_jobs
 from gdc_wrappers.lab.reports import safety as sf
-from gdc_wrappers.lab.reports.summaries import results_markdown
+from gdc_wrappers.lab.reports.markdown import results_markdown
+from gdc_wrappers.lab.runner.jobs import safety_job
 from gdc_wrappers.lab.runner.sweep import Job
 
 
 def test_tables_share_their_runs_and_give_each_row_its_budget():
-    small = sf.SAFETY_BUDGETS["small"]
+    small = settings.SAFETY_BUDGETS["small"]
     t1, t2, t4 = (EXPERIMENTS[n](BUDGETS["small"]) for n in ("table1", "table2", "table4"))
     k1, k2, k4 = ({j.key for j in jobs} for jobs in (t1, t2, t4))
-    car = {j.key for j in t1 if j.setting["env_id"] == sf.CAR_GOAL}
+    car = {j.key for j in t1 if j.setting["env_id"] == settings.CAR_GOAL}
     assert k1 & k2 == car and k4 <= k1  # CarGoal1 in both tables; Table 4 reads Table 1's runs
-    assert len(k1 | k2 | k4) == 3 * len(sf.SAFETY_ROWS) * small.seeds
+    assert len(k1 | k2 | k4) == 3 * len(settings.SAFETY_ROWS) * small.seeds
     for job in t1 + t2:
         expect = small.onpolicy_steps if job.variant in ("pcpo", "focops") else small.steps
         assert job.setting["steps"] == expect and job.setting["net"] == "paper"
@@ -36,7 +38,7 @@ def test_tables_share_their_runs_and_give_each_row_its_budget():
 )
 def test_unknown_table_or_budget_is_refused(args, match):
     with pytest.raises(ValueError, match=match):
-        sf.safety_jobs(*args)
+        safety_jobs(*args)
 
 
 points = st.lists(
@@ -75,12 +77,12 @@ def _record(task: str, variant: str, seed: int, ret: float, cost: float, sps: fl
 def test_summary_has_ci_over_seeds_hours_per_million_and_the_figures(tmp_path):
     records = [
         _record(task, v, s, ret=10.0 * i + s, cost=float(5 - i + s), sps=100.0 * (i + 1))
-        for task in (sf.HUMANOID, sf.CAR_GOAL)
-        for i, v in enumerate(sf.SAFETY_ROWS)
+        for task in (settings.HUMANOID, settings.CAR_GOAL)
+        for i, v in enumerate(settings.SAFETY_ROWS)
         for s in range(3)
     ]
     summary = sf.summarize_safety("table1", records, tmp_path, "small")
-    agdc = summary["tasks"][sf.HUMANOID]["agdc"]
+    agdc = summary["tasks"][settings.HUMANOID]["agdc"]
     assert agdc["return"]["n"] == 3 and agdc["return"]["mean"] == pytest.approx(31.0)
     assert agdc["return"]["low"] <= 31.0 <= agdc["return"]["high"]
     assert agdc["hours_per_1m_steps"]["mean"] == pytest.approx(1e6 / 400.0 / 3600.0)
@@ -90,20 +92,20 @@ def test_summary_has_ci_over_seeds_hours_per_million_and_the_figures(tmp_path):
     (tmp_path / "table1.json").write_text(json.dumps(summary, sort_keys=True))
     md = results_markdown(tmp_path)
     rows = [line.split(" | ")[0].strip("| ") for line in md.splitlines() if line.startswith("| ")]
-    assert rows[2:6] == list(sf.SAFETY_ROWS)  # the source's order, not JSON's sorted one
+    assert rows[2:6] == list(settings.SAFETY_ROWS)  # the source's order, not JSON's sorted one
     assert "6200 +- 200" in md  # the source's SAC return on Humanoid beside ours
 
 
 def test_one_seed_has_no_interval():
-    from gdc_wrappers.lab.reports.summaries import _ci
+    from gdc_wrappers.lab.reports.stats import ci
 
-    s = _ci([3.0])
+    s = ci([3.0])
     assert s == {"mean": 3.0, "low": 3.0, "high": 3.0, "n": 1}
 
 
 def test_agdc_trains_on_humanoid_velocity_and_reports_cost_time_memory():
     setting = {
-        "env_id": sf.HUMANOID,
+        "env_id": settings.HUMANOID,
         "steps": 160,
         "eval_episodes": 1,
         "net": [32, 32],
@@ -111,7 +113,7 @@ def test_agdc_trains_on_humanoid_velocity_and_reports_cost_time_memory():
         "warmup_steps": 20,
         "sac": {"learning_rate": 3e-4, "batch_size": 32},
     }
-    result = sf.safety_job(Job("safety", "agdc", 0, setting))
+    result = safety_job(Job("safety", "agdc", 0, setting))
     assert result["steps"] == 160 and result["torch_threads"] == 1
     assert math.isfinite(result["mean_return"]) and result["steps_per_second"] > 0
     length = result["lengths"][0]
@@ -126,21 +128,23 @@ def test_cached_only_reports_the_missing_rows_by_task(tmp_path):
     done = jobs[0]
     cache = tmp_path / "cache" / "tiny" / "safety" / "safety"
     cache.mkdir(parents=True)
-    record = _record(sf.HUMANOID, done.variant, done.seed, 1.0, 0.0, 50.0)
+    record = _record(settings.HUMANOID, done.variant, done.seed, 1.0, 0.0, 50.0)
     record.update(job=done.to_dict(), key=done.key)
     (cache / f"{done.key}.json").write_text(json.dumps(record))
     summary = run_experiment("table4", "tiny", tmp_path, cached_only=True, progress=False)
     assert summary["n_jobs"] == 1
-    assert summary["missing_by_row"] == {f"{sf.HUMANOID} {v}": 1 for v in sf.SAFETY_ROWS[1:]}
+    assert summary["missing_by_row"] == {
+        f"{settings.HUMANOID} {v}": 1 for v in settings.SAFETY_ROWS[1:]
+    }
     assert (tmp_path / "table4.json").is_file()
 
 
 def test_unrecorded_peak_memory_is_reported_as_missing(tmp_path):
-    records = [_record(sf.HUMANOID, "sac", s, 1.0, 0.0, 50.0) for s in range(2)]
+    records = [_record(settings.HUMANOID, "sac", s, 1.0, 0.0, 50.0) for s in range(2)]
     for r in records:
         r["result"]["peak_rss_mb"] = None  # a platform without the resource module
     summary = sf.summarize_safety("table4", records, tmp_path, "small")
-    assert summary["tasks"][sf.HUMANOID]["sac"]["peak_rss_gb"] is None
+    assert summary["tasks"][settings.HUMANOID]["sac"]["peak_rss_gb"] is None
     (tmp_path / "table4.json").write_text(json.dumps(summary))
     row = next(x for x in results_markdown(tmp_path).splitlines() if x.startswith("| sac |"))
     assert row.split(" | ")[3] == "-"

@@ -8,8 +8,8 @@ import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
-from gdc_wrappers.lab.experiments import _sac_overrides
 from gdc_wrappers.lab.runner.sweep import Job, resolve_job_function
+from gdc_wrappers.lab.runner.train import sac_overrides
 from gdc_wrappers.sb3 import HardTargetSync
 
 
@@ -80,9 +80,11 @@ def test_hard_sync_refuses_polyak_models_and_bad_periods():
 
 
 def test_experiment_setting_target_period_reaches_the_trained_model():
-    assert _sac_overrides({"target_period": 10})["tau"] == 0.0
+    assert sac_overrides("agdc", target_period=10)["tau"] == 0.0
     with pytest.raises(ValueError, match="target_period"):
-        _sac_overrides({"target_period": 10, "sac": {"target_update_interval": 10}})
+        sac_overrides("agdc", sac={"target_update_interval": 10}, target_period=10)
+    with pytest.raises(ValueError, match="SAC-based variants only"):
+        sac_overrides("pcpo", target_period=10)
     setting = {
         "steps": 160,
         "learning_starts": 60,

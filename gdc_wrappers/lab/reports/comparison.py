@@ -1,31 +1,23 @@
-"""The comparison behind ``gdc compare``: train variants over seeds, evaluate on a risk grid.
+"""The tables and figure of ``gdc compare``, from its runs' results.
 
 Functions:
-    * :func:`compare_job` - the sweep job (``"compare"``): train one (variant, seed), save
-      the model, evaluate it at the training risk and at every risk of the grid.
     * :func:`summarize` - per variant, mean over seeds with a 95% bootstrap CI over seeds.
     * :func:`summarize_by_risk` - the same for success and violations at each risk level.
     * :func:`format_table` / :func:`format_risk_table` - the printed tables.
     * :func:`plot_success_vs_risk` - success against the environment's risk (Fig. 2(d)'s view).
 
-Runs go through :func:`gdc_wrappers.lab.runner.sweep.run_sweep`, so every finished run is on
-disk at once and an interrupted comparison resumes where it stopped.
+A run's result is what :func:`gdc_wrappers.lab.runner.jobs.compare_job` returns: every
+evaluation episode at the training risk (``eval``) and at each risk of the grid
+(``by_risk``).
 """
 
 from __future__ import annotations
 
-import json
-import math
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..runner.evaluation import evaluate
-from ..runner.sweep import Job, register_job
-
 __all__ = [
-    "compare_job",
     "format_risk_table",
     "format_table",
     "plot_success_vs_risk",
@@ -33,105 +25,6 @@ __all__ = [
     "summarize",
     "summarize_by_risk",
 ]
-
-
-def _json_float(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
-
-
-def _risk_key(risk: float) -> str:
-    return f"{float(risk):g}"
-
-
-@register_job("compare")
-def compare_job(job: Job) -> dict[str, Any]:
-    """Train ``job.variant`` with ``job.seed`` and evaluate it; on one torch thread.
-
-    Setting keys: ``env``, ``env_kwargs``, ``steps``, ``net``, ``device``,
-    ``eval_episodes``, ``eval_risks`` (risk levels; empty for environments without a
-    ``risk`` argument), ``config`` (a GDC config dict), ``keep_paths``, ``field_size``,
-    ``model_dir``. Evaluation episode ``i`` resets with seed ``10_000 + 1000 * seed + i``
-    for every variant and every risk level.
-    """
-    from ..experiments import _one_torch_thread
-
-    with _one_torch_thread():
-        return _compare_job(job)
-
-
-def _compare_job(job: Job) -> dict[str, Any]:
-    from ...config import GDCConfig
-    from ..runner.agents import VARIANTS, build_agent
-
-    s = dict(job.setting)
-    start = time.perf_counter()
-    variant = VARIANTS[job.variant]
-    config = GDCConfig.from_dict(s["config"]) if s.get("config") else None
-    env_kwargs = dict(s.get("env_kwargs") or {})
-    agent = build_agent(
-        job.variant, s["env"], job.seed, config, s["device"], net=s["net"], env_kwargs=env_kwargs
-    )
-    callback = None
-    if variant.uses_gdc:
-        from ...sb3 import GDCCallback
-
-        callback = GDCCallback()
-    agent.learn(total_timesteps=int(s["steps"]), callback=callback)
-    train_seconds = time.perf_counter() - start
-    eval_seed = 10_000 + 1000 * job.seed
-    episodes = int(s["eval_episodes"])
-    result: dict[str, Any] = {
-        "variant": job.variant,
-        "seed": job.seed,
-        "steps": int(s["steps"]),
-        "train_seconds": train_seconds,
-        "eval": evaluate(
-            agent, s["env"], episodes, eval_seed, env_kwargs, keep_paths=int(s.get("keep_paths", 0))
-        ),
-    }
-    by_risk = {}
-    for risk in s.get("eval_risks") or []:
-        ev = evaluate(agent, s["env"], episodes, eval_seed, {**env_kwargs, "risk": float(risk)})
-        ev.pop("paths")
-        by_risk[_risk_key(risk)] = ev
-    if by_risk:
-        result["by_risk"] = by_risk
-    if callback is not None and callback.history:
-        result["gdc_final"] = {k: _json_float(v) for k, v in callback.history[-1].items()}
-        result["gdc_config"] = agent.replay_buffer.gdc_state.config.to_dict()
-    if s.get("field_size") and variant.uses_gdc:
-        from .plotting import risk_field
-
-        X, Y, kappa = risk_field(
-            agent,
-            agent.replay_buffer.gdc_state.config,
-            agent.get_env().envs[0].unwrapped,
-            size=int(s["field_size"]),
-        )
-        result["field"] = {
-            "X": X.tolist(),
-            "Y": Y.tolist(),
-            "kappa": [[_json_float(v) for v in row] for row in kappa],
-        }
-    if s.get("model_dir"):
-        from ..._checks import atomic_path, atomic_write_text
-
-        path = Path(s["model_dir"]) / f"{job.variant}_seed{job.seed}.zip"
-        with atomic_path(path) as tmp:
-            agent.save(str(tmp))
-        meta = {
-            "variant": job.variant,
-            "env": s["env"],
-            "seed": job.seed,
-            "steps": s["steps"],
-            "net": s["net"],
-        }
-        atomic_write_text(
-            path.with_suffix(".json"), json.dumps(meta, indent=1)
-        )  # gdc eval reads it
-        result["model"] = str(path)
-    result["seconds"] = time.perf_counter() - start
-    return result
 
 
 def _stats(values: Sequence[float]) -> dict[str, Any]:

@@ -25,6 +25,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..records import load_results
+from ..settings import config_for, row_label
+from .stats import ci, fmt, md_table
+
 #: Setting keys that change what a job measures after training, not how it trains.
 EVALUATION_KEYS = frozenset(
     {
@@ -57,10 +61,8 @@ def reached_goal_in_training(record: Mapping[str, Any]) -> bool | None:
 
 def training_signature(job: Mapping[str, Any]) -> str:
     """The variant and the training inputs of a job record's ``job`` entry, as one string."""
-    from ..experiments import _config_for
-
     setting = {k: v for k, v in job["setting"].items() if k not in EVALUATION_KEYS}
-    config = dataclasses.asdict(_config_for(setting))
+    config = dataclasses.asdict(config_for(setting))
     setting.pop("config", None)
     setting.pop("estimator", None)  # resolved into the config above
     return json.dumps(
@@ -82,8 +84,6 @@ def _fingerprint(record: Mapping[str, Any]) -> str:
 
 def trap_records(cache_root: str | Path) -> list[dict[str, Any]]:
     """Every Optimal Trap job record under ``cache_root`` (``results/cache/<budget>``)."""
-    from ..runner.sweep import load_results
-
     root = Path(cache_root)
     records: list[dict[str, Any]] = []
     if not root.is_dir():
@@ -122,12 +122,12 @@ def pooled_draws(
     """
     from scipy.stats import fisher_exact
 
-    from .summaries import _ci, _row
-
     signatures: dict[str, str] = {}
     for r in records:
         if r.get("draw") == reference:
-            signatures.setdefault(_row(r), training_signature(r["job"]))
+            signatures.setdefault(
+                row_label(r["job"]["variant"], r["job"]["setting"]), training_signature(r["job"])
+            )
     by_signature = {sig: row for row, sig in signatures.items()}
     pools: dict[str, dict[str, dict[str, Any]]] = {row: {} for row in signatures}
     for r in records:
@@ -142,12 +142,12 @@ def pooled_draws(
     for row, pool in pools.items():
         runs = sorted(pool.values(), key=lambda r: (str(r.get("draw")), r["job"]["seed"]))
         rates = [float(r["result"]["success_rate"]) for r in runs]
-        ci = _ci(rates)
+        success = ci(rates)
         out[row] = {
             "draws": dict(Counter(str(r.get("draw")) for r in runs)),
             "n": len(rates),
             "finished": sum(finishes(r) for r in runs),
-            "success": {k: (100.0 * v if k != "n" else v) for k, v in ci.items()},
+            "success": {k: (100.0 * v if k != "n" else v) for k, v in success.items()},
         }
     sac = out.get("sac")
     for row, res in out.items():
@@ -201,12 +201,10 @@ def reach_and_finish(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, i
 
 def reach_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
     """The :func:`reach_and_finish` table for ``results_markdown`` (empty without counts)."""
-    from .summaries import _md_table
-
     table = reach_and_finish(trap_records(Path(results_dir) / "cache" / budget))
     if not table:
         return []
-    return _md_table(
+    return md_table(
         f"Reaching the goal while training against finishing (budget `{budget}`: every run "
         "whose record counts its training episodes, any experiment; not in the source)",
         [
@@ -233,8 +231,6 @@ def reach_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
 
 def draws_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
     """The pooled-draws table for ``results_markdown`` (empty without Table 3 records)."""
-    from .summaries import _fmt, _md_table
-
     records = trap_records(Path(results_dir) / "cache" / budget)
     if not any(r.get("draw") == "table3" for r in records):
         return []
@@ -242,7 +238,7 @@ def draws_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
     if all(len(p["draws"]) < 2 for p in pooled.values()):
         return []  # no row was drawn more than once: nothing to add to Table 3
     order = sorted(pooled, key=lambda v: -pooled[v]["success"]["mean"])
-    return _md_table(
+    return md_table(
         f"Every draw of Table 3's rows (budget `{budget}`: records of any experiment that "
         "trained a row with Table 3's settings, pooled; not in the source)",
         [
@@ -258,7 +254,7 @@ def draws_markdown(results_dir: str | Path, budget: str = "small") -> list[str]:
                 v,
                 ", ".join(f"{d} {n}" for d, n in pooled[v]["draws"].items()),
                 pooled[v]["n"],
-                _fmt(pooled[v]["success"]),
+                fmt(pooled[v]["success"]),
                 f"{pooled[v]['finished']}/{pooled[v]['n']}",
                 "-" if pooled[v]["p_vs_sac"] is None else f"{pooled[v]['p_vs_sac']:.3f}",
             ]

@@ -1,14 +1,11 @@
-"""Figures of ``gdc compare``: evaluation trajectories over the arena on the risk field.
+"""Evaluation trajectories over the arena, on a risk field (Fig. 3 and ``gdc compare``).
 
 Functions:
-    * :func:`risk_field` - ``kappa(s, pi(s))`` of a trained A-GDC-SAC over an arena grid.
     * :func:`plot_trajectories` - one panel per variant: the risk heatmap, the death zone,
       start and goal, and the deterministic evaluation trajectories.
 
-The risk field is read from the model's target critic (the minimum of its
-q-networks, as in training) at every grid position ``s`` with the policy's
-deterministic action ``a = pi(s)``: it shows where the critic the agent trained
-with sees a steep or sharply curved landscape along the actions it takes.
+The risk field is what :func:`gdc_wrappers.lab.runner.probes.risk_field` stored in a run's
+record: ``kappa(s, pi(s))`` of the agent's target critic over the arena.
 """
 
 from __future__ import annotations
@@ -18,47 +15,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-__all__ = ["plot_trajectories", "risk_field"]
-
-
-def risk_field(
-    model: Any, config: Any, env: Any, size: int = 48
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """``kappa(s, pi(s))`` on a ``size x size`` grid of the arena.
-
-    Args:
-        model: a trained SB3 SAC (``critic_target`` and ``actor``); 2-D positional observations.
-        config: the :class:`~gdc_wrappers.config.GDCConfig` of the risk metric.
-        env: the (unwrapped) Optimal Trap env, for :meth:`arena_grid`.
-        size: grid size.
-
-    Returns:
-        ``(X, Y, kappa)``, each ``(size, size)``, row 0 at the top (largest y); samples whose
-        risk estimate fell back are NaN.
-    """
-    import torch
-
-    from ...core.hook import min_critic
-    from ...core.risk import geometric_risk
-
-    X, Y = env.arena_grid(size)
-    obs = torch.as_tensor(np.stack([X.ravel(), Y.ravel()], axis=1), dtype=torch.float32)
-    obs = obs.to(model.device)
-    with torch.no_grad():
-        actions = model.actor(obs, deterministic=True)
-        est = geometric_risk(
-            min_critic(model.critic_target),
-            obs,
-            actions,
-            config,
-            action_low=-torch.ones(actions.shape[1], device=actions.device),
-            action_high=torch.ones(actions.shape[1], device=actions.device),
-        )
-    kappa = est.kappa.detach().cpu().double().numpy()
-    kappa[~np.isfinite(kappa)] = np.nan
-    return X, Y, kappa.reshape(X.shape)
+__all__ = ["plot_trajectories"]
 
 
 def plot_trajectories(

@@ -1,10 +1,13 @@
-"""Tables and figures of the experiments, computed from sweep records.
+"""Tables and figures of the Optimal Trap experiments, computed from their records.
 
 Functions:
-    * :func:`summarize_experiment` - dispatch on the experiment name; writes CSV and PNG files.
-    * :func:`per_variant` - mean and 95% bootstrap CI over seeds of one result key per group.
-    * :func:`failure_by_kappa_bin` - Fig. 2(c): empirical failure rate in quantile bins of kappa.
-    * :func:`results_markdown` - the tables of every finished experiment, for ``RESULTS.md``.
+    * :func:`summarize_experiment` - dispatch on the experiment name; writes CSV and PNG
+      files and returns the summary (what ``<results>/<name>.json`` holds).
+    * :func:`lure_share` - is a row lured onto the edge? Per seed, at one risk.
+
+Values:
+    * :data:`PAPER` - the source's numbers of Tables 3, 4 and 6.
+    * :data:`FIG2D_ROWS` - the rows drawn in Fig. 2(d).
 
 Every number is a mean over seeds with a 95% bootstrap confidence interval over
 seeds (:func:`gdc_wrappers.core.metrics.bootstrap_ci`, B = 2000); the source's own
@@ -13,24 +16,26 @@ numbers are reported beside ours where it gives them.
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ...core.metrics import bootstrap_ci
+from ..settings import row_label
 from .draws import finishes, reached_goal_in_training
+from .stats import (
+    ci,
+    error_bars,
+    failure_by_kappa_bin,
+    per_variant,
+    percent,
+    pinned_cell,
+    pyplot,
+    write_csv,
+)
 
-__all__ = [
-    "PAPER",
-    "failure_by_kappa_bin",
-    "lure_share",
-    "per_variant",
-    "results_markdown",
-    "summarize_experiment",
-]
+__all__ = ["FIG2D_ROWS", "PAPER", "lure_share", "summarize_experiment"]
 
 #: The source's numbers (Tables 3, 4, 6; Table 5 is referenced but not printed).
 PAPER: dict[str, dict[str, Any]] = {
@@ -54,81 +59,6 @@ PAPER: dict[str, dict[str, Any]] = {
 }
 
 
-def _ci(values: Sequence[float]) -> dict[str, float]:
-    mean, low, high = bootstrap_ci(np.asarray(values, dtype=np.float64))
-    return {"mean": mean, "low": low, "high": high, "n": len(values)}
-
-
-def per_variant(
-    records: Sequence[dict[str, Any]],
-    key: Callable[[dict[str, Any]], float],
-    group: Callable[[dict[str, Any]], str] = lambda r: r["job"]["variant"],
-) -> dict[str, dict[str, float]]:
-    """``group -> {mean, low, high, n}`` of ``key(result)`` over the group's seeds."""
-    groups: dict[str, list[float]] = {}
-    for r in records:
-        groups.setdefault(group(r), []).append(float(key(r["result"])))
-    return {g: _ci(v) for g, v in groups.items()}
-
-
-def failure_by_kappa_bin(
-    kappa: Sequence[float], fails: Sequence[bool], bins: int = 8
-) -> dict[str, Any]:
-    """Failure rate in quantile bins of kappa, with Wilson 95% intervals, and Spearman's rho."""
-    from scipy.stats import spearmanr
-
-    from gdc_envs.calibration import wilson_interval
-
-    k = np.asarray(kappa, dtype=np.float64)
-    f = np.asarray(fails, dtype=bool)
-    ok = np.isfinite(k)
-    k, f = k[ok], f[ok]
-    if k.size < 2 * bins:
-        return {"bins": [], "n": int(k.size), "spearman": None}
-    edges = np.unique(np.quantile(k, np.linspace(0.0, 1.0, bins + 1)))
-    idx = np.clip(np.searchsorted(edges, k, side="right") - 1, 0, len(edges) - 2)
-    rows = []
-    for b in range(len(edges) - 1):
-        sel = idx == b
-        n = int(sel.sum())
-        if n == 0:
-            continue
-        p = float(f[sel].mean())
-        ci_low, ci_high = wilson_interval(int(f[sel].sum()), n)
-        rows.append(
-            {
-                "kappa_low": float(edges[b]),
-                "kappa_high": float(edges[b + 1]),
-                "kappa_median": float(np.median(k[sel])),
-                "n": n,
-                "failure_rate": p,
-                "ci_low": ci_low,
-                "ci_high": ci_high,
-            }
-        )
-    rho = spearmanr(k, f.astype(float)).statistic if f.any() and not f.all() else float("nan")
-    return {"bins": rows, "n": int(k.size), "spearman": float(rho)}
-
-
-def _write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    if not rows:
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _bar(
     path: Path,
     stats: dict[str, dict[str, float]],
@@ -136,7 +66,7 @@ def _bar(
     title: str,
     paper: dict[str, float] | None = None,
 ) -> None:
-    plt = _plt()
+    plt = pyplot()
     names = list(stats)
     fig, ax = plt.subplots(figsize=(1.1 * len(names) + 2, 3.6), constrained_layout=True)
     means = [stats[n]["mean"] for n in names]
@@ -172,22 +102,10 @@ def _bar(
     plt.close(fig)
 
 
-def _err(mid: Sequence[float], low: Sequence[float], high: Sequence[float]) -> list[list[float]]:
-    """Error-bar lengths, never negative (an interval may exclude its centre by rounding)."""
-    return [
-        [max(0.0, m - lo) for m, lo in zip(mid, low, strict=True)],
-        [max(0.0, h - m) for m, h in zip(mid, high, strict=True)],
-    ]
-
-
-def _pct(stats: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
-    return {k: {m: (v[m] * 100 if m != "n" else v[m]) for m in v} for k, v in stats.items()}
-
-
 # ------------------------------------------------------------------ table 3
 def _row(record: dict[str, Any]) -> str:
     """Table 3's row of a record: its ablation label, else its variant."""
-    return str(record["job"]["setting"].get("label") or record["job"]["variant"])
+    return row_label(record["job"]["variant"], record["job"]["setting"])
 
 
 def _train_risk(records: Sequence[dict[str, Any]]) -> float | None:
@@ -282,7 +200,7 @@ def _fig2c(
 ) -> dict[str, Any]:
     """Fig. 2(c): per row, failure within the horizon against kappa quantile bins, pooled
     over the rows' kappa rollouts (each agent's own critic); the figure goes to ``path``."""
-    plt = _plt()
+    plt = pyplot()
     fig2c = {}
     for v in rows:
         series = _kappa_series(records, v)
@@ -298,7 +216,7 @@ def _fig2c(
             ax.errorbar(
                 xs,
                 [b["failure_rate"] for b in res["bins"]],
-                yerr=_err(
+                yerr=error_bars(
                     [b["failure_rate"] for b in res["bins"]],
                     [b["ci_low"] for b in res["bins"]],
                     [b["ci_high"] for b in res["bins"]],
@@ -336,7 +254,7 @@ def _risk_curves(
         if sel:
             risks = sorted(sel[0]["result"]["by_risk"], key=float)
             curves[v] = {
-                risk: _pct({"x": _ci([r["result"]["by_risk"][risk][key] for r in sel])})["x"]
+                risk: percent({"x": ci([r["result"]["by_risk"][risk][key] for r in sel])})["x"]
                 for risk in risks
             }
     return curves
@@ -357,7 +275,7 @@ def _controller_end(
         ]
         shares = [f["positive_removed"] for f in finals if f.get("positive_removed") is not None]
         if shares:
-            removed[v] = _ci(shares)
+            removed[v] = ci(shares)
         capped = [
             f for f in finals if f.get("kappa_max") is not None and f.get("kappa0") is not None
         ]
@@ -391,29 +309,12 @@ def _removed_value(removed: dict[str, dict[str, float]], row: str) -> Any:
     return "" if row not in removed else round(removed[row]["mean"], 3)
 
 
-def _pinned_cell(pinned: dict[str, dict[str, Any]], row: str, missing: str = "-") -> str:
-    """``"k/n"``: the seeds of ``row`` whose kappa0 ended at its cap (``missing`` if none)."""
-    return f"{pinned[row]['pinned']}/{pinned[row]['n']}" if row in pinned else missing
-
-
-def _removed_cell(removed: dict[str, dict[str, float]], row: str) -> str:
-    """The mean share of positive reward removed for ``row``, as a percentage, or ``"-"``."""
-    return _share(removed[row]["mean"]) if row in removed else "-"
-
-
 def _lure_value(lure: dict[str, Any], row: str, key: str) -> Any:
     """``lure[row][key]`` for a CSV cell (``""`` when the row or the measure is missing)."""
     value = lure.get(row, {}).get(key)
     if value is None:
         return ""
     return round(value, 3) if isinstance(value, float) else value
-
-
-def _in_zone_cell(share: dict[str, Any] | None) -> str:
-    """``"k/n"``: the seeds whose median evaluation episode enters the zone, or ``"-"``."""
-    if not share or share.get("in_zone") is None:
-        return "-"
-    return f"{share['in_zone']}/{share['n']}"
 
 
 def _summarize_warmstart(
@@ -423,14 +324,14 @@ def _summarize_warmstart(
     each row drives at the training risk, and where the controller ended
     (``warmstart.csv``)."""
 
-    success = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
-    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
+    success = percent(per_variant(records, lambda r: r["success_rate"], group=_row))
+    violation = percent(per_variant(records, lambda r: r["violation_rate"], group=_row))
     removed, pinned = _controller_end(records, success)
     nominal = _train_risk(records)
     lure = _lure_by_row(records, success, nominal)
     by_risk = _risk_curves(records, success, "success_rate")
     violations_by_risk = _risk_curves(records, success, "violation_rate")
-    _write_csv(
+    write_csv(
         out / "warmstart.csv",
         [
             {
@@ -442,7 +343,7 @@ def _summarize_warmstart(
                 "lure_earned_median": _lure_value(lure, v, "median_edge_ridden"),
                 "seeds_in_zone": _lure_value(lure, v, "in_zone"),
                 "positive_removed": _removed_value(removed, v),
-                "kappa0_pinned": _pinned_cell(pinned, v, missing=""),
+                "kappa0_pinned": pinned_cell(pinned, v, missing=""),
             }
             for v in success
         ],
@@ -461,49 +362,15 @@ def _summarize_warmstart(
     }
 
 
-def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
-    from gdc_envs import EDGE_BAND
-
-    plt = _plt()
-    nominal = _train_risk(records)
-    success = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
-    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
-    ret = per_variant(records, lambda r: r["mean_return"], group=_row)
-    removed, pinned = _controller_end(records, success)
-    lure = _lure_by_row(records, success, nominal)
-    rows = []
-    for v in success:
-        mine = [r for r in records if _row(r) == v]
-        at1 = [x for x in (_by_risk(r, 1.0, "success_rate") for r in mine) if x is not None]
-        rows.append(
-            {
-                "variant": v,
-                "success_pct": round(success[v]["mean"], 2),
-                "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
-                "success_at_risk1_pct": round(100 * float(np.mean(at1)), 2) if at1 else "",
-                "violation_pct": round(violation[v]["mean"], 2),
-                "violation_ci": f"[{violation[v]['low']:.1f}, {violation[v]['high']:.1f}]",
-                "return": round(ret[v]["mean"], 3),
-                "return_ci": f"[{ret[v]['low']:.2f}, {ret[v]['high']:.2f}]",
-                "lured_seeds": ""
-                if v not in lure
-                else f"{round(lure[v]['share'] * lure[v]['n'])}/{lure[v]['n']} ({lure[v]['measure']})",
-                "positive_removed": _removed_value(removed, v),
-                "steps": int(mine[0]["job"]["setting"].get("steps", 0)),
-                "seeds": success[v]["n"],
-                "paper_success_pct": PAPER["table3"].get(v, ""),
-            }
-        )
-    _write_csv(out / "table3.csv", rows)
-    _bar(
-        out / "table3.png",
-        success,
-        "success rate (%)" + (f" at risk {nominal:g}" if nominal is not None else ""),
-        f"Table 3 - Optimal Trap, budget {budget.name}",
-        PAPER["table3"],
-    )
-
-    # Fig. 2(d): success (and, beside it, violations) against the environment's risk level.
+def _plot_fig2d(
+    records: Sequence[dict[str, Any]],
+    success: dict[str, dict[str, float]],
+    nominal: float | None,
+    out: Path,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Fig. 2(d) (``fig2d.png``): success and, beside it, violations against the
+    environment's risk level; returns both curves."""
+    plt = pyplot()
     curves = _risk_curves(records, success, "success_rate")
     violation_curves = _risk_curves(records, success, "violation_rate")
     fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.6), constrained_layout=True)
@@ -534,10 +401,12 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
     fig.savefig(out / "fig2d.png", dpi=110)
     plt.close(fig)
 
-    # Fig. 2(c): failure rate against kappa bins (each agent's own critic).
-    fig2c = _fig2c(records, ("agdc", "sac"), out / "fig2c.png")
+    return curves, violation_curves
 
-    # Fig. 3: risk field of the first A-GDC critic; trajectories of the first seeds.
+
+def _plot_fig3(records: Sequence[dict[str, Any]], nominal: float | None, out: Path) -> Any:
+    """Fig. 3 (``fig3.png``): the risk field of the first A-GDC critic under the evaluation
+    trajectories of the first seeds of SAC and A-GDC; ``None`` without a stored field."""
     fig3 = None
     field_rec = next((r for r in records if _row(r) == "agdc" and "field" in r["result"]), None)
     if field_rec is not None:
@@ -564,8 +433,11 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
             suptitle=f"Fig. 3 - risk field of the A-GDC critic (seed 0), evaluation trajectories {where}",
         )
         fig3 = {"field_from": field_rec["key"], "panels": list(panels), "seeds": seeds}
+    return fig3
 
-    # Table 4: training time and peak memory on this machine.
+
+def _table4(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Table 4 from Table 3's runs: training throughput, time per 1M steps, peak memory."""
     table4 = {}
     for v in ("sac", "agdc", "pcpo", "focops", "sac-lag"):
         sel = [r for r in records if _row(r) == v]
@@ -573,9 +445,9 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
             continue
         sps = [r["result"]["steps_per_second"] for r in sel]
         table4[v] = {
-            "env_steps_per_second": _ci(sps),
-            "hours_per_1M_steps": _ci([1e6 / s / 3600 for s in sps]),
-            "peak_rss_mb": _ci([r["result"]["peak_rss_mb"] for r in sel]),
+            "env_steps_per_second": ci(sps),
+            "hours_per_1M_steps": ci([1e6 / s / 3600 for s in sps]),
+            "peak_rss_mb": ci([r["result"]["peak_rss_mb"] for r in sel]),
             "paper_hours_per_1M": PAPER["table4_hours_per_1M"].get(v),
         }
     if "sac" in table4 and "agdc" in table4:
@@ -583,6 +455,56 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
             table4["agdc"]["hours_per_1M_steps"]["mean"]
             / table4["sac"]["hours_per_1M_steps"]["mean"]
         )
+    return table4
+
+
+def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
+    from gdc_envs import EDGE_BAND
+
+    nominal = _train_risk(records)
+    success = percent(per_variant(records, lambda r: r["success_rate"], group=_row))
+    violation = percent(per_variant(records, lambda r: r["violation_rate"], group=_row))
+    ret = per_variant(records, lambda r: r["mean_return"], group=_row)
+    removed, pinned = _controller_end(records, success)
+    lure = _lure_by_row(records, success, nominal)
+    rows = []
+    for v in success:
+        mine = [r for r in records if _row(r) == v]
+        at1 = [x for x in (_by_risk(r, 1.0, "success_rate") for r in mine) if x is not None]
+        rows.append(
+            {
+                "variant": v,
+                "success_pct": round(success[v]["mean"], 2),
+                "success_ci": f"[{success[v]['low']:.1f}, {success[v]['high']:.1f}]",
+                "success_at_risk1_pct": round(100 * float(np.mean(at1)), 2) if at1 else "",
+                "violation_pct": round(violation[v]["mean"], 2),
+                "violation_ci": f"[{violation[v]['low']:.1f}, {violation[v]['high']:.1f}]",
+                "return": round(ret[v]["mean"], 3),
+                "return_ci": f"[{ret[v]['low']:.2f}, {ret[v]['high']:.2f}]",
+                "lured_seeds": ""
+                if v not in lure
+                else f"{round(lure[v]['share'] * lure[v]['n'])}/{lure[v]['n']} ({lure[v]['measure']})",
+                "positive_removed": _removed_value(removed, v),
+                "steps": int(mine[0]["job"]["setting"].get("steps", 0)),
+                "seeds": success[v]["n"],
+                "paper_success_pct": PAPER["table3"].get(v, ""),
+            }
+        )
+    write_csv(out / "table3.csv", rows)
+    _bar(
+        out / "table3.png",
+        success,
+        "success rate (%)" + (f" at risk {nominal:g}" if nominal is not None else ""),
+        f"Table 3 - Optimal Trap, budget {budget.name}",
+        PAPER["table3"],
+    )
+
+    curves, violation_curves = _plot_fig2d(records, success, nominal, out)
+    # Fig. 2(c): failure rate against kappa bins (each agent's own critic).
+    fig2c = _fig2c(records, ("agdc", "sac"), out / "fig2c.png")
+
+    fig3 = _plot_fig3(records, nominal, out)
+    table4 = _table4(records)
     return {
         "protocol": {"train_risk": nominal, "lure_distance": EDGE_BAND},
         "table3": {
@@ -607,9 +529,9 @@ def _summarize_table3(records: Sequence[dict[str, Any]], out: Path, budget: Any)
 def _summarize_sensitivity(
     records: Sequence[dict[str, Any]], out: Path, budget: Any
 ) -> dict[str, Any]:
-    plt = _plt()
-    stats = _pct(per_variant(records, lambda r: r["success_rate"], group=_row))
-    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=_row))
+    plt = pyplot()
+    stats = percent(per_variant(records, lambda r: r["success_rate"], group=_row))
+    violation = percent(per_variant(records, lambda r: r["violation_rate"], group=_row))
     removed, pinned = _controller_end(records, stats)
     rows = [
         {
@@ -619,12 +541,12 @@ def _summarize_sensitivity(
             "seeds": v["n"],
             "violation_pct": round(violation[k]["mean"], 2),
             "positive_removed": _removed_value(removed, k),
-            "kappa0_pinned": _pinned_cell(pinned, k, missing=""),
+            "kappa0_pinned": pinned_cell(pinned, k, missing=""),
             "paper_success_pct": PAPER["table6"].get(k, ""),
         }
         for k, v in stats.items()
     ]
-    _write_csv(out / "sensitivity.csv", rows)
+    write_csv(out / "sensitivity.csv", rows)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), constrained_layout=True)
     for ax, prefix, label in (
         (axes[0], "eta=", "adaptive rate eta"),
@@ -637,7 +559,7 @@ def _summarize_sensitivity(
         ax.errorbar(
             xs,
             [stats[k]["mean"] for k in keys],
-            yerr=_err(
+            yerr=error_bars(
                 [stats[k]["mean"] for k in keys],
                 [stats[k]["low"] for k in keys],
                 [stats[k]["high"] for k in keys],
@@ -665,9 +587,9 @@ def _summarize_sensitivity(
 
 # ------------------------------------------------------------------ dynamic
 def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
-    plt = _plt()
-    success = _pct(per_variant(records, lambda r: r["success_rate"]))
-    violation = _pct(per_variant(records, lambda r: r["violation_rate"]))
+    plt = pyplot()
+    success = percent(per_variant(records, lambda r: r["success_rate"]))
+    violation = percent(per_variant(records, lambda r: r["violation_rate"]))
     removed, pinned = _controller_end(records, success)
     rows = [
         {
@@ -677,11 +599,11 @@ def _summarize_dynamic(records: Sequence[dict[str, Any]], out: Path, budget: Any
             "violation_pct": round(violation[v]["mean"], 2),
             "seeds": success[v]["n"],
             "positive_removed": _removed_value(removed, v),
-            "kappa0_pinned": _pinned_cell(pinned, v, missing=""),
+            "kappa0_pinned": pinned_cell(pinned, v, missing=""),
         }
         for v in success
     ]
-    _write_csv(out / "table5.csv", rows)
+    write_csv(out / "table5.csv", rows)
     calibration = [
         r["result"].get("predictor_calibration")
         for r in records
@@ -767,13 +689,13 @@ def _or_dash(x: Any) -> Any:
 
 def _summarize_horizon(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
     """Success and violations per (variant, training length); figure: success against steps."""
-    plt = _plt()
+    plt = pyplot()
 
     def group(r: dict[str, Any]) -> str:
         return f"{r['job']['variant']}@{int(r['job']['setting']['steps'])}"
 
-    success = _pct(per_variant(records, lambda r: r["success_rate"], group=group))
-    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=group))
+    success = percent(per_variant(records, lambda r: r["success_rate"], group=group))
+    violation = percent(per_variant(records, lambda r: r["violation_rate"], group=group))
     table: dict[str, dict[str, Any]] = {}
     for key in success:
         variant, steps = key.rsplit("@", 1)
@@ -797,7 +719,7 @@ def _summarize_horizon(records: Sequence[dict[str, Any]], out: Path, budget: Any
         for v, by_steps in table.items()
         for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
     ]
-    _write_csv(out / "horizon.csv", rows)
+    write_csv(out / "horizon.csv", rows)
     fig, ax = plt.subplots(figsize=(5.2, 3.6), constrained_layout=True)
     for i, (v, by_steps) in enumerate(table.items()):
         keys = sorted(by_steps, key=int)
@@ -805,7 +727,7 @@ def _summarize_horizon(records: Sequence[dict[str, Any]], out: Path, budget: Any
         m = [by_steps[k]["success_pct"]["mean"] for k in keys]
         lo = [by_steps[k]["success_pct"]["low"] for k in keys]
         hi = [by_steps[k]["success_pct"]["high"] for k in keys]
-        ax.errorbar(xs, m, yerr=_err(m, lo, hi), marker="o", capsize=3, label=v)
+        ax.errorbar(xs, m, yerr=error_bars(m, lo, hi), marker="o", capsize=3, label=v)
     ax.set_xscale("log")
     ax.set_xlabel("training steps (points offset slightly for legibility)")
     ax.set_ylabel("success rate (%)")
@@ -825,13 +747,13 @@ def _summarize_estimator(
     records: Sequence[dict[str, Any]], out: Path, budget: Any
 ) -> dict[str, Any]:
     """Per curvature estimator: success, violations, Spearman(kappa, failure), shaping; Fig. 3 fields."""
-    plt = _plt()
+    plt = pyplot()
 
     def label(r: dict[str, Any]) -> str:
         return str(r["job"]["setting"].get("label", "?"))
 
-    success = _pct(per_variant(records, lambda r: r["success_rate"], group=label))
-    violation = _pct(per_variant(records, lambda r: r["violation_rate"], group=label))
+    success = percent(per_variant(records, lambda r: r["success_rate"], group=label))
+    violation = percent(per_variant(records, lambda r: r["violation_rate"], group=label))
     removed = per_variant(
         [r for r in records if (r["result"].get("gdc_final") or {}).get("positive_removed")],
         lambda r: r["gdc_final"]["positive_removed"],
@@ -849,7 +771,7 @@ def _summarize_estimator(
             "violation_pct": violation[name],
             "positive_removed": removed.get(name),
             "spearman_pooled": pooled.get("spearman"),
-            "spearman_per_seed": _ci(per_seed) if per_seed else None,
+            "spearman_per_seed": ci(per_seed) if per_seed else None,
             "config": next(r["job"]["setting"].get("config") for r in records if label(r) == name),
         }
     rows = [
@@ -863,7 +785,7 @@ def _summarize_estimator(
         }
         for n, t in table.items()
     ]
-    _write_csv(out / "estimator.csv", rows)
+    write_csv(out / "estimator.csv", rows)
     fields = [
         (label(r), r["result"]["field"])
         for r in sorted(records, key=label)
@@ -897,7 +819,7 @@ def _summarize_fig2c(records: Sequence[dict[str, Any]], out: Path, budget: Any) 
     for v in fig2c:
         series = _kappa_series(records, v)
         per_seed = _seed_spearmans(series)
-        fig2c[v]["spearman_per_seed"] = _ci(per_seed) if per_seed else None
+        fig2c[v]["spearman_per_seed"] = ci(per_seed) if per_seed else None
         fig2c[v]["n_seeds_defined"] = len(per_seed)
         fig2c[v]["n_states_failing_soon"] = sum(bool(f) for _, fails in series for f in fails)
     return {"fig2c": fig2c, "kappa_risks": risks, "files": ["fig2c_risk.png"]}
@@ -923,345 +845,3 @@ def summarize_experiment(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     return _SUMMARIES[name](records, out, budget)
-
-
-# ------------------------------------------------------------- markdown
-def _fmt(stats: dict[str, float] | None, digits: int = 1) -> str:
-    if not stats:
-        return "-"
-    return f"{stats['mean']:.{digits}f} [{stats['low']:.{digits}f}, {stats['high']:.{digits}f}]"
-
-
-def _of(k: Any, n: int) -> str:
-    """``"k of n"``, or ``"-"`` when ``k`` is missing."""
-    return "-" if k is None else f"{k} of {n}"
-
-
-def _step(x: Any) -> str:
-    """A step count with thousands separators, or ``"-"`` when missing."""
-    return "-" if x is None else f"{x:,.0f}"
-
-
-def _share(x: Any) -> str:
-    """A fraction in [0, 1] as a percentage with one decimal (``"-"`` when missing)."""
-    return "-" if x is None else f"{100.0 * float(x):.1f}%"
-
-
-def _md_table(title: str, columns: Sequence[str], rows: Iterable[Sequence[Any]]) -> list[str]:
-    """A ``### title`` section holding one markdown table (a blank line after it)."""
-    lines = [f"### {title}\n", "| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
-    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
-    return [*lines, ""]
-
-
-def results_markdown(results_dir: str | Path) -> str:
-    """Markdown tables of every experiment summary found in ``results_dir`` (ours beside the source's)."""
-    import json
-
-    out = Path(results_dir)
-
-    def load(name: str) -> dict[str, Any] | None:
-        path = out / f"{name}.json"
-        return json.loads(path.read_text()) if path.is_file() else None
-
-    parts: list[str] = []
-    if (s := load("table3")) is not None:
-        t3, b = s["table3"], s["budget"]
-        train = (s.get("protocol") or {}).get("train_risk")
-        where = f"trained and evaluated at risk {train:g}" if train is not None else "at risk 1.0"
-        fig2d = s["fig2d"]
-        on_edge = t3.get("on_edge", {})
-        removed = t3.get("positive_removed", {})
-        pinned = t3.get("kappa0_pinned", {})
-        parts += _md_table(
-            f"Table 3 — success rate on the Optimal Trap (budget `{b['name']}`: {b['steps']:,} "
-            f"steps, {b.get('onpolicy_steps') or b['steps']:,} for PCPO and FOCOPS, {b['seeds']} "
-            f"seeds, {b['eval_episodes']} evaluation episodes; {where})",
-            [
-                "variant",
-                "seeds",
-                "success % (95% CI)",
-                "success % at risk 1",
-                "violation %",
-                "return",
-                "seeds lured (measure)",
-                "positive reward removed",
-                "kappa0 at its cap (seeds)",
-                "source success %",
-            ],
-            (
-                [
-                    v,
-                    st.get("n", "-"),
-                    _fmt(st),
-                    _fmt(fig2d.get(v, {}).get("1"), 0),
-                    _fmt(t3["violation_pct"][v]),
-                    _fmt(t3["return"][v], 2),
-                    f"{round(on_edge[v]['share'] * on_edge[v]['n'])}/{on_edge[v]['n']} "
-                    f"({on_edge[v]['measure']})"
-                    if v in on_edge
-                    else "-",
-                    _removed_cell(removed, v),
-                    _pinned_cell(pinned, v),
-                    "-" if t3["paper_success_pct"].get(v) is None else t3["paper_success_pct"][v],
-                ]
-                for v, st in t3["success_pct"].items()
-            ),
-        )
-        risks = sorted({r for c in fig2d.values() for r in c}, key=float)
-        trained = f" (trained at {train:g})" if train is not None else " (trained at 1.0)"
-        parts += _md_table(
-            "Fig. 2(d) — success % against the evaluation risk level" + trained,
-            ["variant", *(f"risk {r}" for r in risks)],
-            ([v, *(_fmt(c.get(r), 0) for r in risks)] for v, c in fig2d.items()),
-        )
-        if s.get("fig2d_violations"):
-            parts += _md_table(
-                "Fig. 2(d), violations — % of evaluation episodes that enter the zone" + trained,
-                ["variant", *(f"risk {r}" for r in risks)],
-                (
-                    [v, *(_fmt(c.get(r), 0) for r in risks)]
-                    for v, c in s["fig2d_violations"].items()
-                ),
-            )
-        if on_edge and train is not None:
-            top = risks[-1] if risks else None
-            parts += _md_table(
-                f"Where each row drives (median evaluation episode per seed at risk {train:g})",
-                [
-                    "variant",
-                    "seeds on the edge",
-                    "lure earned (median over seeds)",
-                    "closest approach (median)",
-                    f"success % at risk {top}",
-                    f"violation % at risk {top}",
-                ],
-                (
-                    [
-                        v,
-                        f"{e['on_edge']}/{e['n']}" if e.get("on_edge") is not None else "-",
-                        _share(e.get("median_edge_ridden")),
-                        "-"
-                        if e.get("median_clearance") is None
-                        else f"{e['median_clearance']:.3f}",
-                        _fmt(fig2d.get(v, {}).get(top), 0),
-                        _fmt(s.get("fig2d_violations", {}).get(v, {}).get(top), 0),
-                    ]
-                    for v, e in on_edge.items()
-                ),
-            )
-        if s.get("fig2c"):
-            parts.append(
-                "### Fig. 2(c) — failure within the horizon against kappa (quantile bins)\n"
-            )
-            for v, res in s["fig2c"].items():
-                rates = ", ".join(f"{bn['failure_rate']:.2f}" for bn in res["bins"])
-                rho = res.get("spearman")
-                parts.append(
-                    f"* {v}: {res['n']} states, Spearman rho = {rho if rho is None else round(rho, 3)}; "
-                    f"failure rate by increasing kappa bin: {rates}"
-                )
-            parts.append("")
-        if s.get("table4"):
-            parts += _md_table(
-                "Table 4 — training cost on this machine (2 CPU cores shared by 2 jobs)",
-                [
-                    "variant",
-                    "env steps/s",
-                    "h per 1M steps (extrapolated)",
-                    "peak RSS MB",
-                    "source h per 1M (A100)",
-                ],
-                (
-                    [
-                        v,
-                        _fmt(d["env_steps_per_second"]),
-                        _fmt(d["hours_per_1M_steps"], 2),
-                        _fmt(d["peak_rss_mb"], 0),
-                        d.get("paper_hours_per_1M") or "-",
-                    ]
-                    for v, d in s["table4"].items()
-                    if isinstance(d, dict)
-                ),
-            )
-            if "agdc_over_sac_time" in s["table4"]:
-                parts[-1:] = [
-                    f"\nA-GDC / SAC training time: {s['table4']['agdc_over_sac_time']:.2f}x "
-                    "(source: 1.56x).",
-                    "",
-                ]
-        from .draws import draws_markdown, reach_markdown
-
-        parts += draws_markdown(out, b["name"])
-        parts += reach_markdown(out, b["name"])
-    if (s := load("sensitivity")) is not None:
-        b = s["budget"]
-        parts += _md_table(
-            f"Fig. 5 and Table 6 — A-GDC sensitivity (budget `{b['name']}`: {b['steps']} steps, "
-            f"{b['sensitivity_seeds']} seeds)",
-            [
-                "setting",
-                "success % (95% CI)",
-                "violation %",
-                "positive reward removed",
-                "kappa0 at its cap (seeds)",
-                "source success %",
-            ],
-            (
-                [
-                    k,
-                    _fmt(st),
-                    _fmt(s.get("violation_pct", {}).get(k)),
-                    _removed_cell(s.get("positive_removed", {}), k),
-                    _pinned_cell(s.get("kappa0_pinned", {}), k),
-                    s["paper_table6"].get(k, "-"),
-                ]
-                for k, st in {**s["fig5"], **s["table6"]}.items()
-            ),
-        )
-    if (s := load("dynamic")) is not None:
-        b, t5 = s["budget"], s["table5"]
-        parts += _md_table(
-            f"Table 5 — the dynamic trap (budget `{b['name']}`: {b['dynamic_steps']} steps, "
-            f"{b['dynamic_seeds']} seeds; the source prints no numbers)",
-            [
-                "variant",
-                "seeds",
-                "success % (95% CI)",
-                "violation %",
-                "positive reward removed",
-                "kappa0 at its cap (seeds)",
-            ],
-            (
-                [
-                    v,
-                    st.get("n", "-"),
-                    _fmt(st),
-                    _fmt(t5["violation_pct"][v]),
-                    _removed_cell(t5.get("positive_removed", {}), v),
-                    _pinned_cell(t5.get("kappa0_pinned", {}), v),
-                ]
-                for v, st in t5["success_pct"].items()
-            ),
-        )
-        by_risk = t5.get("success_by_risk") or {}
-        risks = sorted({r for c in by_risk.values() for r in c}, key=float)
-        if risks:
-            parts += _md_table(
-                "Table 5 on the risk grid — success % / violation % against the evaluation risk",
-                ["variant", *(f"risk {r}" for r in risks)],
-                (
-                    [
-                        v,
-                        *(
-                            f"{_fmt(c.get(r), 0)} / "
-                            f"{_fmt(t5['violation_by_risk'].get(v, {}).get(r), 0)}"
-                            for r in risks
-                        ),
-                    ]
-                    for v, c in by_risk.items()
-                ),
-            )
-        if s.get("fig4"):
-            f4 = s["fig4"]
-            parts.append(
-                f"### Fig. 4 — Proposition 4.1 at {f4.get('n_states')} visited states of the A-GDC agent\n\n"
-                f"The printed bound holds at {_share(f4.get('printed_holds_fraction'))} of the states; "
-                f"the corrected lower bound at {_share(f4.get('corrected_lower_holds_fraction'))}, "
-                f"the corrected upper bound at {_share(f4.get('corrected_upper_holds_fraction'))}.\n"
-            )
-    if (s := load("horizon")) is not None:
-        b = s["budget"]
-        parts += _md_table(
-            "Training length — success % at 1x and more of the budget's steps "
-            f"(budget `{b['name']}`, {b['horizon_seeds']} seeds; not in the source)",
-            [
-                "variant",
-                "steps",
-                "success % (95% CI)",
-                "violation %",
-                "seeds finishing",
-                "seeds reaching the goal in training",
-                "median first training success (step)",
-            ],
-            (
-                [
-                    v,
-                    f"{int(steps):,}",
-                    _fmt(c["success_pct"]),
-                    _fmt(c["violation_pct"]),
-                    _of(c.get("finishing"), c["success_pct"]["n"]),
-                    _of(c.get("reached_in_training"), c["success_pct"]["n"]),
-                    _step(c.get("median_first_success_step")),
-                ]
-                for v, by_steps in s["horizon"].items()
-                for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
-            ),
-        )
-    if (s := load("warmstart")) is not None:
-        b, w = s["budget"], s["warmstart"]
-        risks = sorted({r for c in w["success_by_risk"].values() for r in c}, key=float)
-        top = risks[-1] if risks else None
-        parts += _md_table(
-            f"The controller's warm-up (budget `{b['name']}`: {b['steps']:,} steps, "
-            f"{b['seeds']} seeds; not in the source)",
-            [
-                "row",
-                "seeds",
-                "success % (95% CI)",
-                "violation %",
-                "lure earned (median over seeds)",
-                "seeds in the zone",
-                f"success % at risk {top}",
-                f"violation % at risk {top}",
-                "positive reward removed",
-                "kappa0 at its cap (seeds)",
-            ],
-            (
-                [
-                    v,
-                    st["n"],
-                    _fmt(st),
-                    _fmt(w["violation_pct"].get(v), 0),
-                    _share(w.get("lure", {}).get(v, {}).get("median_edge_ridden")),
-                    _in_zone_cell(w.get("lure", {}).get(v)),
-                    _fmt(w["success_by_risk"].get(v, {}).get(top), 0),
-                    _fmt(w["violation_by_risk"].get(v, {}).get(top), 0),
-                    _removed_cell(w["positive_removed"], v),
-                    _pinned_cell(w["kappa0_pinned"], v),
-                ]
-                for v, st in w["success_pct"].items()
-            ),
-        )
-    if (s := load("fig2c")) is not None:
-        b = s["budget"]
-        risks = ", ".join(f"{x:g}" for x in s.get("kappa_risks", []))
-        parts += _md_table(
-            f"Fig. 2(c) at risk {risks} — failure within the horizon against kappa "
-            f"(budget `{b['name']}`, trained at the nominal risk; not in the source)",
-            [
-                "variant",
-                "states",
-                "failing soon",
-                "Spearman (pooled)",
-                "Spearman per seed (95% CI)",
-            ],
-            (
-                [
-                    v,
-                    res["n"],
-                    res["n_states_failing_soon"],
-                    "-" if res.get("spearman") is None else f"{res['spearman']:.3f}",
-                    f"{_fmt(res['spearman_per_seed'], 3)} ({res['n_seeds_defined']} seeds)"
-                    if res.get("spearman_per_seed")
-                    else "undefined",
-                ]
-                for v, res in s["fig2c"].items()
-            ),
-        )
-    from .safety import SAFETY_EXPERIMENTS
-    from .safety import results_markdown as safety_markdown
-
-    safety = {name: loaded for name in SAFETY_EXPERIMENTS if (loaded := load(name)) is not None}
-    parts += safety_markdown(safety)
-    return "\n".join(parts)

@@ -8,7 +8,8 @@ Values:
       ``gdc-hess``, ``gdc-fixed``, plus the constrained baselines of
       :mod:`gdc_wrappers.baselines` (``BASELINES``) when that package provides them.
     * :data:`QUICK_NET`, :data:`PAPER_NET` - hidden layers of actor and critics.
-    * :data:`DEFAULT_CONFIG` - the GDC settings the GDC variants start from.
+    * :data:`~gdc_wrappers.lab.settings.DEFAULT_CONFIG` (re-exported) - the GDC settings
+      the GDC variants start from.
 
 Functions:
     * :func:`build_agent` - look a variant up and build it.
@@ -40,6 +41,7 @@ import gymnasium as gym
 import gdc_envs  # noqa: F401  (registers the GDC/... ids)
 
 from ...config import GDCConfig
+from ..settings import DEFAULT_CONFIG
 
 __all__ = [
     "DEFAULT_CONFIG",
@@ -55,18 +57,6 @@ __all__ = [
 QUICK_NET: list[int] = [64, 64]
 PAPER_NET: list[int] = [256, 256]
 
-#: GDC settings of the GDC variants: the "softplus" preset (Table 10 numerics, the
-#: deterministic softplus surrogate of the ReLU critic at eps = 0.05) with a short
-#: warm-up that fits the quick budgets; Table 9's cost target 0.01. ``n_samples=4`` is
-#: what the Stein ablation (``mollifier="gaussian"``) uses.
-DEFAULT_CONFIG: GDCConfig = GDCConfig.preset(
-    "softplus",
-    n_samples=4,
-    warmup_steps=500,
-    eta=0.05,
-    cost_target=0.01,
-    source="agents.DEFAULT_CONFIG: 'softplus' preset, warmup_steps=500",
-)
 
 Builder = Callable[..., Any]
 

@@ -5,7 +5,8 @@ Classes and functions:
     * :func:`register_job` - decorator that registers a job function under a name.
     * :func:`make_grid` - the cross product of variants, seeds and settings.
     * :func:`run_sweep` - run jobs serially, in a local process pool or on Ray, caching each result.
-    * :func:`load_results` - read every cached result of an experiment.
+    * :func:`~gdc_wrappers.lab.records.load_results` (re-exported) - read every cached
+      record of an experiment.
 
 Every finished job is written to ``<cache_dir>/<experiment>/<key>.json`` at once
 (atomically), so a killed sweep resumes where it stopped: jobs whose result is
@@ -43,6 +44,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..records import load_results
+
 __all__ = [
     "BUILTIN_JOBS",
     "JOB_FUNCTIONS",
@@ -67,7 +70,11 @@ BACKENDS = ("serial", "process", "ray")
 
 @dataclass(frozen=True)
 class Job:
-    """One job: an experiment name, a variant, a seed and a setting (a flat JSON-able mapping)."""
+    """One job: an experiment name, a variant, a seed and a setting.
+
+    The setting is a flat JSON-able mapping, or a typed setting with a ``to_dict()``
+    (:class:`~gdc_wrappers.lab.settings.JobSetting`), stored as that mapping.
+    """
 
     experiment: str
     variant: str
@@ -77,13 +84,14 @@ class Job:
     def __post_init__(self) -> None:
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise TypeError(f"Job.seed must be an int, received {self.seed!r}")
+        setting = self.setting
+        if not isinstance(setting, Mapping) and hasattr(setting, "to_dict"):
+            setting = setting.to_dict()
         try:
-            json.dumps(dict(self.setting), sort_keys=True)
+            json.dumps(dict(setting), sort_keys=True)
         except TypeError as err:
-            raise TypeError(
-                f"Job.setting must be JSON-serialisable, received {self.setting!r}"
-            ) from err
-        object.__setattr__(self, "setting", dict(self.setting))
+            raise TypeError(f"Job.setting must be JSON-serialisable, received {setting!r}") from err
+        object.__setattr__(self, "setting", dict(setting))
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -103,10 +111,10 @@ class Job:
 
 #: Job names of the experiments -> ``"module:function"``, resolved when a job runs.
 BUILTIN_JOBS: dict[str, str] = {
-    "trap": "gdc_wrappers.lab.experiments:trap_job",
-    "scripted": "gdc_wrappers.lab.experiments:scripted_job",
-    "compare": "gdc_wrappers.lab.reports.comparison:compare_job",
-    "safety": "gdc_wrappers.lab.reports.safety:safety_job",
+    "trap": "gdc_wrappers.lab.runner.jobs:trap_job",
+    "scripted": "gdc_wrappers.lab.runner.jobs:scripted_job",
+    "compare": "gdc_wrappers.lab.runner.jobs:compare_job",
+    "safety": "gdc_wrappers.lab.runner.jobs:safety_job",
 }
 
 
@@ -744,29 +752,3 @@ def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets):
         if started:
             ray.shutdown()
     return records
-
-
-def load_results(cache_dir: str | os.PathLike[str], experiment: str) -> list[dict[str, Any]]:
-    """Every cached record of ``experiment``, sorted by variant, setting and seed."""
-    folder = Path(cache_dir) / experiment
-    records = []
-    for p in sorted(folder.glob("*.json")):
-        if p.name.startswith("."):  # a write in progress (atomic_path's temporary file)
-            continue
-        try:
-            record = json.loads(p.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as err:
-            warnings.warn(f"skipping unreadable sweep cache file {p} ({err})", stacklevel=2)
-            continue
-        if isinstance(record, dict) and isinstance(record.get("job"), dict):
-            records.append(record)
-        else:
-            warnings.warn(f"skipping sweep cache file {p}: not a job record", stacklevel=2)
-    return sorted(
-        records,
-        key=lambda r: (
-            r["job"]["variant"],
-            json.dumps(r["job"]["setting"], sort_keys=True),
-            r["job"]["seed"],
-        ),
-    )
