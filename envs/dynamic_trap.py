@@ -1,4 +1,12 @@
-"""The Optimal Trap with a moving death zone (``GDC/DynamicOptimalTrap-v0``)."""
+"""The Optimal Trap with a moving death zone (``GDC/DynamicOptimalTrap-v0``).
+
+Classes:
+    * :class:`DynamicOptimalTrapEnv` - the environment.
+
+Functions (the zone's two motion laws, shared with the vector env):
+    * :func:`sine_offset` - the ``"sine"`` pattern's offset at a step count.
+    * :func:`walk_step` - one step of the ``"random"`` pattern.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +18,7 @@ from numpy.typing import NDArray
 
 from .optimal_trap import OptimalTrapEnv
 
-__all__ = ["DynamicOptimalTrapEnv"]
+__all__ = ["DynamicOptimalTrapEnv", "sine_offset", "walk_step"]
 
 PATTERNS = ("sine", "random")
 
@@ -40,7 +48,7 @@ def _fold(b: Offset, amplitude: float) -> tuple[Offset, Offset]:
     return 3.0 * amplitude - y, -1.0
 
 
-def _sine_offset(
+def sine_offset(
     t: int | NDArray[np.int64], amplitude: float, v_max: float
 ) -> float | NDArray[np.float64]:
     """``b(t)`` of the ``"sine"`` pattern for a step count or an array of them."""
@@ -49,7 +57,7 @@ def _sine_offset(
     return amplitude * np.sin(v_max * t / amplitude)
 
 
-def _walk_step(
+def walk_step(
     offset: Offset, velocity: Offset, kick: Offset, amplitude: float, v_max: float
 ) -> tuple[Offset, Offset]:
     """One step of the ``"random"`` pattern: the new ``(offset, velocity)``.
@@ -206,7 +214,7 @@ class DynamicOptimalTrapEnv(OptimalTrapEnv):
         self._t = 0
         self._last_change = 0.0
         if self.pattern == "sine":
-            self._offset = float(_sine_offset(0, self.amplitude, self.v_max))
+            self._offset = float(sine_offset(0, self.amplitude, self.v_max))
             self._velocity = self.v_max
         else:
             self._offset = float(self.np_random.uniform(-self.amplitude, self.amplitude))
@@ -216,10 +224,10 @@ class DynamicOptimalTrapEnv(OptimalTrapEnv):
         old = self._offset
         self._t += 1
         if self.pattern == "sine":
-            self._offset = float(_sine_offset(self._t, self.amplitude, self.v_max))
+            self._offset = float(sine_offset(self._t, self.amplitude, self.v_max))
         else:
             kick = float(self.np_random.normal(0.0, self.accel_scale * self.v_max))
-            b, v = _walk_step(old, self._velocity, kick, self.amplitude, self.v_max)
+            b, v = walk_step(old, self._velocity, kick, self.amplitude, self.v_max)
             self._offset, self._velocity = float(b), float(v)
         self._last_change = self._offset - old
 

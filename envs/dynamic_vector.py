@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .dynamic_trap import DynamicOptimalTrapEnv, _sine_offset, _walk_step
+from .dynamic_trap import DynamicOptimalTrapEnv, sine_offset, walk_step
 from .vector import OptimalTrapVectorEnv
 
 __all__ = ["DynamicOptimalTrapVectorEnv"]
@@ -114,7 +114,7 @@ class DynamicOptimalTrapVectorEnv(OptimalTrapVectorEnv):
         t, n = self.template, int(mask.sum())
         self._last_change[mask] = 0.0
         if t.pattern == "sine":
-            self._offset[mask] = _sine_offset(self._steps[mask], t.amplitude, t.v_max)
+            self._offset[mask] = sine_offset(self._steps[mask], t.amplitude, t.v_max)
             self._velocity[mask] = t.v_max
         else:
             self._offset[mask] = self.np_random.uniform(-t.amplitude, t.amplitude, size=n)
@@ -123,10 +123,10 @@ class DynamicOptimalTrapVectorEnv(OptimalTrapVectorEnv):
     def _advance_boundary(self) -> None:
         t, old = self.template, self._offset
         if t.pattern == "sine":
-            self._offset = _sine_offset(self._steps, t.amplitude, t.v_max)
+            self._offset = sine_offset(self._steps, t.amplitude, t.v_max)
         else:
             kick = self.np_random.normal(0.0, t.accel_scale * t.v_max, size=self.num_envs)
-            self._offset, self._velocity = _walk_step(
+            self._offset, self._velocity = walk_step(
                 old, self._velocity, kick, t.amplitude, t.v_max
             )
         self._last_change = self._offset - old

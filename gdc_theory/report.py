@@ -1,19 +1,18 @@
 """The ``verify`` report: every theory claim of the source, checked, with verdicts and witnesses.
 
 Contents:
-    * :class:`ClaimResult` - one checkable statement of the source, quoted with its hypotheses:
-      verdict ``"holds"``, ``"false"`` (with a witness that meets the hypotheses), ``"vacuous"``
-      or ``"not applicable"`` (``"error"`` when a check could not run), and the numbers
-      (defined in :mod:`gdc_theory.claims.base`).
+    * :class:`~gdc_theory.claims.base.ClaimResult` (re-exported) - one checkable statement of
+      the source, quoted with its hypotheses: verdict ``"holds"``, ``"false"`` (with a witness
+      that meets the hypotheses), ``"vacuous"`` or ``"not applicable"`` (``"error"`` when a
+      check could not run), and the numbers.
     * :class:`VerificationReport` - the list of results, :meth:`~VerificationReport.to_json`
       and :meth:`~VerificationReport.to_table`.
     * :func:`verify` - runs all checks (Lemma 3.1, Lemma 3.2, Theorem 3.3, Proposition 4.1,
       the App. K margin) on a critic (a fresh one when none is given).
-    * :class:`ConcatCritic`, :class:`MinCritic`, :func:`make_critic`, :func:`load_sb3_critic` -
-      critics as modules called ``critic(obs, actions) -> (B,)`` (defined in
-      :mod:`gdc_theory.critics`).
-    * :class:`SineBump`, :func:`decide` - from :mod:`gdc_theory.estimator_risk` and
-      :mod:`gdc_theory.claims.base`.
+    * ``ConcatCritic``, ``MinCritic``, ``make_critic``, ``load_sb3_critic`` (re-exported from
+      :mod:`gdc_theory.critics`) - critics as modules called ``critic(obs, actions) -> (B,)``.
+    * ``SineBump``, ``decide`` (re-exported from :mod:`gdc_theory.estimator_risk` and
+      :mod:`gdc_theory.claims.base`).
 
 The checks live one module per claim in :mod:`gdc_theory.claims`. A check that raises is
 reported as ``"error"`` with the message, so one failing check never hides the others. No

@@ -11,7 +11,8 @@ Functions:
     * :func:`device` - a torch device that exists on this machine.
     * :func:`check_env` - a Gymnasium id with a ``Box`` action space that reports ``info["cost"]``.
     * :func:`check_output_file` / :func:`check_output_dir` - output paths that can be written.
-    * :func:`atomic_write_text` / :func:`atomic_path` - write beside the target, then ``os.replace``.
+    * :func:`~gdc_wrappers._checks.atomic_write_text` / :func:`~gdc_wrappers._checks.atomic_path`
+      (re-exported) - write beside the target, then ``os.replace``.
 """
 
 from __future__ import annotations
