@@ -7,13 +7,9 @@ Functions:
     * :func:`~gdc_wrappers.lab.runner.evaluation.evaluate` (re-exported) - deterministic
       evaluation episodes of a trained agent.
 
-The run itself is :func:`gdc_wrappers.lab.compare.run_compare`: each (variant, seed) is a
-``"compare"`` job whose record is written to ``<out>/runs/`` as soon as it finishes, so an
-interrupted comparison loses no finished run and the same command resumes it. Writes ``<out>/compare.json`` (settings, every
-run's per-episode results at the training risk and at each risk of the grid, the
-summaries), ``<out>/compare.png`` (evaluation trajectories over the arena on the risk
-field ``kappa(s, pi(s))`` of the first GDC variant's seed-0 critic) and
-``<out>/compare_risk.png`` (success against the environment's risk).
+This module parses and prints; the run is :func:`gdc_wrappers.lab.compare.run_compare`,
+which keeps every finished run in ``<out>/runs/`` (the same command resumes an
+interrupted comparison) and writes ``<out>/compare.json`` and the figures.
 """
 
 from __future__ import annotations
@@ -27,8 +23,7 @@ from ..lab.runner.evaluation import evaluate
 __all__ = ["DEFAULTS", "add_parser", "evaluate", "run", "summarize"]
 
 #: The built-in default run: plain SAC and A-GDC-SAC, 3 seeds, 12,000 steps, trained at
-#: the Optimal Trap's nominal risk and evaluated on the risk grid 0..2; measured 420 s
-#: wall on 2 idle CPU cores (training: A-GDC runs ~147 s each, SAC ~94 s).
+#: the Optimal Trap's nominal risk and evaluated on the risk grid 0..2.
 DEFAULTS: dict[str, Any] = {
     "variants": "sac,agdc",
     "seeds": "0-2",

@@ -1,10 +1,16 @@
-"""The proof-of-concept experiments of the source, as sweep jobs and experiment definitions.
+"""The source's proof-of-concept experiments: their jobs at a budget, run and summarised.
 
-Job functions (registered with :mod:`gdc_wrappers.lab.runner.sweep`):
-    * ``"scripted"`` - a scripted reference policy (``edge`` or ``detour``) at a risk level.
-    * ``"trap"`` - train one agent variant, then evaluate it at several risk levels, read
-      its critic's risk along evaluation rollouts (for Fig. 2(c)) and, optionally, its risk
-      field over the arena (Fig. 3).
+The jobs are ``"trap"`` and ``"safety"`` jobs of :mod:`gdc_wrappers.lab.runner.jobs`
+with typed settings (:mod:`gdc_wrappers.lab.settings`); :func:`run_experiment` runs them
+through the sweep runner (or reads what is cached) and writes the summary of
+:mod:`gdc_wrappers.lab.reports`.
+
+Classes and functions:
+    * :class:`Experiment` - one experiment: its jobs at a budget, its cache, its summary.
+    * :func:`run_experiment` - run (or resume) one and write ``<results>/<name>.json``.
+    * :func:`trap_setting` - the setting every trap experiment starts from at a budget.
+    * :func:`safety_jobs` - the jobs of a Safety-Gymnasium table.
+    * :func:`job_time_left` - the job seconds the missing jobs will take.
 
 Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experiment``):
     * ``"table3"`` - Table 3 (success rate of every variant), and from the same runs
@@ -20,17 +26,14 @@ Experiments (:data:`EXPERIMENTS`, run by :func:`run_experiment` and ``gdc experi
     * ``"warmstart"`` - not in the source: A-GDC with the source's warm-up (``kappa0 = 0``),
       A-GDC holding ``kappa0 = 1`` through warm-up, and the fixed threshold, same seeds.
     * ``"table1"``, ``"table2"``, ``"table4"`` - the source's Safety-Gymnasium tables
-      (Humanoid velocity, PointGoal1, CarGoal1; Figs. 2(a)/(b) with ``table1``), defined
-      in :mod:`gdc_wrappers.lab.reports.safety` with budgets of their own
-      (:data:`~gdc_wrappers.lab.reports.safety.SAFETY_BUDGETS`); the three share one set of
-      runs. The Goal tasks need the Python 3.10 Safety-Gymnasium worker
+      (Humanoid velocity, PointGoal1, CarGoal1; Figs. 2(a)/(b) with ``table1``), with
+      budgets of their own (:data:`~gdc_wrappers.lab.settings.SAFETY_BUDGETS`); the three
+      share one set of runs. The Goal tasks need the Python 3.10 Safety-Gymnasium worker
       (``gdc setup safety-gymnasium``).
 
-Budgets (:data:`BUDGETS`): ``tiny`` (a smoke run, used by CI through the notebooks),
-``small`` (the reproduced numbers of ``RESULTS.md``; with the calibrated protocol's
-12,000 steps, estimated from finished jobs on two CPU cores: ``table3`` about 3.5 h,
-``sensitivity`` about 3 h, ``dynamic`` about 1 h, ``horizon`` about 2.5 h;
-``--cached-only`` prints the estimate for the jobs still missing) and
+Budgets (:data:`~gdc_wrappers.lab.settings.BUDGETS`, re-exported): ``tiny`` (a smoke run, used by CI through the notebooks),
+``small`` (the reproduced numbers of ``RESULTS.md``, 12,000 steps; ``--cached-only``
+estimates the time the missing jobs will take from the finished ones) and
 ``paper`` (the source's scale: Table 8 networks, 30 seeds). Every result records its budget and the exact command.
 """
 
