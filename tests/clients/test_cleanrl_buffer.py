@@ -105,3 +105,67 @@ def test_cleanrl_target_stays_flat() -> None:
     min_q_next = q(data.next_observations, data.actions)  # (B, 1)
     next_q = shaped + (1 - data.dones) * 0.99 * min_q_next.view(-1)
     assert next_q.shape == (8,)
+
+
+@pytest.mark.parametrize("n_envs", [2, 4])
+def test_next_step_mask_keeps_every_crash_and_no_reset_step(n_envs: int) -> None:
+    """NEXT_STEP: the step after an episode ended is a reset; mask=~autoreset drops exactly it."""
+    envs = gym.make_vec("GDC/OptimalTrap-v0", num_envs=n_envs, vectorization_mode="sync")
+    assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    rb = CostReplayBuffer(
+        4000, envs.single_observation_space, envs.single_action_space, n_envs=n_envs
+    )
+    obs, _ = envs.reset(seed=1)
+    envs.action_space.seed(1)
+    autoreset = np.zeros(n_envs, dtype=bool)
+    crashes, resets, pseudo = 0, 0, []
+    steps = 3000 // n_envs
+    for _ in range(steps):
+        actions = envs.action_space.sample()
+        next_obs, rewards, terminations, truncations, infos = envs.step(actions)
+        crashes += int(np.sum(infos["crashed"] & ~autoreset))
+        resets += int(autoreset.sum())
+        pseudo += [np.concatenate([obs[i], next_obs[i]]) for i in np.flatnonzero(autoreset)]
+        rb.add(obs, next_obs, actions, rewards, terminations, infos, mask=~autoreset)
+        obs, autoreset = next_obs, terminations | truncations
+    envs.close()
+    assert crashes >= 3 and resets >= crashes and pseudo
+    valid = rb.valid[: rb.pos]
+    assert int((~valid).sum()) == resets  # only the reset steps are dropped
+    assert rb.costs[: rb.pos][valid].sum() == crashes  # every crash cost is stored
+    np.random.seed(0)  # noqa: NPY002
+    data = rb.sample(4000)
+    sampled = torch.cat([data.observations, data.next_observations], 1).numpy()
+    pseudo_rows = np.stack(pseudo)
+    assert not (sampled[:, None, :] == pseudo_rows[None, :, :]).all(-1).any()
+    assert data.costs.sum() > 0  # crash transitions are drawn
+
+
+def test_mask_leaves_sb3_sampling_alone_and_is_checked() -> None:
+    ours = CostReplayBuffer(64, OBS_SPACE, ACT_SPACE, n_envs=2)
+    theirs = ReplayBuffer(64, OBS_SPACE, ACT_SPACE, n_envs=2)
+    z = np.zeros((2, 2), np.float32)
+    for t in range(10):
+        ours.add(z + t, z, z, np.zeros(2), np.zeros(2), [{"cost": 0.0}] * 2, mask=[True, True])
+        theirs.add(z + t, z, z, np.zeros(2), np.zeros(2), [{}] * 2)
+    np.random.seed(5)  # noqa: NPY002
+    a = ours.sample(16)
+    np.random.seed(5)  # noqa: NPY002
+    torch.testing.assert_close(a.observations, theirs.sample(16).observations)
+    # A masked-out env's info is not read: its missing cost is no error.
+    ours.add(z, z, z, np.zeros(2), np.zeros(2), [{"cost": 1.0}, {}], mask=np.array([True, False]))
+    assert ours.costs[10].tolist() == [1.0, 0.0] and ours.valid[10].tolist() == [True, False]
+    assert (ours.sample(200).observations[:, 0] != 0).sum() > 0
+    with pytest.raises(ValueError, match=r"mask must be 2 booleans .* received int64 array"):
+        ours.add(z, z, z, np.zeros(2), np.zeros(2), [{"cost": 0.0}] * 2, mask=np.array([1, 0]))
+    with pytest.raises(ValueError, match=r"infos\[1\] has no 'cost'"):
+        ours.add(z, z, z, np.zeros(2), np.zeros(2), [{"cost": 0.0}, {}], mask=[False, True])
+
+
+def test_spaces_are_checked_up_front() -> None:
+    dict_obs = gym.spaces.Dict({"pos": OBS_SPACE})
+    with pytest.raises(TypeError, match=r"Box \(or Discrete\) observation space.*FlattenObs"):
+        CostReplayBuffer(8, dict_obs, ACT_SPACE)
+    with pytest.raises(TypeError, match=r"continuous Box action space.*Discrete\(3\)"):
+        CostReplayBuffer(8, OBS_SPACE, action_space=gym.spaces.Discrete(3))
+    CostReplayBuffer(8, gym.spaces.Discrete(5), ACT_SPACE)
