@@ -9,6 +9,9 @@ Functions:
 Classes:
     * :class:`GDCSACLoss` - wraps a ``SACLoss``: shapes ``("next", "reward")`` of every batch,
       then returns the wrapped loss's output (plus ``gdc_*`` logging entries).
+    * :class:`CostInfoReader` - an info reader for TorchRL's ``GymWrapper``/``GymEnv`` that puts
+      the env's ``info["cost"]`` at ``("next", "cost")`` of every step and refuses a step
+      without it (TorchRL's ``default_info_dict_reader`` fills a missing key with zeros).
 
 How it hooks in. ``SACLoss`` keeps its twin (``num_qvalue_nets``) target critics as one
 *stacked* parameter set, ``loss.target_qvalue_network_params``, run over a ``vmap`` of
@@ -16,7 +19,12 @@ How it hooks in. ``SACLoss`` keeps its twin (``num_qvalue_nets``) target critics
 module with ``to_module`` (a public TensorDict route). Its TD(0) target reads
 ``("next", "reward")`` from the sampled batch, so the shaped reward is written there
 before the loss runs; the costs come from the batch too (``("next", "cost")`` by default,
-which ``default_info_dict_reader(["cost"])`` puts there on a ``GymEnv``).
+which :class:`CostInfoReader` puts there on a ``GymWrapper``/``GymEnv``).
+
+Randomness. :class:`GDCSACLoss` owns one ``torch.Generator`` (seeded with ``config.seed``
+unless one is passed) for the Stein samples and Lanczos start vectors, so consecutive
+batches are smoothed along fresh directions; it is separate from the global RNG the loss
+draws ``a'`` from.
 
 Which next action. TorchRL 0.15 draws ``a' ~ pi(s')`` inside ``SACLoss._compute_target_v2``
 and does not expose it. With ``next_action="loss"`` (the default) the adapter draws ``a'``
@@ -33,11 +41,15 @@ Requires ``torchrl`` and ``tensordict`` (``pip install torchrl tensordict``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, Literal
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs.gym_like import BaseInfoDictReader
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss
 
@@ -54,10 +66,91 @@ except ImportError:  # pragma: no cover - other TorchRL versions
         return sample, dist.log_prob(sample)
 
 
-__all__ = ["GDCSACLoss", "shape_next_reward", "target_critics"]
+__all__ = ["CostInfoReader", "GDCSACLoss", "shape_next_reward", "target_critics"]
 
 NestedKey = str | tuple[str, ...]
 NextAction = Literal["loss", "independent"]
+
+
+class CostInfoReader(BaseInfoDictReader):
+    """Reads the env's ``info[key]`` into every step of a TorchRL ``GymWrapper``/``GymEnv``.
+
+    ``env.set_info_dict_reader(CostInfoReader())`` puts each step's cost at ``key`` of the
+    step's output, i.e. at ``("next", key)`` of the transition, as a float64 scalar (the
+    spec is ``Unbounded((), float64)``; one env per wrapper, batch them with TorchRL's
+    ``SerialEnv``/``ParallelEnv``). TorchRL's ``default_info_dict_reader(["cost"])`` fills a
+    missing key with zeros, which trains a constrained agent on cost 0, and fails on a
+    Python ``float`` deep inside TorchRL; this reader instead:
+
+    * accepts every cost a Gymnasium env may report: a Python ``float``, ``int`` or ``bool``,
+      a numpy scalar, a 0-d or one-element array, a torch scalar;
+    * raises ``ValueError`` on a step whose info has no ``key`` (naming the info's keys),
+      ``TypeError`` on a value that is not one number, ``ValueError`` on one that is not
+      finite and ``>= 0``;
+    * writes 0 on a reset whose info has no ``key`` (a reset is not a transition; the
+      reset's cost is no transition's cost).
+
+    Args:
+        key: the info key of the per-step cost (also the key written in the tensordict).
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import gdc_envs
+        >>> from torchrl.envs import GymWrapper
+        >>> env = GymWrapper(gym.make("GDC/OptimalTrap-v0"))
+        >>> env = env.set_info_dict_reader(CostInfoReader())
+        >>> td = env.rand_step(env.reset())
+        >>> td["next", "cost"].dtype, td["next", "cost"].shape
+        (torch.float64, torch.Size([]))
+    """
+
+    def __init__(self, key: str = "cost") -> None:
+        if not isinstance(key, str) or not key:
+            raise ValueError(f"key must be a non-empty string, received {key!r}")
+        self.key = key
+        self._spec = Composite({key: Unbounded(shape=(), dtype=torch.float64)}, shape=())
+
+    @property
+    def info_spec(self) -> Composite:
+        """The spec of what the reader writes: ``{key: Unbounded((), float64)}``."""
+        return self._spec
+
+    def __call__(self, info_dict: dict[str, Any], tensordict: TensorDictBase) -> TensorDictBase:
+        # GymLikeEnv calls its readers on the step's output (which holds "done") and on the
+        # reset's (which holds the observation only).
+        is_step = "done" in tensordict.keys()
+        if self.key not in info_dict:
+            if is_step:
+                raise ValueError(
+                    f"the env's info has no {self.key!r} (info keys: {sorted(info_dict)}); "
+                    f"the environment must report info[{self.key!r}] at every step "
+                    "(training on a missing cost would train without the constraint)"
+                )
+            value = 0.0
+        else:
+            value = _cost_number(info_dict[self.key], self.key)
+        tensordict.set(self.key, torch.tensor(value, dtype=torch.float64, device=tensordict.device))
+        return tensordict
+
+
+def _cost_number(value: Any, key: str) -> float:
+    """``value`` as one float, or a one-line error naming it."""
+    if isinstance(value, torch.Tensor):
+        value = value.detach().cpu().numpy()
+    if isinstance(value, bool | int | float | np.number | np.bool_):
+        number = float(value)
+    elif isinstance(value, np.ndarray) and value.size == 1 and value.dtype.kind in "biuf":
+        number = float(value.reshape(()))
+    else:
+        shown = repr(value)
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        raise TypeError(
+            f"info[{key!r}] must be one number (a Python or numpy scalar, a 0-d or "
+            f"one-element array), received {type(value).__name__} {shown}"
+        )
+    if not math.isfinite(number) or number < 0:
+        raise ValueError(f"info[{key!r}] must be a finite number >= 0, received {value!r}")
+    return number
 
 
 def _check_loss(loss: Any) -> SACLoss:
@@ -169,6 +262,7 @@ def shape_next_reward(
     critics: list[Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] | None = None,
     cost_key: NestedKey = ("next", "cost"),
     next_action: NextAction = "loss",
+    generator: torch.Generator | None = None,
 ) -> tuple[TensorDictBase, ShapedBatch, torch.Tensor]:
     """A shallow copy of ``tensordict`` whose ``("next", reward)`` is GDC-shaped.
 
@@ -187,6 +281,9 @@ def shape_next_reward(
         critics: the critic callables (default: :func:`target_critics` of ``loss``).
         cost_key: where the costs are in the batch.
         next_action: ``"loss"`` (the loss's own ``a'``) or ``"independent"``.
+        generator: the CPU ``torch.Generator`` of the Stein samples and Lanczos start
+            vectors; create one per run and pass it to every call (:class:`GDCSACLoss`
+            does), else every call draws the same directions.
 
     Returns:
         ``(shaped_batch, shaped, next_actions)``: the copy, the hook's
@@ -215,13 +312,19 @@ def shape_next_reward(
         )
     reward_key = ("next", loss.tensor_keys.reward)
     obs_key = _observation_key(loss)
-    for key in (("next", obs_key), reward_key, cost_key):
+    keys = ", ".join(sorted(_dotted(k) for k in tensordict.keys(True, True)))
+    for key in (("next", obs_key), reward_key):
         if tensordict.get(key, None) is None:
-            keys = ", ".join(sorted(_dotted(k) for k in tensordict.keys(True, True)))
-            raise KeyError(
-                f"the batch has no {_dotted(key)} (keys: {keys}); costs come from the env's "
-                "info, e.g. env.set_info_dict_reader(default_info_dict_reader(['cost']))"
-            )
+            raise KeyError(f"the batch has no {_dotted(key)} (keys: {keys})")
+    if tensordict.get(cost_key, None) is None:
+        raise ValueError(
+            f"the batch has no cost at {_dotted(cost_key)} (keys: {keys}); costs come from "
+            "the env's info: env.set_info_dict_reader(CostInfoReader())"
+        )
+    if generator is not None and not isinstance(generator, torch.Generator):
+        raise TypeError(
+            f"generator must be a torch.Generator or None, received {type(generator).__name__}"
+        )
     next_td = tensordict.get("next")
     critics = target_critics(loss) if critics is None else critics
 
@@ -235,6 +338,7 @@ def shape_next_reward(
             config,
             controller=controller,
             costs=tensordict.get(cost_key).detach().reshape(-1),
+            generator=generator,
         )
     out = tensordict.copy()
     out.set(reward_key, shaped.rewards)
@@ -253,12 +357,16 @@ class GDCSACLoss(torch.nn.Module):
 
     Args:
         loss: a ``SACLoss`` (SAC v2, a value estimator of its own, e.g. TD(0)).
-        config: GDC settings (``GDCConfig.preset("relu")`` for ReLU critics).
+        config: GDC settings; which preset fits which critic is in ``docs/clients.md``
+            (a ReLU ``MLP``: ``GDCConfig.preset("softplus")``; TorchRL's ``MLP`` default,
+            Tanh: ``GDCConfig.preset("table10")``).
         controller: the A-GDC controller; created from ``config`` when omitted. Pass
             ``adaptive=False`` for a fixed threshold ``config.kappa0``.
         adaptive: whether to run the A-GDC controller.
         cost_key: where the costs are in the batch.
         next_action: ``"loss"`` or ``"independent"`` (:func:`shape_next_reward`).
+        generator: the CPU ``torch.Generator`` of the Stein samples and Lanczos start vectors
+            (default: a new one seeded with ``config.seed``, so one per wrapper, i.e. per run).
 
     The loss writes its priority (``td_error``) into the shaped copy; it is copied back
     into the batch passed in, so prioritised replay buffers update as usual.
@@ -266,6 +374,7 @@ class GDCSACLoss(torch.nn.Module):
     Attributes:
         last: the :class:`~gdc_wrappers.core.hook.ShapedBatch` of the last call.
         last_next_actions: the ``a'`` of the last call.
+        generator: the generator passed to every hook call.
     """
 
     def __init__(
@@ -277,6 +386,7 @@ class GDCSACLoss(torch.nn.Module):
         adaptive: bool = True,
         cost_key: NestedKey = ("next", "cost"),
         next_action: NextAction = "loss",
+        generator: torch.Generator | None = None,
     ) -> None:
         super().__init__()
         self.loss = _check_loss(loss)
@@ -290,6 +400,13 @@ class GDCSACLoss(torch.nn.Module):
         self.controller = controller
         self.cost_key = cost_key
         self.next_action = next_action
+        if generator is None:
+            generator = torch.Generator().manual_seed(int(config.seed))
+        elif not isinstance(generator, torch.Generator):
+            raise TypeError(
+                f"generator must be a torch.Generator or None, received {type(generator).__name__}"
+            )
+        self.generator = generator
         self.critics = target_critics(loss)
         self.last: ShapedBatch | None = None
         self.last_next_actions: torch.Tensor | None = None
@@ -303,6 +420,7 @@ class GDCSACLoss(torch.nn.Module):
             critics=self.critics,
             cost_key=self.cost_key,
             next_action=self.next_action,
+            generator=self.generator,
         )
         self.last, self.last_next_actions = shaped, actions
         out = self.loss(shaped_td)

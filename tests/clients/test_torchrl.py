@@ -22,7 +22,7 @@ from torchrl.objectives import SACLoss
 
 import gdc_envs  # noqa: F401
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.torchrl import GDCSACLoss, shape_next_reward, target_critics
+from gdc_wrappers.torchrl import CostInfoReader, GDCSACLoss, shape_next_reward, target_critics
 
 OBS, ACT, B, GAMMA = 3, 2, 16, 0.9
 # The tests update target parameters by hand, without TorchRL's SoftUpdate.
@@ -178,8 +178,12 @@ def test_bad_input_is_refused() -> None:
         shape_next_reward(loss, _batch().reshape(2, 8), CFG)
     no_cost = _batch()
     del no_cost["next", "cost"]
-    with pytest.raises(KeyError, match=r"no next\.cost \(keys: action, next\.done"):
+    with pytest.raises(ValueError, match=r"no cost at next\.cost \(keys: action, next\.done"):
         shape_next_reward(loss, no_cost, CFG)
+    with pytest.raises(
+        TypeError, match=r"generator must be a torch\.Generator or None, received int"
+    ):
+        GDCSACLoss(loss, CFG, generator=0)
     with pytest.raises(ValueError, match="evaluate_at must be 'next'"):
         shape_next_reward(loss, _batch(), CFG.replace(evaluate_at="current"))
     with pytest.raises(ValueError, match="next_action must be 'loss' or 'independent'"):
@@ -192,19 +196,108 @@ def test_bad_input_is_refused() -> None:
         GDCSACLoss(loss, CFG, controller=GDCSACLoss(loss, CFG).controller, adaptive=False)
 
 
-def test_torchrl_info_reader_reads_the_cost() -> None:
-    """default_info_dict_reader(['cost']) needs a value with a dtype (a Python float fails)."""
-    env = GymWrapper(gym.make("GDC/OptimalTrap-v0"))
-    env.set_info_dict_reader(default_info_dict_reader(["cost"]))
+class _CostAs(gym.Wrapper):
+    """The trap with its info["cost"] turned into another type, or removed (``None``)."""
+
+    def __init__(self, env: gym.Env, convert) -> None:
+        super().__init__(env)
+        self.convert = convert
+
+    def _info(self, info: dict) -> dict:
+        info = dict(info)
+        cost = info.pop("cost")
+        if self.convert is not None:
+            info["cost"] = self.convert(cost)
+        return info
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return obs, self._info(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, self._info(info)
+
+
+def _dive(env: GymWrapper) -> list[float]:
+    """Step toward the death zone until the episode ends; the costs read at ("next", "cost")."""
     env.set_seed(0)
     td = env.reset()
-    dive = torch.tensor([1.0, -1.0])
     costs = []
     for _ in range(50):
-        td["action"] = dive
+        td["action"] = torch.tensor([1.0, -1.0])
         td = env.step(td)
         costs.append(float(td["next", "cost"]))
         if td["next", "done"].item():
             break
         td = td["next"]
-    assert costs[-1] == 1.0 and sum(costs) == 1.0
+    return costs
+
+
+COST_TYPES = {
+    "numpy float64": lambda c: c,
+    "python float": float,
+    "python int": int,
+    "python bool": bool,
+    "numpy float32": np.float32,
+    "numpy bool": np.bool_,
+    "0-d array": np.asarray,
+    "one-element array": lambda c: np.array([c], np.float32),
+    "torch scalar": torch.tensor,
+}
+
+
+@pytest.mark.parametrize("kind", sorted(COST_TYPES))
+def test_cost_reader_reads_every_scalar_type(kind: str) -> None:
+    env = GymWrapper(_CostAs(gym.make("GDC/OptimalTrap-v0"), COST_TYPES[kind]))
+    env.set_info_dict_reader(CostInfoReader())
+    assert env.rand_step(env.reset())["next", "cost"].dtype == torch.float64
+    costs = _dive(env)
+    assert costs[-1] == 1.0 and sum(costs) == 1.0  # the crash's cost, on the crash step
+
+
+def test_cost_reader_refuses_a_missing_or_bad_cost() -> None:
+    env = GymWrapper(_CostAs(gym.make("GDC/OptimalTrap-v0"), None))
+    # TorchRL's own reader trains on zeros here: the reason for CostInfoReader.
+    zeros = GymWrapper(_CostAs(gym.make("GDC/OptimalTrap-v0"), None))
+    zeros.set_info_dict_reader(default_info_dict_reader(["cost"]))
+    assert sum(_dive(zeros)) == 0.0
+    env.set_info_dict_reader(CostInfoReader())
+    env.reset()  # a reset without a cost is no transition: no error
+    with pytest.raises(ValueError, match=r"the env's info has no 'cost' \(info keys: \['crashed'"):
+        env.rand_step()
+    for convert, error, match in [
+        (lambda c: "none", TypeError, r"info\['cost'\] must be one number .* received str 'none'"),
+        (lambda c: np.zeros(2), TypeError, "must be one number"),
+        (lambda c: -1.0, ValueError, r"finite number >= 0, received -1\.0"),
+        (lambda c: float("nan"), ValueError, "finite number >= 0, received nan"),
+    ]:
+        bad = GymWrapper(_CostAs(gym.make("GDC/OptimalTrap-v0"), convert))
+        with pytest.raises(error, match=match):
+            bad.set_info_dict_reader(CostInfoReader())
+            bad.rand_step(bad.reset())
+    with pytest.raises(ValueError, match="key must be a non-empty string"):
+        CostInfoReader("")
+
+
+def test_the_generator_reaches_the_stein_estimator() -> None:
+    """Each call of one wrapper smooths along fresh Stein directions; equal seeds, equal runs."""
+    loss, _ = _loss()
+    td = _batch()
+
+    def kappas(gdc: GDCSACLoss) -> list[torch.Tensor]:
+        out = []
+        for _ in range(2):
+            torch.manual_seed(7)  # the same a' on each call
+            gdc(td)
+            out.append(gdc.last.kappa.clone())
+        return out
+
+    first, second = kappas(GDCSACLoss(loss, CFG, adaptive=False))
+    assert not torch.allclose(first, second)  # fresh directions on the second call
+    again = kappas(GDCSACLoss(loss, CFG, adaptive=False))
+    torch.testing.assert_close(again, [first, second])  # seeded with config.seed
+    other = kappas(
+        GDCSACLoss(loss, CFG, adaptive=False, generator=torch.Generator().manual_seed(9))
+    )
+    assert not torch.allclose(other[0], first)
