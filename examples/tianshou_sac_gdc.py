@@ -10,8 +10,8 @@ The Tianshou parts are the usual ones (``tianshou==2.0.1``); GDC changes one lin
 Nothing else is needed to store the cost: Tianshou's collector keeps each step's ``info``
 in the replay buffer, so the sampled batches carry ``info["cost"]``, and its vector
 environments leave resets to the collector, so the last step of an episode keeps its own
-cost. The critics are Tianshou's ``Net`` (ReLU), so the GDC settings are the ``"relu"``
-preset.
+cost. The critics are Tianshou's ``Net`` (ReLU), so the GDC settings are the ``"softplus"``
+preset (``docs/clients.md`` has the preset for each kind of critic).
 
 Run ``python examples/tianshou_sac_gdc.py --epochs 5`` (``--no-gdc`` for plain SAC,
 ``--tiny`` for a seconds-long smoke run).
@@ -65,7 +65,7 @@ class Args:
     lr: float = 1e-3
     eval_episodes: int = 10
     gdc_config: GDCConfig = field(
-        default_factory=lambda: GDCConfig.preset("relu", n_samples=4, warmup_steps=500)
+        default_factory=lambda: GDCConfig.preset("softplus", warmup_steps=500)
     )
 
 
@@ -122,7 +122,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = replace(Args(), **TINY) if tiny else Args()
     given = {k: v for k, v in ns.items() if v is not None}
     if tiny:
-        given["gdc_config"] = GDCConfig.preset("relu", n_samples=2, warmup_steps=10)
+        given["gdc_config"] = GDCConfig.preset("softplus", warmup_steps=10)
     return replace(args, **given)
 
 
@@ -145,7 +145,9 @@ def sac_kwargs(args: Args, env: gym.Env) -> dict[str, Any]:
 
     optim = AdamOptimizerFactory(lr=args.lr)
     return {
-        "policy": SACPolicy(actor=actor, action_space=env.action_space),
+        "policy": SACPolicy(
+            actor=actor, action_space=env.action_space, observation_space=env.observation_space
+        ),
         "policy_optim": optim,
         "critic": critic(),
         "critic_optim": optim,
@@ -161,7 +163,8 @@ def make_algorithm(args: Args, env: gym.Env) -> SAC:
     """``GDCSAC`` (``SAC`` with ``--no-gdc``) with the networks of :func:`sac_kwargs`."""
     kwargs = sac_kwargs(args, env)
     if args.gdc:
-        return GDCSAC(gdc_config=args.gdc_config, gdc_seed=args.seed, **kwargs)
+        generator = torch.Generator().manual_seed(args.seed)  # once per run
+        return GDCSAC(gdc_config=args.gdc_config, gdc_generator=generator, **kwargs)
     return SAC(**kwargs)
 
 

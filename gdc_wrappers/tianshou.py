@@ -30,7 +30,17 @@ Costs. Tianshou's collector stores each step's ``info`` dict in the buffer, and 
 environments do not reset inside ``step`` (the collector resets ended episodes itself), so the
 stored ``info["cost"]`` of a transition is that step's own, the last step of an episode
 included. A sampled batch then has ``batch.info["cost"]`` of shape ``(B,)``; a batch without
-it is an error (:func:`batch_costs`).
+it is an error (:func:`batch_costs`). Any scalar cost a Gymnasium env may report (a Python
+``float``, ``int`` or ``bool``, a numpy scalar, a 0-d array) is stored by the collector as
+an array and read as float64.
+
+Spaces. The policy's ``action_space`` must be a ``Box``; its ``observation_space``, when
+given (``SACPolicy(..., observation_space=env.observation_space)``), must not be a ``Dict``
+(GDC reads ``obs_next`` as one array): both are checked when :class:`GDCSAC` is built.
+
+Randomness. :class:`GDCSAC` owns one ``torch.Generator`` (``gdc_generator``, or a new one
+seeded with ``gdc_seed`` / ``gdc_config.seed``) for the Stein samples and Lanczos start
+vectors, so consecutive batches are smoothed along fresh directions.
 
 Requires ``tianshou`` (``pip install tianshou==2.0.1``).
 """
@@ -43,6 +53,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium import spaces
 from tianshou.algorithm import SAC
 from tianshou.algorithm.modelfree.sac import SACTrainingStats
 from tianshou.data import Batch, ReplayBuffer
@@ -68,14 +79,14 @@ def batch_costs(batch: Batch, key: str = "cost") -> np.ndarray:
     """The ``(B,)`` float64 costs ``batch.info[key]`` of a batch sampled from a Tianshou buffer.
 
     Raises:
-        KeyError: the batch's ``info`` has no ``key`` (the environment must report
-            ``info[key]`` at every step; the collector stores it in the buffer).
-        ValueError: the costs are not one finite number ``>= 0`` per sample.
+        ValueError: the batch's ``info`` has no ``key`` (the environment must report
+            ``info[key]`` at every step; the collector stores it in the buffer), or the
+            costs are not one finite number ``>= 0`` per sample.
     """
     info = batch.get("info", None)
     if not isinstance(info, Batch) or key not in info:
         keys = sorted(info.keys()) if isinstance(info, Batch) else []
-        raise KeyError(
+        raise ValueError(
             f"the sampled batch has no info[{key!r}] (info keys: {keys}); the environment "
             f"must report info[{key!r}] at every step, which Tianshou's collector stores in "
             "the replay buffer with the rest of the info"
@@ -113,19 +124,23 @@ class GDCSAC(SAC):
     the shaped reward in place of the raw one in ``batch.returns``.
 
     Args:
-        gdc_config: GDC settings (``GDCConfig.preset("relu")`` for ReLU critics, the
-            default of Tianshou's ``Net``); ``evaluate_at`` must be ``"next"``.
+        gdc_config: GDC settings; ``evaluate_at`` must be ``"next"``. Tianshou's ``Net`` is
+            ReLU by default: ``GDCConfig.preset("softplus")`` (``docs/clients.md`` has the
+            preset for each kind of critic).
         adaptive: run the A-GDC controller (``False``: the fixed ``gdc_config.kappa0``).
         controller: the controller to use (default: a new ``AdaptiveThreshold(gdc_config)``).
         cost_key: the ``info`` key of the per-step cost.
         gdc_seed: seed of the generator of the Stein and Lanczos draws (default
             ``gdc_config.seed``).
+        gdc_generator: that generator itself (a CPU ``torch.Generator``; then ``gdc_seed``
+            must be omitted).
         **sac_kwargs: ``SAC``'s keywords (``policy``, ``policy_optim``, ``critic``, ...);
             ``n_step_return_horizon`` must be 1.
 
     Attributes:
         controller: the A-GDC controller (``None`` when not adaptive); its
             ``state_dict()`` saves it.
+        gdc_generator: the generator passed to every hook call.
         last: the :class:`~gdc_wrappers.core.hook.ShapedBatch` of the last gradient step.
         last_next_obs, last_next_actions: the ``(s', a')`` the last step's risk was read at.
         last_rewards, last_costs: the last batch's raw rewards and costs, ``(B,)``.
@@ -139,6 +154,7 @@ class GDCSAC(SAC):
         controller: AdaptiveThreshold | None = None,
         cost_key: str = "cost",
         gdc_seed: int | None = None,
+        gdc_generator: torch.Generator | None = None,
         **sac_kwargs: Any,
     ) -> None:
         if not isinstance(gdc_config, GDCConfig):
@@ -151,14 +167,24 @@ class GDCSAC(SAC):
         _refuse_n_step(sac_kwargs.get("n_step_return_horizon", 1))
         if controller is not None and not adaptive:
             raise ValueError("adaptive=False runs without a controller: do not pass one")
+        if gdc_generator is not None and (
+            not isinstance(gdc_generator, torch.Generator) or gdc_seed is not None
+        ):
+            raise TypeError(
+                "gdc_generator must be a torch.Generator, and gdc_seed omitted with it; "
+                f"received {type(gdc_generator).__name__} and gdc_seed={gdc_seed!r}"
+            )
+        _check_spaces(sac_kwargs.get("policy"))
         super().__init__(**sac_kwargs)
         self.gdc_config = gdc_config
         if adaptive and controller is None:
             controller = AdaptiveThreshold(gdc_config)
         self.controller = controller
         self.cost_key = cost_key
-        seed = int(gdc_config.seed if gdc_seed is None else gdc_seed)
-        self.gdc_generator = torch.Generator().manual_seed(seed)
+        if gdc_generator is None:
+            seed = int(gdc_config.seed if gdc_seed is None else gdc_seed)
+            gdc_generator = torch.Generator().manual_seed(seed)
+        self.gdc_generator = gdc_generator
         self.last: ShapedBatch | None = None
         self.last_next_obs: torch.Tensor | None = None
         self.last_next_actions: torch.Tensor | None = None
@@ -224,6 +250,22 @@ class GDCSAC(SAC):
             gdc_sigma_mean=float(shaped.sigma.mean()),
             gdc_kappa_mean=float(finite.mean()) if finite.numel() else float("inf"),
             gdc_fallback_share=float(shaped.fallback_share),
+        )
+
+
+def _check_spaces(policy: Any) -> None:
+    action_space = getattr(policy, "action_space", None)
+    if action_space is not None and not isinstance(action_space, spaces.Box):
+        raise TypeError(
+            "GDC needs a continuous Box action space (it differentiates the critic in the "
+            f"action), received policy.action_space={action_space!r}"
+        )
+    observation_space = getattr(policy, "observation_space", None)
+    if isinstance(observation_space, spaces.Dict):
+        raise TypeError(
+            "GDC reads obs_next as one array: Dict observation spaces are not supported, "
+            f"received policy.observation_space={observation_space!r} (flatten them, e.g. "
+            "gymnasium.wrappers.FlattenObservation)"
         )
 
 

@@ -34,7 +34,7 @@ from gdc_wrappers.core.hook import gdc_shaped_rewards
 from gdc_wrappers.tianshou import GDCSAC, batch_costs
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-TINY_GDC = GDCConfig.preset("relu", n_samples=2, warmup_steps=10)
+TINY_GDC = GDCConfig.preset("softplus", warmup_steps=10)
 
 
 def _example() -> ModuleType:
@@ -160,7 +160,9 @@ def test_missing_cost_is_an_error_before_the_controller_moves(example: ModuleTyp
             buffer_ids=[0],
         )
     batch, indices = buffer.sample(4)
-    with pytest.raises(KeyError, match=r"info\['cost'\].*info keys: \['other'\]"):
+    with pytest.raises(
+        ValueError, match=r"^the sampled batch has no info\['cost'\].*keys: \['other'\]"
+    ):
         with policy_within_training_step(gdc.policy):
             gdc._preprocess_batch(batch, buffer, indices)
     assert gdc.controller.n_updates == 0
@@ -176,3 +178,45 @@ def test_n_step_returns_are_refused(example: ModuleType) -> None:
         GDCSAC(gdc_config=TINY_GDC, n_step_return_horizon=3, **kwargs)
     with pytest.raises(ValueError, match="evaluate_at"):
         GDCSAC(gdc_config=GDCConfig(evaluate_at="current"), **example.sac_kwargs(args, env))
+
+
+def test_spaces_and_generator_are_checked(example: ModuleType) -> None:
+    args = example.parse_args(["--tiny"])
+    env = gym.make("GDC/OptimalTrap-v0")
+    kwargs = example.sac_kwargs(args, env)
+    kwargs["policy"].observation_space = gym.spaces.Dict({"pos": env.observation_space})
+    with pytest.raises(TypeError, match=r"Dict observation spaces are not supported.*Flatten"):
+        GDCSAC(gdc_config=TINY_GDC, **kwargs)
+    kwargs = example.sac_kwargs(args, env)
+    with pytest.raises(TypeError, match=r"gdc_generator must be a torch\.Generator"):
+        GDCSAC(gdc_config=TINY_GDC, gdc_generator=3, **kwargs)
+    generator = torch.Generator().manual_seed(0)
+    assert GDCSAC(gdc_config=TINY_GDC, gdc_generator=generator, **kwargs).gdc_generator is generator
+
+
+class _CostAs(gym.Wrapper):
+    def __init__(self, env: gym.Env, convert) -> None:
+        super().__init__(env)
+        self.convert = convert
+
+    def step(self, action):  # dives into the death zone: a crash every few steps
+        dive = np.array([1.0, -1.0], dtype=np.float32)
+        obs, reward, terminated, truncated, info = self.env.step(dive)
+        return obs, reward, terminated, truncated, {**info, "cost": self.convert(info["cost"])}
+
+
+@pytest.mark.parametrize("convert", [float, int, bool, np.float32, np.asarray], ids=repr)
+def test_collected_costs_of_every_scalar_type_are_read(example: ModuleType, convert) -> None:
+    """The collector stores Python and numpy scalar costs; batch_costs reads them as floats."""
+    env = gym.make("GDC/OptimalTrap-v0")
+    algorithm = example.make_algorithm(example.parse_args(["--tiny"]), env)
+    envs = DummyVectorEnv([lambda: _CostAs(gym.make("GDC/OptimalTrap-v0"), convert)])
+    envs.seed(0)
+    buffer = VectorReplayBuffer(60, 1)
+    Collector(algorithm.policy, envs, buffer).collect(
+        n_step=300, random=True, reset_before_collect=True
+    )
+    stored = np.arange(len(buffer))
+    crashes = int(np.sum(buffer.info.crashed[stored]))
+    costs = batch_costs(buffer[stored])
+    assert costs.dtype == np.float64 and crashes >= 3 and costs.sum() == crashes
