@@ -1,24 +1,29 @@
 """Single-file SAC (continuous actions, twin critics, automatic temperature) with A-GDC.
 
 CleanRL's ``sac_continuous_action.py`` shape: arguments, networks, one loop over a
-Gymnasium 1.x vector environment in ``SAME_STEP`` autoreset mode. GDC changes three lines:
+Gymnasium 1.x vector environment, in ``SAME_STEP`` autoreset mode by default
+(``--autoreset-mode next-step`` for Gymnasium's default). GDC changes three lines:
 
 * the buffer keeps each transition's cost (:class:`~gdc_wrappers.cleanrl.CostReplayBuffer`,
   which reads it with :func:`~gdc_wrappers.wrappers.vector_costs`: under ``SAME_STEP`` the
-  cost of an episode's last step is in ``infos["final_info"]``, not in ``infos["cost"]``);
+  cost of an episode's last step is in ``infos["final_info"]``, not in ``infos["cost"]``;
+  under ``NEXT_STEP`` the step after an episode ended is a reset, which
+  ``rb.add(..., mask=~autoreset)`` leaves out for that env only);
 * ``rewards = gdc_shaped_rewards(...).rewards`` just before the Bellman target::
 
       rewards = gdc_shaped_rewards(...).rewards            # <- the GDC change
       next_q = rewards + (1 - dones) * gamma * min_q_next
 
-* one :class:`~gdc_wrappers.core.controller.AdaptiveThreshold`, created before the loop and
-  updated by the hook once per gradient step.
+* one :class:`~gdc_wrappers.core.controller.AdaptiveThreshold` and one ``torch.Generator``,
+  created before the loop; the hook updates the controller once per gradient step and
+  draws its random directions (if any) from the generator.
 
 Run ``python examples/cleanrl_sac_gdc.py --total-timesteps 20000`` (``--no-gdc`` for plain
 SAC). The risk is read from the minimum of the two *target* critics at ``(s', a')`` with
 ``a' ~ pi(s')``, the same next action the target uses (Algorithm 1). The critics are ReLU
-networks, so the GDC settings are the ``"relu"`` preset (a Gaussian mollifier: the Hessian
-of a ReLU network is zero almost everywhere).
+networks, so the GDC settings are the ``"softplus"`` preset (the deterministic softplus
+surrogate: the Hessian of a ReLU network is zero almost everywhere; ``docs/clients.md``
+has the preset for each kind of critic).
 
 Contents: :class:`Args`, :func:`parse_args`, :class:`SoftQNetwork`, :class:`Actor`,
 :func:`make_envs`, :func:`evaluate`, :func:`main`.
@@ -60,7 +65,9 @@ class Args:
     total_timesteps: int = 20_000
     """environment steps, summed over the parallel environments"""
     num_envs: int = 2
-    """parallel environments (a SyncVectorEnv in SAME_STEP autoreset mode)"""
+    """parallel environments (a SyncVectorEnv)"""
+    autoreset_mode: str = "same-step"
+    """the vector env's autoreset mode, ``same-step`` or ``next-step``"""
     gdc: bool = True
     """shape the target rewards with A-GDC (``--no-gdc`` for plain SAC)"""
     hidden: int = 64
@@ -84,9 +91,9 @@ class Args:
     eval_episodes: int = 10
     """deterministic evaluation episodes at the end"""
     gdc_config: GDCConfig = field(
-        default_factory=lambda: GDCConfig.preset("relu", n_samples=4, warmup_steps=500)
+        default_factory=lambda: GDCConfig.preset("softplus", warmup_steps=500)
     )
-    """GDC settings: the 'relu' preset, for ReLU critics"""
+    """GDC settings: the 'softplus' preset, for ReLU critics"""
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -96,7 +103,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
         "env_id": "Gymnasium id of the task (must report info['cost'])",
         "seed": "seed of torch, numpy, random and the environments",
         "total_timesteps": "environment steps, summed over the parallel environments",
-        "num_envs": "parallel environments (SAME_STEP autoreset)",
+        "num_envs": "parallel environments (a SyncVectorEnv)",
+        "autoreset_mode": "the vector env's autoreset mode, same-step or next-step",
         "hidden": "width of the hidden layers (Table 8: 256)",
         "buffer_size": "replay buffer capacity",
         "gamma": "discount factor",
@@ -117,6 +125,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
             "--" + f.name.replace("_", "-"),
             type=type(default),
             default=default,
+            choices=sorted(MODES) if f.name == "autoreset_mode" else None,
             help=f"{helps[f.name]} (default: {default})",
         )
     parser.add_argument(
@@ -182,13 +191,20 @@ class Actor(nn.Module):
         )
 
 
-def make_envs(env_id: str, num_envs: int, seed: int) -> gym.vector.VectorEnv:
-    """``num_envs`` copies of ``env_id`` in a SyncVectorEnv with SAME_STEP autoreset."""
+MODES = {"same-step": AutoresetMode.SAME_STEP, "next-step": AutoresetMode.NEXT_STEP}
+
+
+def make_envs(
+    env_id: str, num_envs: int, seed: int, mode: str = "same-step"
+) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of ``env_id`` in a SyncVectorEnv with the autoreset ``mode``."""
+    if mode not in MODES:
+        raise ValueError(f"autoreset mode must be one of {sorted(MODES)}, received {mode!r}")
     envs = gym.make_vec(
         env_id,
         num_envs=num_envs,
         vectorization_mode="sync",
-        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+        vector_kwargs={"autoreset_mode": MODES[mode]},
     )
     envs.action_space.seed(seed)
     return envs
@@ -230,7 +246,8 @@ def main(args: Args) -> dict[str, float]:
     np.random.seed(args.seed)  # noqa: NPY002  (global seeding, as CleanRL scripts do)
     torch.manual_seed(args.seed)
 
-    envs = make_envs(args.env_id, args.num_envs, args.seed)
+    envs = make_envs(args.env_id, args.num_envs, args.seed, args.autoreset_mode)
+    next_step = args.autoreset_mode == "next-step"
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     obs_dim, act_dim = int(np.prod(obs_space.shape)), int(np.prod(act_space.shape))
 
@@ -247,6 +264,7 @@ def main(args: Args) -> dict[str, float]:
     a_optimizer = torch.optim.Adam([log_alpha], lr=args.alpha_lr)
 
     controller = AdaptiveThreshold(args.gdc_config) if args.gdc else None  # created once
+    generator = torch.Generator().manual_seed(args.seed)  # once per run
     rb = CostReplayBuffer(
         min(args.buffer_size, args.total_timesteps + args.num_envs),
         obs_space,
@@ -259,6 +277,7 @@ def main(args: Args) -> dict[str, float]:
     obs, _ = envs.reset(seed=args.seed)
     stats: dict[str, float] = {"kappa0": 0.0, "sigma_mean": 0.0}
     train_crashes = 0
+    autoreset = np.zeros(args.num_envs, dtype=bool)  # NEXT_STEP: env i resets on this step
     for global_step in range(0, args.total_timesteps, args.num_envs):
         if global_step < args.learning_starts:
             actions = envs.action_space.sample()
@@ -266,11 +285,19 @@ def main(args: Args) -> dict[str, float]:
             with torch.no_grad():
                 actions, _, _ = actor.get_action(torch.as_tensor(obs, dtype=torch.float32))
             actions = actions.numpy()
-        next_obs, rewards, terminations, _, infos = envs.step(actions)
-        if "final_info" in infos:
-            train_crashes += int(np.sum(infos["final_info"]["crashed"][infos["_final_info"]]))
-        # SAME_STEP autoreset: next_obs and infos["cost"] of an ended env are the reset's.
-        rb.add(obs, real_next_obs(next_obs, infos), actions, rewards, terminations, infos)
+        next_obs, rewards, terminations, truncations, infos = envs.step(actions)
+        if next_step:
+            # NEXT_STEP: the crash's info is this step's; a resetting env's row is no
+            # transition, and the mask leaves it out (the other envs' rows are kept).
+            train_crashes += int(np.sum(infos["crashed"] & ~autoreset))
+            rb.add(obs, next_obs, actions, rewards, terminations, infos, mask=~autoreset)
+            autoreset = terminations | truncations
+        else:
+            if "final_info" in infos:
+                ended = infos["_final_info"]
+                train_crashes += int(np.sum(infos["final_info"]["crashed"][ended]))
+            # SAME_STEP: next_obs and infos["cost"] of an ended env are the reset's.
+            rb.add(obs, real_next_obs(next_obs, infos), actions, rewards, terminations, infos)
         obs = next_obs
 
         if global_step < args.learning_starts:
@@ -288,6 +315,7 @@ def main(args: Args) -> dict[str, float]:
                     args.gdc_config,
                     controller=controller,  # updated here, once per gradient step
                     costs=data.costs,
+                    generator=generator,  # fresh directions each batch, if any are drawn
                 )
                 rewards_t = shaped.rewards  # <- the GDC change
                 # min(Q1_tgt, Q2_tgt)(s', a'): the values the risk evaluated, no second pass
@@ -328,12 +356,13 @@ def main(args: Args) -> dict[str, float]:
 
     envs.close()
     filled = rb.buffer_size if rb.full else rb.pos
+    stored = rb.valid[:filled]  # NEXT_STEP: the reset rows are not transitions
     result = evaluate(actor, args.env_id, args.eval_episodes, seed=10_000 + args.seed)
     result.update(
         stats,
         seconds=time.time() - start,
         alpha=alpha,
-        train_cost=float(rb.costs[:filled].sum()),
+        train_cost=float(rb.costs[:filled][stored].sum()),
         train_crashes=float(train_crashes),
     )
     return result

@@ -3,12 +3,16 @@
 The TorchRL parts are the usual ones; GDC adds two things:
 
 * the environment's ``info["cost"]`` is read into every step's tensordict
-  (``env.set_info_dict_reader(default_info_dict_reader(["cost"]))``), so the replay
-  buffer stores ``("next", "cost")`` next to ``("next", "reward")``;
+  (``env.set_info_dict_reader(CostInfoReader())``, which refuses a step without a cost
+  and reads Python and numpy scalars alike), so the replay buffer stores
+  ``("next", "cost")`` next to ``("next", "reward")``;
 * the loss is wrapped: ``GDCSACLoss(loss, config)`` shapes ``("next", "reward")`` of
   each sampled batch with the risk of the loss's target critics at the loss's own
   ``a' ~ pi(s')`` and updates the A-GDC controller (created once, inside the wrapper)
-  once per gradient step.
+  once per gradient step; its ``generator`` (one per run) feeds any random draws.
+
+The critics are ReLU ``MLP`` networks (TorchRL's ``MLP`` defaults to Tanh), so the settings are
+``GDCConfig.preset("softplus")``; ``docs/clients.md`` has the preset for each critic.
 
 Run ``python examples/torchrl_sac_gdc.py --total-frames 20000`` (``--no-gdc`` for plain SAC).
 
@@ -26,15 +30,15 @@ import gymnasium as gym
 import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer, Unbounded
-from torchrl.envs import GymWrapper, default_info_dict_reader
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import GymWrapper
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
 import gdc_envs  # noqa: F401  (registers GDC/OptimalTrap-v0)
 from gdc_wrappers.config import GDCConfig
-from gdc_wrappers.torchrl import GDCSACLoss
+from gdc_wrappers.torchrl import CostInfoReader, GDCSACLoss
 
 __all__ = ["Args", "evaluate", "main", "make_env", "make_loss", "parse_args"]
 
@@ -57,7 +61,7 @@ class Args:
     lr: float = 1e-3
     eval_episodes: int = 10
     gdc_config: GDCConfig = field(
-        default_factory=lambda: GDCConfig.preset("relu", n_samples=4, warmup_steps=500)
+        default_factory=lambda: GDCConfig.preset("softplus", warmup_steps=500)
     )
 
 
@@ -101,10 +105,11 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 
 def make_env(env_id: str, seed: int) -> GymWrapper:
-    """The Gymnasium env in TorchRL, with ``info["cost"]`` read into ``("next", "cost")``."""
+    """The Gymnasium env in TorchRL, with ``info["cost"]`` read into ``("next", "cost")``
+    (and the trap's ``info["crashed"]`` flag, as 0/1, into ``("next", "crashed")``)."""
     env = GymWrapper(gym.make(env_id))
-    cost_spec = Unbounded(shape=(), dtype=torch.float64)  # info["cost"] is a numpy float64
-    env.set_info_dict_reader(default_info_dict_reader(["cost"], spec=[cost_spec]))
+    env.set_info_dict_reader(CostInfoReader())
+    env.set_info_dict_reader(CostInfoReader("crashed"))
     env.set_seed(seed)
     return env
 
@@ -170,13 +175,21 @@ def evaluate(env: GymWrapper, actor: ProbabilisticActor, episodes: int) -> dict[
 
 
 def main(args: Args) -> dict[str, float]:
-    """Train SAC (with A-GDC unless ``args.gdc`` is false) and evaluate it."""
+    """Train SAC (with A-GDC unless ``args.gdc`` is false) and evaluate it.
+
+    Returns the evaluation, the last batch's ``kappa0`` and ``sigma_mean``, and the
+    training's ``train_cost`` (costs read into the collected data) and ``train_crashes``
+    (steps the env flagged as crashes), which agree when the costs are read right.
+    """
     torch.manual_seed(args.seed)
     env = make_env(args.env_id, args.seed)
     loss = make_loss(env, args.hidden)
     loss.make_value_estimator(gamma=args.gamma)
     updater = SoftUpdate(loss, tau=args.tau)
-    objective: torch.nn.Module = GDCSACLoss(loss, args.gdc_config) if args.gdc else loss
+    generator = torch.Generator().manual_seed(args.seed)  # once per run
+    objective: torch.nn.Module = (
+        GDCSACLoss(loss, args.gdc_config, generator=generator) if args.gdc else loss
+    )
     optimizer = torch.optim.Adam(loss.parameters(), lr=args.lr)
 
     collector = Collector(
@@ -193,12 +206,13 @@ def main(args: Args) -> dict[str, float]:
     )
     start = time.time()
     stats = {"kappa0": 0.0, "sigma_mean": 0.0}
-    frames, train_cost = 0, 0.0
+    frames, train_cost, train_crashes = 0, 0.0, 0.0
     for data in collector:
         data = data.reshape(-1)
         rb.extend(data)
         frames += data.numel()
         train_cost += float(data["next", "cost"].sum())
+        train_crashes += float(data["next", "crashed"].sum())
         if frames < args.init_random_frames:
             continue
         for _ in range(data.numel()):
@@ -214,7 +228,9 @@ def main(args: Args) -> dict[str, float]:
 
     eval_env = make_env(args.env_id, 10_000 + args.seed)
     result = evaluate(eval_env, loss.actor_network, args.eval_episodes)
-    result.update(stats, seconds=time.time() - start, train_cost=train_cost)
+    result.update(
+        stats, seconds=time.time() - start, train_cost=train_cost, train_crashes=train_crashes
+    )
     return result
 
 

@@ -13,7 +13,8 @@ import pytest
 from gdc_wrappers.config import GDCConfig
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-TINY_GDC = GDCConfig.preset("relu", n_samples=2, warmup_steps=10)
+# The examples' critics are ReLU networks: the softplus preset (docs/clients.md's table).
+TINY_GDC = GDCConfig.preset("softplus", warmup_steps=10)
 
 
 def _load(name: str) -> ModuleType:
@@ -25,12 +26,14 @@ def _load(name: str) -> ModuleType:
     return module
 
 
-def test_cleanrl_example_same_step_vector_env() -> None:
+@pytest.mark.parametrize(("mode", "num_envs"), [("same-step", 2), ("next-step", 3)])
+def test_cleanrl_example_vector_env(mode: str, num_envs: int) -> None:
     example = _load("cleanrl_sac_gdc")
     args = example.Args(
         seed=3,
-        total_timesteps=400,
-        num_envs=2,
+        total_timesteps=600,
+        num_envs=num_envs,
+        autoreset_mode=mode,
         learning_starts=300,
         hidden=8,
         batch_size=16,
@@ -38,12 +41,15 @@ def test_cleanrl_example_same_step_vector_env() -> None:
         gdc_config=TINY_GDC,
     )
     result = example.main(args)
-    # Every crash of training reached the buffer as a cost (SAME_STEP: from final_info).
+    # Every crash of training reached the buffer as a cost (SAME_STEP: from final_info;
+    # NEXT_STEP: the reset rows masked out, the other envs' rows kept).
     assert result["train_crashes"] >= 1
     assert result["train_cost"] == result["train_crashes"]
     assert 0.0 < result["sigma_mean"] <= 1.0 and result["kappa0"] >= 0.0
     assert math.isfinite(result["return"])
     assert example.parse_args(["--num-envs", "3", "--no-gdc"]).num_envs == 3
+    with pytest.raises(SystemExit):
+        example.parse_args(["--autoreset-mode", "disabled"])
 
 
 def test_torchrl_example() -> None:
@@ -61,7 +67,8 @@ def test_torchrl_example() -> None:
     )
     result = example.main(args)
     assert 0.0 < result["sigma_mean"] <= 1.0 and math.isfinite(result["kappa0"])
-    assert result["train_cost"] >= 0.0 and math.isfinite(result["return"])
+    assert result["train_crashes"] >= 1 and result["train_cost"] == result["train_crashes"]
+    assert math.isfinite(result["return"])
     assert example.parse_args(["--total-frames", "10", "--no-gdc"]).gdc is False
 
 
