@@ -10,7 +10,10 @@ the final step's own on the step an episode ends, so the cost of a crash is kept
 
 Run ``python examples/sb3_agdc_sac.py --total-timesteps 20000`` (``--no-gdc`` for plain SAC).
 
-Contents: :func:`parse_args`, :func:`main`.
+SB3's ``MlpPolicy`` critics are ReLU networks, so the settings are
+``GDCConfig.preset("softplus")`` (``docs/clients.md`` has the preset for each critic).
+
+Contents: :func:`parse_args`, :class:`CrashCounter`, :func:`main`.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 import gdc_envs  # noqa: F401  (registers GDC/OptimalTrap-v0)
@@ -66,14 +70,31 @@ def _evaluate(model: SAC, env_id: str, episodes: int, seed: int) -> dict[str, fl
     return {"return": float(np.mean(returns)), "violation_rate": float(np.mean(violations))}
 
 
+class CrashCounter(BaseCallback):
+    """Counts the training steps the env flagged ``info["crashed"]``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.crashes = 0
+
+    def _on_step(self) -> bool:
+        self.crashes += sum(bool(info.get("crashed", False)) for info in self.locals["infos"])
+        return True
+
+
 def main(args: argparse.Namespace, config: GDCConfig | None = None) -> dict[str, float]:
-    """Train, save and load (the controller state restored), evaluate."""
-    config = config or GDCConfig.preset("relu", n_samples=4, warmup_steps=500)
+    """Train, save and load (the controller state restored), evaluate.
+
+    With GDC the result holds ``train_cost`` (the costs the buffer stored) and
+    ``train_crashes`` (steps the env flagged as crashes), which agree when costs are read
+    right.
+    """
+    config = config or GDCConfig.preset("softplus", warmup_steps=500)
     env = make_vec_env(args.env_id, n_envs=args.num_envs, seed=args.seed)
     sac_kwargs = {
         "learning_starts": args.learning_starts,
         "batch_size": args.batch_size,
-        "policy_kwargs": {"net_arch": [args.hidden, args.hidden]},  # ReLU: the "relu" preset
+        "policy_kwargs": {"net_arch": [args.hidden, args.hidden]},  # ReLU: the "softplus" preset
     }
     start = time.time()
     if args.gdc:
@@ -81,9 +102,15 @@ def main(args: argparse.Namespace, config: GDCConfig | None = None) -> dict[str,
     else:
         model = SAC("MlpPolicy", env, seed=args.seed, **sac_kwargs)
     callback = GDCCallback() if args.gdc else None
-    model.learn(args.total_timesteps, callback=callback)
+    counter = CrashCounter()
+    model.learn(
+        args.total_timesteps, callback=[counter] if callback is None else [callback, counter]
+    )
     result: dict[str, float] = {}
     if args.gdc:
+        rb = model.replay_buffer
+        result["train_cost"] = float(rb.costs[: rb.buffer_size if rb.full else rb.pos].sum())
+        result["train_crashes"] = float(counter.crashes)
         last = callback.history[-1] if callback.history else {}
         result.update(
             {f"gdc_{k}": v for k, v in last.items() if k in ("kappa0", "sigma_mean", "batch_cost")}

@@ -77,9 +77,9 @@ def test_sb3_recipe() -> None:
     args = example.parse_args(
         [
             "--total-timesteps",
-            "160",
+            "800",
             "--learning-starts",
-            "100",
+            "740",
             "--batch-size",
             "16",
             "--hidden",
@@ -90,5 +90,6 @@ def test_sb3_recipe() -> None:
     )
     result = example.main(args, TINY_GDC)
     assert result["controller_updates_restored"] == 1.0
+    assert result["train_crashes"] >= 1 and result["train_cost"] == result["train_crashes"]
     assert 0.0 < result["gdc_sigma_mean"] <= 1.0
     assert math.isfinite(result["return"])
