@@ -169,3 +169,21 @@ def test_spaces_are_checked_up_front() -> None:
     with pytest.raises(TypeError, match=r"continuous Box action space.*Discrete\(3\)"):
         CostReplayBuffer(8, OBS_SPACE, action_space=gym.spaces.Discrete(3))
     CostReplayBuffer(8, gym.spaces.Discrete(5), ACT_SPACE)
+
+
+@pytest.mark.parametrize(
+    "cost", [1.0, 1, True, np.float32(1.0), np.bool_(True), np.asarray(1.0), np.array([1.0])]
+)
+def test_every_scalar_cost_type_is_stored(cost) -> None:
+    rb = CostReplayBuffer(8, OBS_SPACE, ACT_SPACE, n_envs=1)
+    z = np.zeros((1, 2), np.float32)
+    rb.add(z, z, z, np.zeros(1), np.zeros(1), [{"cost": cost}])
+    assert rb.costs[0, 0] == 1.0
+
+
+@pytest.mark.parametrize("cost", ["one", None, np.zeros(2), -1.0, float("inf")])
+def test_a_cost_that_is_not_one_number_is_refused(cost) -> None:
+    rb = CostReplayBuffer(8, OBS_SPACE, ACT_SPACE, n_envs=1)
+    z = np.zeros((1, 2), np.float32)
+    with pytest.raises(ValueError, match=r"cost.* (one number|finite number >= 0)"):
+        rb.add(z, z, z, np.zeros(1), np.zeros(1), [{"cost": cost}])
