@@ -301,3 +301,22 @@ def test_the_generator_reaches_the_stein_estimator() -> None:
         GDCSACLoss(loss, CFG, adaptive=False, generator=torch.Generator().manual_seed(9))
     )
     assert not torch.allclose(other[0], first)
+
+
+def test_cost_reader_in_a_serial_env_reads_every_crash() -> None:
+    """One reader per wrapped env; TorchRL's SerialEnv batches them (the documented route)."""
+    from torchrl.envs import SerialEnv
+
+    def make() -> GymWrapper:
+        env = GymWrapper(_CostAs(gym.make("GDC/OptimalTrap-v0"), float))
+        env.set_info_dict_reader(CostInfoReader())
+        return env.set_info_dict_reader(CostInfoReader("crashed"))
+
+    env = SerialEnv(2, make)
+    env.set_seed(0)
+    dive = torch.tensor([[1.0, -1.0], [0.9, -1.0]])
+    td = env.rollout(40, lambda td: td.set("action", dive), break_when_any_done=False)
+    env.close()
+    costs, crashes = td["next", "cost"], td["next", "crashed"]
+    assert costs.shape == (2, 40) and costs.dtype == torch.float64
+    assert crashes.sum() >= 4 and torch.equal(costs, crashes)
