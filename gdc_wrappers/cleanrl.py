@@ -8,7 +8,8 @@ Classes:
     * :class:`CostReplayBufferSamples` - the sampled batch: SB3's fields plus ``costs``, with
       ``rewards``, ``dones`` and ``costs`` flat ``(B,)``.
 
-The script's loop changes in two places::
+The script's loop changes in two places (``controller`` and ``generator`` are created once,
+before it)::
 
     rb = CostReplayBuffer(args.buffer_size, envs.single_observation_space,
                           envs.single_action_space, device, n_envs=args.num_envs)
@@ -19,7 +20,7 @@ The script's loop changes in two places::
     data = rb.sample(args.batch_size)
     rewards = gdc_shaped_rewards(data.rewards, data.next_observations, next_actions,
                                  [qf1_target, qf2_target], config, controller=controller,
-                                 costs=data.costs).rewards
+                                 costs=data.costs, generator=generator).rewards
     next_q = rewards + (1 - data.dones) * args.gamma * min_q_next.view(-1)
 
 Why the flat fields: SB3 samples ``rewards`` and ``dones`` as ``(B, 1)``;

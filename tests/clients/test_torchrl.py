@@ -76,6 +76,7 @@ def _batch(seed: int = 1) -> TensorDict:
     )
 
 
+# The Stein (Gaussian) preset on purpose: it draws from the generator, which the tests follow.
 CFG = GDCConfig.preset("relu", n_samples=2, warmup_steps=2, kappa0=0.5)
 
 
