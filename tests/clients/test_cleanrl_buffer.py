@@ -187,3 +187,20 @@ def test_a_cost_that_is_not_one_number_is_refused(cost) -> None:
     z = np.zeros((1, 2), np.float32)
     with pytest.raises(ValueError, match=r"cost.* (one number|finite number >= 0)"):
         rb.add(z, z, z, np.zeros(1), np.zeros(1), [{"cost": cost}])
+
+
+def test_masked_rows_are_forgotten_when_overwritten() -> None:
+    rb = CostReplayBuffer(8, OBS_SPACE, ACT_SPACE, n_envs=2)  # 4 rows of 2 envs
+    z = np.zeros((2, 2), np.float32)
+    infos = [{"cost": 0.0}] * 2
+    rb.add(z + 99, z, z, np.zeros(2), np.zeros(2), infos, mask=[False, True])
+    for t in range(3):
+        rb.add(z + t, z, z, np.zeros(2), np.zeros(2), infos)
+    seen = rb.sample(400).observations[:, 0]
+    assert (seen == 99).sum() > 0 and rb.valid[0].tolist() == [False, True]
+    rb.add(z + 3, z, z, np.zeros(2), np.zeros(2), infos)  # the buffer wraps onto row 0
+    assert rb.valid.all() and not (rb.sample(400).observations[:, 0] == 99).any()
+    np.random.seed(1)  # noqa: NPY002  (back on SB3's own sampling)
+    a = rb.sample(16).observations
+    np.random.seed(1)  # noqa: NPY002
+    torch.testing.assert_close(a, ReplayBuffer.sample(rb, 16).observations)
