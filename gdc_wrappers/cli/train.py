@@ -97,14 +97,15 @@ def run(args: argparse.Namespace) -> int:
     model_path, meta_path = model_paths(args.out)
     check_output_file(str(model_path), "--out")
     if args.tensorboard:
+        if args.variant not in _SB3_NAMES:
+            raise UsageError(
+                f"--tensorboard: variant {args.variant!r} has no TensorBoard logging; it is "
+                f"written for the Stable-Baselines3 variants {', '.join(sorted(_SB3_NAMES))}"
+            )
         check_output_dir(args.tensorboard, "--tensorboard")
     check_env(args.env)
     variant = VARIANTS[args.variant]
-    extra = (
-        {"tensorboard_log": args.tensorboard}
-        if args.tensorboard and variant.name in _SB3_NAMES
-        else {}
-    )
+    extra = {"tensorboard_log": args.tensorboard} if args.tensorboard else {}
     agent = build_agent(args.variant, args.env, args.seed, None, args.device, net=args.net, **extra)
     callback = None
     if variant.uses_gdc:
@@ -135,4 +136,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-_SB3_NAMES = {"sac", "agdc", "agdc-paper", "agdc-running", "gdc-grad", "gdc-hess", "gdc-fixed"}
+#: The variants built on SB3 (their logger writes TensorBoard with ``--tensorboard``).
+_SB3_NAMES = {
+    "sac",
+    "agdc",
+    "agdc-paper",
+    "agdc-running",
+    "gdc-grad",
+    "gdc-hess",
+    "gdc-fixed",
+    "sac-lag",
+}

@@ -195,6 +195,16 @@ def test_uncreatable_outputs(blocked, tmp_path, capsys):
     _fails(["train", "--tensorboard", str(blocked)], capsys, "--tensorboard")
 
 
+@pytest.mark.parametrize("variant", ["pcpo", "focops"])
+def test_tensorboard_for_a_variant_without_it_is_refused(variant, tmp_path, capsys):
+    _fails(
+        ["train", "--variant", variant, "--tensorboard", str(tmp_path / "tb")],
+        capsys,
+        "--tensorboard",
+        variant,
+    )
+
+
 def test_output_that_is_a_folder(tmp_path, capsys):
     _fails(["train", "--out", str(tmp_path)], capsys, str(tmp_path))
 

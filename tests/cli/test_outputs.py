@@ -38,3 +38,11 @@ def test_train_writes_model_zip_and_settings_json_beside_it(out, tmp_path, capsy
     assert json.loads(meta.read_text())["variant"] == "sac"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json", "m.zip"]
     assert "saved" in capsys.readouterr().out
+
+
+def test_train_writes_tensorboard_files_for_the_constrained_sac_baseline(tmp_path):
+    pytest.importorskip("tensorboard")
+    tb = tmp_path / "tb"
+    argv = ["train", "--variant", "sac-lag", "--steps", "20", "--out", str(tmp_path / "m")]
+    assert main([*argv, "--tensorboard", str(tb)]) == 0
+    assert list(tb.rglob("events.out.tfevents.*")), sorted(tb.rglob("*"))
