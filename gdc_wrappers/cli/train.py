@@ -97,10 +97,14 @@ def run(args: argparse.Namespace) -> int:
     model_path, meta_path = model_paths(args.out)
     check_output_file(str(model_path), "--out")
     if args.tensorboard:
-        if args.variant not in _SB3_NAMES:
+        # The SAC-based variants log through SB3's logger; the on-policy baselines have none.
+        from ..lab.settings import SAC_BASED_VARIANTS
+
+        sb3_variants = sorted(v for v in SAC_BASED_VARIANTS if v in VARIANTS)
+        if args.variant not in sb3_variants:
             raise UsageError(
                 f"--tensorboard: variant {args.variant!r} has no TensorBoard logging; it is "
-                f"written for the Stable-Baselines3 variants {', '.join(sorted(_SB3_NAMES))}"
+                f"written for the Stable-Baselines3 variants {', '.join(sb3_variants)}"
             )
         check_output_dir(args.tensorboard, "--tensorboard")
     check_env(args.env)
@@ -134,16 +138,3 @@ def run(args: argparse.Namespace) -> int:
         )
     print(line)
     return 0
-
-
-#: The variants built on SB3 (their logger writes TensorBoard with ``--tensorboard``).
-_SB3_NAMES = {
-    "sac",
-    "agdc",
-    "agdc-paper",
-    "agdc-running",
-    "gdc-grad",
-    "gdc-hess",
-    "gdc-fixed",
-    "sac-lag",
-}
