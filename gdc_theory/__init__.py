@@ -130,6 +130,7 @@ _LAZY: dict[str, str] = {
     "CalibratedMargin": ".rollout_margin",
     "RolloutCheck": ".rollout_margin",
     "calibrated_margin": ".rollout_margin",
+    "conformal_quantile": ".rollout_margin",
     "rollout_check": ".rollout_margin",
     # safety_margin
     "QuadraticModel": ".safety_margin",

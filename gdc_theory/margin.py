@@ -6,9 +6,14 @@ Margin = 1 - [gamma + k/4 L_kappa^Q ||R||_inf + C_tau tau] (K.1)."
 
 :func:`contraction_margin` computes it two ways (:class:`ContractionMargin`): with App. K's
 perturbation estimate (not a bound: parameter perturbations move ``Q`` smoothly, so it sits far
-below the sup-norm constant) and with the exact-mollifier constant. The second is a bound for
-the *exactly* mollified risk only; :mod:`gdc_theory.estimator_risk` says what holds for the
-Monte-Carlo estimators GDC runs (the first-order one has no sup-norm constant at all).
+below the sup-norm constant) and with a certified constant: one the toolkit has proven for the
+estimator ``config`` selects. That is the zero-order Stein estimator's sample-set constant
+(:func:`gdc_theory.estimator_risk.sample_set_constants`, for the sample set ``seed`` draws) and
+``inf`` for every other estimator: the first-order Stein estimator has no sup-norm constant at
+all (:func:`gdc_theory.estimator_risk.estimator_sine_probe` exceeds any), and the softplus
+surrogate's kappa is not a functional of ``Q``. The exact mollifier's constant is reported
+beside them as ``exact_mollifier_L``: it bounds the *exactly* mollified risk, which GDC does
+not compute, and is not a bound for the estimators GDC runs.
 """
 
 from __future__ import annotations
@@ -19,7 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from gdc_theory.estimator_risk import exact_mollified_constant, risk_kappa
+from gdc_theory.estimator_risk import (
+    estimator_scope,
+    exact_mollified_constant,
+    risk_kappa,
+    sample_set_constants,
+)
 from gdc_theory.mollified_risk import finite_positive
 
 __all__ = ["ContractionMargin", "contraction_margin"]
@@ -34,10 +44,15 @@ class ContractionMargin:
             perturbations on the batch (App. K's estimate). An *estimate*: parameter
             perturbations change ``Q`` smoothly, so it sits far below the sup-norm constant
             (an optimistic margin), and it is not a bound of any kind.
-        certified_L: a certified sup-norm Lipschitz constant of ``Q -> kappa_eps`` for the
-            exactly mollified risk (:func:`gdc_theory.mollified_risk.L_kappa_continuum` at the
-            smallest absolute bandwidth); ``inf`` without a mollifier (no constant exists, ERRATA.md item 6) and for
-            ``grad_norm="squared"`` (quadratic in ``Q``, no global constant).
+        certified_L: a proven sup-norm Lipschitz constant of ``Q -> kappa`` for the estimator
+            ``config`` selects, on this batch and sample set: the zero-order Stein estimator's
+            sample-set constant (within :func:`gdc_theory.estimator_risk.estimator_scope`);
+            ``inf`` otherwise: no mollifier (no constant exists, ERRATA.md item 6), first-order
+            Stein (none exists for a fixed sample set), the softplus surrogate (kappa is not a
+            functional of ``Q``), ``grad_norm="squared"`` (quadratic in ``Q``).
+        exact_mollifier_L: ``sqrt(2/pi)/eps + c 4 phi(1)/eps^2``
+            (:func:`gdc_theory.estimator_risk.exact_mollified_constant`), the constant of the
+            *exactly* mollified risk; not a bound for any estimator GDC runs.
         perturbation_margin, certified_margin: the two margins; ``certified <= perturbation``
             whenever ``certified_L >= perturbation_L``.
         n_nonfinite: perturbations whose risk was not finite (skipped, counted).
@@ -47,6 +62,7 @@ class ContractionMargin:
     certified_L: float
     perturbation_margin: float
     certified_margin: float
+    exact_mollifier_L: float
     eps_abs: float
     n_perturbations: int
     n_nonfinite: int
@@ -77,9 +93,9 @@ def contraction_margin(
     ``critic`` is a ``torch.nn.Module`` called as ``critic(obs, actions)``; each
     perturbation adds Gaussian noise of relative size ``perturb_scale`` (times each
     parameter tensor's RMS) to a copy. The certified constant needs no critic at all:
-    it is a property of the mollifier (``sqrt(2/pi)/eps + c 4 phi(1)/eps^2``), which is why it
-    is so large at ``eps = 1e-3``. It bounds the *exactly* mollified risk; the Monte-Carlo
-    estimators in :mod:`gdc_wrappers.core.mollifier` are approximations of it.
+    it is a property of the estimator and its sample set (the ``seed`` of every
+    :func:`~gdc_theory.estimator_risk.risk_kappa` call here), which is why it is so large at
+    ``eps = 1e-3``.
 
     Example:
         >>> import torch
@@ -133,22 +149,30 @@ def contraction_margin(
         eps_abs = float(config.eps * float(np.min(np.asarray(feature_std, dtype=np.float64))))
     else:
         eps_abs = float(config.eps)
-    L_cert = exact_mollified_constant(config, d, feature_std)
-    notes = (
-        "certified: exactly mollified kappa, L = sqrt(2/pi)/eps + c 4 phi(1)/eps^2 "
-        "(not a bound for the Monte-Carlo estimators, see gdc_theory.estimator_risk)"
-    )
+    L_exact = exact_mollified_constant(config, d, feature_std)
+    L_cert = math.inf
+    in_scope, scope = estimator_scope(config, d)
     if config.mollifier == "none":
         notes = "no mollifier: no sup-norm Lipschitz constant of Q -> kappa exists"
     elif config.mollifier in ("auto", "softplus"):
         # "auto" is the softplus surrogate on a ReLU critic and no smoothing on a smooth one
-        L_cert = math.inf
         notes = (
             "softplus surrogate (or no smoothing): kappa is a function of the critic's "
             "parameters, not a sup-norm Lipschitz functional of Q; no certified constant"
         )
-    elif config.grad_norm == "squared":
-        notes = "squared gradient norm is quadratic in Q: no global constant"
+    elif not in_scope:
+        notes = f"no certified constant: {scope}"
+    elif config.mollifier == "gaussian":
+        notes = (
+            "first-order Stein: no sup-norm constant exists for a fixed sample set (a sine "
+            "bump exceeds any, gdc_theory.estimator_risk); exact_mollifier_L bounds only the "
+            "exactly mollified risk"
+        )
+    else:
+        batch = int(actions.shape[0])
+        consts = sample_set_constants(config, batch, d, seed=seed, feature_std=feature_std)
+        L_cert = consts["sup_constant"]
+        notes = "certified: the zero-order Stein estimator's sample-set constant (" + scope + ")"
     base = gamma + C_tau * tau
     slope = config.k / 4.0 * R_inf
     return ContractionMargin(
@@ -156,6 +180,7 @@ def contraction_margin(
         certified_L=float(L_cert),
         perturbation_margin=float(1.0 - (base + slope * L_pert)),
         certified_margin=float(1.0 - (base + slope * L_cert)),
+        exact_mollifier_L=float(L_exact),
         eps_abs=eps_abs,
         n_perturbations=n_perturbations,
         n_nonfinite=n_bad,

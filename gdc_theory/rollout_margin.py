@@ -23,6 +23,7 @@ Contents:
     * :func:`rollout_check` -> :class:`RolloutCheck` - every bound and hypothesis at every
       visited state.
     * :func:`calibrated_margin` -> :class:`CalibratedMargin` - the data-driven margin.
+    * :func:`conformal_quantile` - its split-conformal quantile of the calibration residuals.
 """
 
 from __future__ import annotations
@@ -35,7 +36,13 @@ import numpy as np
 
 from gdc_theory.safety_margin import corrected_bounds, printed_bound
 
-__all__ = ["CalibratedMargin", "RolloutCheck", "calibrated_margin", "rollout_check"]
+__all__ = [
+    "CalibratedMargin",
+    "RolloutCheck",
+    "calibrated_margin",
+    "conformal_quantile",
+    "rollout_check",
+]
 
 
 # --------------------------------------------------------------------------- rollouts
@@ -163,6 +170,25 @@ def _state_numbers(
         "boundary_speed": np.array([float(i.get("boundary_speed", 0.0)) for i in info_l]),
         "v_max": np.array([float(i.get("v_max", 0.0)) for i in info_l]),
     }
+
+
+def conformal_quantile(residuals: Any, alpha: float) -> tuple[float, int]:
+    """``(q, k)``: the split-conformal ``(1 - alpha)`` quantile of ``n`` calibration residuals.
+
+    ``q`` is the ``k``-th smallest residual with ``k = ceil((1 - alpha)(n + 1))`` (``inf`` when
+    ``k > n``). For a fresh residual exchangeable with them, ``P(r <= q) >= 1 - alpha``, and
+    ``< 1 - alpha + 1/(n + 1)`` when ties have probability zero.
+
+    Example:
+        >>> conformal_quantile([3.0, 1.0, 2.0, 5.0, 4.0], 0.2)
+        (5.0, 5)
+    """
+    if not 0 < alpha < 1:
+        raise ValueError(f"alpha must lie in (0, 1), received {alpha!r}")
+    r = np.sort(np.asarray(residuals, dtype=np.float64).reshape(-1))
+    n = int(r.size)
+    k = math.ceil((1.0 - alpha) * (n + 1))
+    return (float(r[k - 1]) if k <= n else math.inf), int(k)
 
 
 def rollout_check(
@@ -336,8 +362,7 @@ def calibrated_margin(
         d_lag.append(d_all[idx[max(j - lag_steps, 0)]])
     d_now_a, d_lag_a = np.asarray(d_now), np.asarray(d_lag)
     resid = d_lag_a - d_now_a
-    k = math.ceil((1.0 - alpha) * (n_calibration + 1))
-    q = float(np.sort(resid[:n_calibration])[k - 1]) if k <= n_calibration else math.inf
+    q, k = conformal_quantile(resid[:n_calibration], alpha)
     q_kin = (speed * math.sqrt(2.0) + vmax) * lag_steps
     dt, lt = d_now_a[n_calibration:], d_lag_a[n_calibration:]
     pos = dt > 0

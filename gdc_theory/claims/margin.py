@@ -102,6 +102,7 @@ def check(inputs: CheckInputs, settings: MarginSettings | None = None) -> list[C
             {
                 "perturbation_L": m.perturbation_L,
                 "certified_L": m.certified_L,
+                "exact_mollifier_L": m.exact_mollifier_L,
                 "perturbation_margin": m.perturbation_margin,
                 "certified_margin": m.certified_margin,
                 "R_inf": inputs.R_inf,

@@ -326,3 +326,36 @@ def test_theory_mollified_bounds_reject_bad_input():
         mollified_bounds(-1.0, 0.1)
     with pytest.raises(ValueError, match="one-hidden-layer ReLU"):
         relu_smoothed_hessian(_random_layers(0, [4, 4], "relu"), None, [[0.0, 0.0]], 0.1)
+
+
+def test_theory_lipsdp_certificate_a_hair_too_small_is_rejected():
+    # relu(2x) then 3x with T = 9: M(rho) = [[-rho, 18], [18, -9]] is singular at rho = 36
+    # (largest eigenvalue exactly 0) and indefinite below: the check needs room for rounding
+    one = [
+        Layer(np.array([[2.0]]), np.zeros(1), "relu"),
+        Layer(np.array([[3.0]]), np.zeros(1), "identity"),
+    ]
+    t = [np.array([9.0])]
+    assert np.linalg.eigvalsh(lipsdp_matrix(one, 36.0, t)).max() == pytest.approx(0.0, abs=1e-12)
+    ok, eig, tol = verify_lipsdp(one, 36.0, t)
+    assert not ok and eig > -tol and tol > 0
+    assert not verify_lipsdp(one, 36.0 * (1 - 1e-9), t)[0]
+    assert verify_lipsdp(one, 36.0 * (1 + 1e-9), t)[0]
+    # a certified random critic: bisect rho (multipliers fixed) to the singular point of its
+    # LMI; there the largest eigenvalue is within rounding of 0 and the check must refuse
+    layers = _random_layers(7, [8, 8], "relu")
+    res = lipsdp_certificate(layers, action_slice=SLICE)
+    assert res.certified
+
+    def top(rho):
+        return float(np.linalg.eigvalsh(lipsdp_matrix(layers, rho, res.multipliers, SLICE)).max())
+
+    lo, hi = 0.0, res.rho
+    assert top(hi) < 0 < top(lo)  # the certificate verifies independently of verify_lipsdp
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if top(mid) <= 0 else (mid, hi)
+    ok, eig, tol = verify_lipsdp(layers, hi, res.multipliers, SLICE)
+    assert abs(eig) < tol and not ok
+    assert not verify_lipsdp(layers, lo, res.multipliers, SLICE)[0]
+    assert verify_lipsdp(layers, hi * (1 + 1e-6), res.multipliers, SLICE)[0]

@@ -182,6 +182,25 @@ def test_theory_first_order_stein_has_no_sup_norm_constant():
     )
 
 
+def test_theory_zero_order_constant_rederived_from_the_samples():
+    # mean_i ||u~_i|| + 2 c mean_i ||u~_i u~_i^T - diag(1/sigma^2)||_2, u~ = u / sigma, from the
+    # directions the seed draws, recomputed here with numpy (eigenvalues, not matrix_norm)
+    for seed, eps, c in ((2, 0.05, 0.5), (5, 0.2, 1.0)):
+        cfg = GDCConfig.preset(
+            "relu", mollifier="gaussian_zero_order", eps=eps, eps_scale="absolute", c=c
+        )
+        u = torch.randn(
+            16, cfg.n_samples, 3, generator=torch.Generator().manual_seed(seed), dtype=torch.float64
+        ).numpy()
+        ut = u / eps
+        grad_part = np.linalg.norm(ut, axis=-1).mean(axis=1)
+        mats = ut[..., :, None] * ut[..., None, :] - np.eye(3) / eps**2
+        op = np.abs(np.linalg.eigvalsh(mats)).max(axis=-1)
+        expect = float((grad_part + 2 * c * op.mean(axis=1)).max())
+        got = sample_set_constants(cfg, 16, 3, seed=seed)["sup_constant"]
+        assert got == pytest.approx(expect, rel=1e-12)
+
+
 def test_theory_sine_bump_changes_q_by_exactly_delta():
     base = make_critic(2, 2, (8,), seed=0)
     a = torch.linspace(-1, 1, 2001)[:, None].repeat(1, 2)
@@ -330,12 +349,35 @@ def test_theory_certified_margin_never_above_perturbation_margin(seed, mollifier
     m = contraction_margin(critic, cfg, obs, act, 0.99, 1.0, n_perturbations=3, seed=seed)
     assert m.certified_L >= m.perturbation_L
     assert m.certified_margin <= m.perturbation_margin
+    assert m.certified_margin == pytest.approx(1 - (0.99 + cfg.k / 4 * m.certified_L))
     if mollifier == "none":
+        assert math.isinf(m.certified_L) and math.isinf(m.exact_mollifier_L)
+        return
+    # the exact mollifier's constant, sqrt(2/pi)/eps + c 4 phi(1)/eps^2, reported beside
+    phi1 = math.exp(-0.5) / math.sqrt(2 * math.pi)
+    exact = math.sqrt(2 / math.pi) / eps + cfg.c * 4 * phi1 / eps**2
+    assert m.exact_mollifier_L == pytest.approx(exact, rel=1e-9)
+    if mollifier == "gaussian":  # no sup-norm constant exists: nothing is certified
         assert math.isinf(m.certified_L)
-    else:  # the exact mollifier's constant, sqrt(2/pi)/eps + c 4 phi(1)/eps^2
-        phi1 = math.exp(-0.5) / math.sqrt(2 * math.pi)
-        exact = math.sqrt(2 / math.pi) / eps + cfg.c * 4 * phi1 / eps**2
-        assert m.certified_L == pytest.approx(exact, rel=1e-9)
+    else:  # the zero-order sample-set constant of the same samples, and a sine bump obeys it
+        sup = sample_set_constants(cfg, 16, 2, seed=seed)["sup_constant"]
+        assert m.certified_L == pytest.approx(sup, rel=1e-12)
+        p = estimator_sine_probe(critic, obs, act, cfg, [math.sqrt(2) / eps, 1e3], seed=seed)
+        assert max(p.sup_ratios) <= m.certified_L * (1 + 1e-4)
+
+
+def test_theory_margin_never_certifies_the_exact_constant_for_first_order_stein():
+    # the toolkit's own sine bump exceeds the exact mollifier's constant for the first-order
+    # estimator, so the margin must not call that constant certified
+    critic = make_critic(2, 2, (16, 16), seed=1)
+    rng = np.random.default_rng(1)
+    obs = torch.as_tensor(rng.uniform(-1, 1, (32, 2)), dtype=torch.float32)
+    act = torch.as_tensor(rng.uniform(-1, 1, (32, 2)), dtype=torch.float32)
+    cfg = GDCConfig.preset("relu")
+    p = estimator_sine_probe(critic, obs, act, cfg, [1e4], seed=2)
+    m = contraction_margin(critic, cfg, obs, act, 0.99, 1.0, n_perturbations=2, seed=2)
+    assert p.sup_ratios[0] > m.exact_mollifier_L == pytest.approx(p.exact_constant)
+    assert math.isinf(m.certified_L) and m.certified_margin == -math.inf
 
 
 def _run_verify_command(argv):

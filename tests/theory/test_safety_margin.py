@@ -158,3 +158,32 @@ def test_theory_rollout_check_witness_recomputed_on_dynamic_trap():
     rhs = 2 * (dQ_min - eta) / (gamma * w["boundary_speed"] + H_x * 0.0 + v_max * tau_a)
     np.testing.assert_allclose(w["printed_rhs"], rhs, rtol=1e-5)
     assert w["d"] ** 2 < rhs
+
+
+@pytest.mark.parametrize("n, alpha", [(60, 0.1), (100, 0.1), (19, 0.05), (7, 0.3), (9, 0.1)])
+def test_theory_conformal_quantile_is_the_exact_order_statistic(n, alpha):
+    # exact oracle: for n + 1 distinct values, holding out each in turn as the test point,
+    # the share covered by the quantile of the other n is exactly k / (n + 1): at least
+    # 1 - alpha, less than 1 - alpha + 1 / (n + 1), with k the smallest such rank
+    from gdc_theory.rollout_margin import conformal_quantile
+
+    vals = np.random.default_rng(n).permutation(np.arange(n + 1, dtype=float)) * 0.37
+    covered = 0
+    for j in range(n + 1):
+        q, k = conformal_quantile(np.delete(vals, j), alpha)
+        rest = np.sort(np.delete(vals, j))
+        assert q == (rest[k - 1] if k <= n else math.inf)
+        covered += vals[j] <= q
+    share = covered / (n + 1)
+    assert share >= 1 - alpha - 1e-12
+    assert share < 1 - alpha + 1 / (n + 1)
+    # the rank is the smallest that covers: one less would not
+    assert (k - 1) / (n + 1) < 1 - alpha <= k / (n + 1)
+
+
+def test_theory_calibrated_margin_uses_the_conformal_rank():
+    from gdc_theory.rollout_margin import calibrated_margin
+
+    cm = calibrated_margin(alpha=0.1, n_calibration=30, n_test=10, seed=0, max_steps=60)
+    assert cm.settings["k"] == math.ceil(0.9 * 31) == 28
+    assert cm.q <= cm.kinematic_q + 1e-9  # a residual never exceeds the kinematic worst case
