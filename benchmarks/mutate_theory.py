@@ -5,10 +5,13 @@ constant halved, an off-by-one in an order statistic, a sign). For each one, in 
 script copies the tracked files of the repository to a temporary directory, applies that one
 edit, and runs ``pytest -q -x -k theory`` there with the THEORY.md golden comparison
 deselected (re-rendering THEORY.md after a bug would silence it, so it does not count as a
-catch). A mutant is *caught* when some other test fails, *missed* when all pass.
+catch), and the docstring examples too unless ``--with-doctests`` (their numbers are written
+down beside the code they check). A mutant is *caught* when some other test fails, *missed* when all pass (*error* when pytest
+stops on an error that is not a failed test, twice).
 
 Run ``python benchmarks/mutate_theory.py`` (``--only NAME ...`` for some mutants,
-``--list`` to print them). Slow (up to a minute per missed mutant); not part of the suite.
+``--list`` to print them, ``--json OUT`` to write the outcomes, which
+``python -m gdc_theory.render`` puts in THEORY.md). Slow (up to a minute per missed mutant); not part of the suite.
 It exits 1 when a mutant is missed or does not apply.
 
 Contents:
@@ -21,6 +24,7 @@ Contents:
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
@@ -34,17 +38,20 @@ __all__ = ["MUTANTS", "Mutant", "main", "run_mutant"]
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = "tests/theory/test_report.py::test_theory_md_is_rendered_from_the_quick_report"
+DOCTESTS = "--deselect=tests/theory/test_doctests.py::test_theory_docstring_examples"
 
 
 @dataclass(frozen=True)
 class Mutant:
-    """One edit of the toolkit: ``old`` (which must occur exactly once in ``path``) -> ``new``."""
+    """One edit of the toolkit: ``old`` (which must occur exactly once in ``path``) -> ``new``;
+    ``equivalent`` says why a surviving mutant is equivalent in practice."""
 
     name: str
     path: str
     old: str
     new: str
     why: str
+    equivalent: str = ""  # why no test can tell it apart, for a mutant that survives
 
 
 MUTANTS: tuple[Mutant, ...] = (
@@ -52,8 +59,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "lipsdp-accept-tol-sign",
         "gdc_theory/gradient_lipschitz.py",
-        "return bool(eig <= -tol), eig, tol",
-        "return bool(eig <= tol), eig, tol",
+        "return bool(top <= -tol), top, tol",
+        "return bool(top <= tol), top, tol",
         "tolerance direction: a certificate whose LMI is not negative definite is accepted",
     ),
     Mutant(
@@ -74,9 +81,10 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "lipsdp-solver-accept-tol-sign",
         "gdc_theory/gradient_lipschitz.py",
-        "    if eig <= -tol:\n",
+        "    if ok0:\n",
         "    if eig <= tol:\n",
         "tolerance direction: the solver's rho accepted without the strict margin",
+        equivalent="equivalent in practice: it differs only when SCS's rho lands within 16 n eps_64 times the norm of M of the LMI's singular point (SCS's answers are off by ~1e-6 relative); a result it accepted would still fail the re-verification the tests apply to every certificate",
     ),
     Mutant(
         "modulus-slope-k-over-2",
@@ -153,16 +161,19 @@ def run_mutant(m: Mutant, extra: list[str] | None = None) -> tuple[str, str, flo
         env = dict(os.environ, PYTHONPATH=str(dst), PYTHONDONTWRITEBYTECODE="1")
         cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider"]
         cmd += ["-k", "theory", "--deselect", GOLDEN, *(extra or [])]
-        proc = subprocess.run(cmd, cwd=dst, env=env, capture_output=True, text=True)
+        for _attempt in range(2):  # an ERROR (collection, not a failed test) is retried once
+            proc = subprocess.run(cmd, cwd=dst, env=env, capture_output=True, text=True)
+            out = proc.stdout.splitlines()
+            failed = [ln.split(" ", 1)[1] for ln in out if ln.startswith("FAILED ")]
+            if proc.returncode == 0 or failed:
+                break
         dt = time.perf_counter() - t0
         if proc.returncode == 0:
             return "missed", "", dt
-        failed = [
-            ln.split(" ", 1)[1] for ln in proc.stdout.splitlines() if ln.startswith("FAILED ")
-        ]
         if not failed:
-            failed = [ln for ln in proc.stdout.splitlines() if ln.startswith("ERROR ")]
-        return "caught", (failed[0] if failed else f"rc {proc.returncode}")[:110], dt
+            errors = [ln for ln in out if ln.startswith("ERROR ")]
+            return "error", (errors[0] if errors else f"rc {proc.returncode}")[:110], dt
+        return "caught", failed[0].split(" - ")[0][:110], dt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -170,6 +181,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--only", nargs="*", default=None, help="mutant names")
     p.add_argument("--list", action="store_true", help="print the mutants and exit")
+    p.add_argument("--json", default=None, metavar="OUT", help="also write the outcomes as JSON")
+    p.add_argument(
+        "--with-doctests",
+        action="store_true",
+        help="let the docstring examples count as catches (default: deselected, like the "
+        "golden file: a hard-coded example is re-written with the code)",
+    )
     args = p.parse_args(argv)
     todo = [m for m in MUTANTS if args.only is None or m.name in args.only]
     if args.list:
@@ -177,13 +195,25 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{m.name:32s} {m.path}: {m.why}")
         return 0
     bad = 0
+    rows = []
     for m in todo:
-        outcome, detail, dt = run_mutant(m)
+        outcome, detail, dt = run_mutant(m, [] if args.with_doctests else [DOCTESTS])
         bad += outcome != "caught"
         print(f"{outcome:7s} {m.name:32s} {dt:6.1f} s  {detail}", flush=True)
-    print(
-        f"\n{len(todo) - bad}/{len(todo)} mutants caught (golden THEORY.md comparison deselected)"
-    )
+        rows.append(
+            {
+                "name": m.name,
+                "path": m.path,
+                "why": m.why,
+                "outcome": outcome,
+                "caught_by": detail if outcome == "caught" else "",
+                "equivalent": m.equivalent if outcome != "caught" else "",
+            }
+        )
+    if args.json is not None:
+        Path(args.json).write_text(json.dumps({"mutants": rows}, indent=2) + "\n")
+    left_out = "golden THEORY.md comparison" + ("" if args.with_doctests else " and doctests")
+    print(f"\n{len(todo) - bad}/{len(todo)} mutants caught ({left_out} deselected)")
     return 1 if bad else 0
 
 

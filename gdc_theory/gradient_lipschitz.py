@@ -273,10 +273,13 @@ def lipsdp_matrix(
     return 0.5 * (M + M.T)
 
 
-def _lmi_check(M: np.ndarray) -> tuple[float, float]:
+def _lmi_check(M: np.ndarray) -> tuple[bool, float, float]:
+    """``(lambda_max(M) <= -tol, lambda_max(M), tol)``, ``tol = 16 n eps_64 ||M||_2``: the one
+    acceptance rule of every LMI check here (room for the eigensolver's rounding)."""
     eig = np.linalg.eigvalsh(M)
     tol = 16.0 * M.shape[0] * EPS64 * max(float(np.abs(eig).max()), 1e-300)
-    return float(eig.max()), tol
+    top = float(eig.max())
+    return bool(top <= -tol), top, tol
 
 
 def verify_lipsdp(
@@ -294,8 +297,7 @@ def verify_lipsdp(
         >>> verify_lipsdp(L, 36.5, [np.array([9.0])])[0], verify_lipsdp(L, 35.0, [np.array([9.0])])[0]
         (True, False)
     """
-    eig, tol = _lmi_check(lipsdp_matrix(layers, rho, multipliers, action_slice))
-    return bool(eig <= -tol), eig, tol
+    return _lmi_check(lipsdp_matrix(layers, rho, multipliers, action_slice))
 
 
 class _LipSDPProblem:
@@ -571,12 +573,12 @@ def _verify_and_raise(
         )
     n0 = layers[0].W.shape[1]
     M0 = lipsdp_matrix(layers, rho0, mult)
-    eig, tol = _lmi_check(M0)
+    ok0, eig, tol = _lmi_check(M0)
     steps = 1
-    if eig <= -tol:
+    if ok0:
         return result(rho0, True, eig, tol, steps, "verified at the solver's rho")
-    hid_eig, hid_tol = _lmi_check(M0[n0:, n0:]) if M0.shape[0] > n0 else (-math.inf, 0.0)
-    if hid_eig > -hid_tol:
+    hidden_ok = _lmi_check(M0[n0:, n0:])[0] if M0.shape[0] > n0 else True
+    if not hidden_ok:
         return result(
             math.inf,
             False,
@@ -592,9 +594,9 @@ def _verify_and_raise(
     hi_rho = None
     while steps < max_bisection:
         cand = rho0 + step
-        e, t_ = _lmi_check(M0 - step * E)
+        ok_c, e, t_ = _lmi_check(M0 - step * E)
         steps += 1
-        if e <= -t_:
+        if ok_c:
             hi_rho, eig, tol = cand, e, t_
             break
         lo_rho, step = cand, step * 2.0
@@ -609,9 +611,9 @@ def _verify_and_raise(
         )
     while steps < max_bisection and (hi_rho - lo_rho) > 1e-10 * hi_rho:
         mid = 0.5 * (lo_rho + hi_rho)
-        e, t_ = _lmi_check(M0 - (mid - rho0) * E)
+        ok_m, e, t_ = _lmi_check(M0 - (mid - rho0) * E)
         steps += 1
-        if e <= -t_:
+        if ok_m:
             hi_rho, eig, tol = mid, e, t_
         else:
             lo_rho = mid

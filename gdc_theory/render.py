@@ -3,7 +3,7 @@
 Usage::
 
     gdc verify --quick --json report.json
-    python -m gdc_theory.render report.json > THEORY.md
+    python -m gdc_theory.render report.json results/benchmarks/mutate_theory.json > THEORY.md
 
 :func:`render_theory` takes the report as a dict (``VerificationReport.to_dict()`` or the
 parsed JSON) and returns the Markdown text. Every statement, verdict and number comes from the
@@ -16,6 +16,8 @@ from __future__ import annotations
 import json
 import sys
 from typing import Any
+
+from gdc_theory.claims.base import KINDS
 
 __all__ = ["render_theory"]
 
@@ -32,26 +34,34 @@ gives the exact statement checked, quoted from the source with its hypotheses, a
 * **vacuous** - the hypotheses cannot be met at the stated settings;
 * **not applicable** - the setting the claim needs does not arise (or does not exist yet).
 
+Each row also says what it tests (the table's second column): the source's **statement**
+under the reading given; a **proof step** of the source (refuting it does not refute the
+theorem); a **premise** the source's argument needs but never states; a **corrected**
+statement (this toolkit's); or the **project**'s own code (GDC's estimators, not a claim of the
+source). Where two readings of the source's words are natural, each has its own row and names
+the other. "Certified" is used only for bounds the toolkit has proven or verified.
+
 No verdict is written down anywhere: each is computed from the numbers. Reproduce:
 
 ```
 gdc verify --quick --json report.json     # this file's numbers (Table 10 preset, seed 0)
-python -m gdc_theory.render report.json > THEORY.md
+python -m gdc_theory.render report.json results/benchmarks/mutate_theory.json > THEORY.md
 gdc verify --quick --preset relu          # Gaussian-mollified ReLU critic (eps = 0.05)
 gdc verify --json full.json               # full size: [obs+act, 256, 256, 1], longer searches
 pytest -k theory                          # the tests behind every verdict
+python benchmarks/mutate_theory.py --json results/benchmarks/mutate_theory.json  # slow
 ```
 
 Where the code lives (one module per claim family):
 
 | claim | module |
 |---|---|
-| Lemma 3.1 (exact mollifier, no mollifier) | `gdc_theory/mollified_risk.py` |
+| Lemma 3.1 (exact mollifier); Theorem 3.3 premise (no mollifier) | `gdc_theory/mollified_risk.py` |
 | Lemma 3.1 for the Monte-Carlo estimators GDC runs | `gdc_theory/estimator_risk.py` |
 | Lemma 3.2 (gradient) | `gdc_theory/gradient_lipschitz.py` (layers: `gdc_theory/mlp.py`) |
-| Lemma 3.2 (Hessian) | `gdc_theory/hessian_lipschitz.py`, `gdc_theory/symbolic.py` |
-| Theorem 3.3 (source settings, Algorithm 1, eq. 2.4, fixed sigma) | `gdc_theory/contraction.py` |
-| Theorem 3.3 (additive lag, inexact iteration) | `gdc_theory/lag.py` |
+| Lemma 3.2 (Hessian, both readings) | `gdc_theory/hessian_lipschitz.py`, `gdc_theory/symbolic.py` |
+| Theorem 3.3 (source settings, Algorithm 1 both readings, eq. 2.4, fixed sigma) | `gdc_theory/contraction.py` |
+| Theorem 3.3 proof, E.3 (additive lag); Theorem 3.3 (inexact iteration) | `gdc_theory/lag.py` |
 | Proposition 4.1 (printed, corrected on exact models) | `gdc_theory/safety_margin.py` |
 | Proposition 4.1 (rollouts, calibrated margin) | `gdc_theory/rollout_margin.py` |
 | App. K margin | `gdc_theory/margin.py` |
@@ -84,13 +94,36 @@ def _numbers(d: dict[str, Any] | None) -> list[str]:
 
 
 def _table(claims: list[dict[str, Any]]) -> list[str]:
-    rows = ["| claim | verdict |", "|---|---|"]
-    rows += [f"| {c['claim']} | **{c['verdict']}** |" for c in claims]
+    rows = ["| claim | tests | verdict |", "|---|---|---|"]
+    rows += [f"| {c['claim']} | {c.get('kind', '')} | **{c['verdict']}** |" for c in claims]
     return rows
 
 
-def render_theory(report: dict[str, Any]) -> str:
-    """``THEORY.md`` text for a report dict (``VerificationReport.to_dict()`` or its JSON)."""
+def _mutation(m: dict[str, Any]) -> list[str]:
+    rows = m.get("mutants", [])
+    caught = sum(r["outcome"] == "caught" for r in rows)
+    out = [
+        "## Mutation run",
+        "",
+        f"`python benchmarks/mutate_theory.py`: {caught} of {len(rows)} mutants of `gdc_theory/` "
+        "caught by `pytest -k theory` with the comparison against this file deselected (one "
+        "edit at a time: a tolerance on the wrong side, a constant halved, an off-by-one, a "
+        "sign).",
+        "",
+        "| mutant | file | outcome | caught by (or why it is equivalent) |",
+        "|---|---|---|---|",
+    ]
+    out += [
+        f"| {r['name']} | `{r['path']}` | {r['outcome']} | "
+        f"{r.get('caught_by') or r.get('equivalent', '')} |"
+        for r in rows
+    ]
+    return [*out, ""]
+
+
+def render_theory(report: dict[str, Any], mutation: dict[str, Any] | None = None) -> str:
+    """``THEORY.md`` text for a report dict (``VerificationReport.to_dict()`` or its JSON), with
+    the mutation run's results (the JSON of ``benchmarks/mutate_theory.py --json``) when given."""
     settings = report.get("settings", {})
     claims = report["claims"]
     out = [_HEADER.rstrip(), ""]
@@ -105,6 +138,12 @@ def render_theory(report: dict[str, Any]) -> str:
     for c in claims:
         out += [f"## {c['claim']}: {c['verdict']}", ""]
         out += [f"**Statement checked.** {c['statement']}", ""]
+        if c.get("kind"):
+            out += [f"**What it tests.** {KINDS.get(c['kind'], c['kind'])}.", ""]
+        if c.get("reading"):
+            out += [f"**Reading.** {c['reading']}", ""]
+        if c.get("critic"):
+            out += [f"**Critic.** {c['critic']}", ""]
         if c.get("hypotheses"):
             out += [f"**Hypotheses.** {c['hypotheses']}", ""]
         if c.get("notes"):
@@ -112,17 +151,24 @@ def render_theory(report: dict[str, Any]) -> str:
         out += ["**Numbers.**", "", *_numbers(c.get("numbers")), ""]
         if c.get("witness"):
             out += ["**Witness.**", "", *_numbers(c["witness"]), ""]
+    if mutation is not None:
+        out += _mutation(mutation)
     return "\n".join(out).rstrip() + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m gdc_theory.render REPORT.json``: print ``THEORY.md`` to stdout."""
     args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        print("usage: python -m gdc_theory.render REPORT.json", file=sys.stderr)
+    if len(args) not in (1, 2):
+        print("usage: python -m gdc_theory.render REPORT.json [MUTATION.json]", file=sys.stderr)
         return 2
     with open(args[0], encoding="utf-8") as fh:
-        sys.stdout.write(render_theory(json.load(fh)))
+        report = json.load(fh)
+    mutation = None
+    if len(args) == 2:
+        with open(args[1], encoding="utf-8") as fh:
+            mutation = json.load(fh)
+    sys.stdout.write(render_theory(report, mutation))
     return 0
 
 

@@ -88,18 +88,66 @@ class VerificationReport:
         """The report as JSON (standard JSON: non-finite numbers are strings)."""
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
 
-    def to_table(self, key_numbers: int = 3) -> str:
-        """A plain-text table: claim, verdict, and the first ``key_numbers`` numbers."""
-        rows = [("claim", "verdict", "key numbers")]
-        for c in self.claims:
+    def critic_use(self, c: ClaimResult) -> str:
+        """How row ``c`` relates to the critic of the run: ``"-"`` (it uses none), ``"model"``
+        (the model given), ``"fresh"`` (no model was given: a fresh critic), or
+        ``"instead: ..."`` (a model was given and the row could not use it)."""
+        if not c.critic:
+            return "-"
+        if c.critic == self.settings.get("critic"):
+            return "model" if self.settings.get("critic_given") else "fresh"
+        return "instead: " + c.critic
+
+    def to_table(self, key_numbers: int = 3, width: int | None = None) -> str:
+        """A plain-text table: claim, verdict and critic use (:meth:`critic_use`), then for each
+        row what it tests, the reading, the hypotheses and the first ``key_numbers`` numbers,
+        wrapped to ``width`` columns (default: the terminal's)."""
+        import shutil
+        import textwrap
+
+        from gdc_theory.claims.base import KINDS
+
+        width = width if width is not None else shutil.get_terminal_size((100, 24)).columns
+        width = max(width, 40)
+        head = [(c.claim, c.verdict, self.critic_use(c)) for c in self.claims]
+        w0 = max(len("claim"), *(len(h[0]) for h in head))
+        w1 = max(len("verdict"), *(len(h[1]) for h in head))
+        lines = [f"{'claim':<{w0}}  {'verdict':<{w1}}  critic", "-" * min(width, 120)]
+        indent = " " * 4
+        for c, (claim, verdict, use) in zip(self.claims, head, strict=True):
+            first = f"{claim:<{w0}}  {verdict:<{w1}}  "
+            lines.append(first + use[: max(width - len(first), 10)])
             items = list(c.numbers.items())[:key_numbers]
             nums = ", ".join(f"{k}={_fmt(v)}" for k, v in items if not isinstance(v, dict | list))
-            rows.append((c.claim, c.verdict, nums))
-        w0 = max(len(r[0]) for r in rows)
-        w1 = max(len(r[1]) for r in rows)
-        lines = [f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}" for r in rows]
-        lines.insert(1, "-" * min(120, max(len(line) for line in lines)))
+            for label, text in (
+                ("tests", KINDS[c.kind]),
+                ("reading", c.reading),
+                ("hypotheses", c.hypotheses),
+                ("numbers", nums),
+            ):
+                if text:
+                    lines += textwrap.wrap(
+                        f"{label}: {text}",
+                        width,
+                        initial_indent=indent,
+                        subsequent_indent=indent + "  ",
+                    )
+        notes = self.critic_notes()
+        if notes:
+            lines += ["", "The model given was not used everywhere:"]
+            for n in notes:
+                lines += textwrap.wrap(n, width, initial_indent="  ", subsequent_indent="    ")
         return "\n".join(lines)
+
+    def critic_notes(self) -> list[str]:
+        """One sentence per row that was given a model and could not use it (what it used)."""
+        if not self.settings.get("critic_given"):
+            return []
+        return [
+            f"{c.claim}: did not use the model; used {c.critic}"
+            for c in self.claims
+            if self.critic_use(c).startswith("instead")
+        ]
 
 
 # --------------------------------------------------------------------------- verify
@@ -140,7 +188,9 @@ def verify(
             "margin")``.
 
     Proposition 4.1's rollouts run on ``GDC/DynamicOptimalTrap-v0``; when ``critic`` does not
-    take its 4-D observation a fresh critic of the same widths is used there (reported).
+    take its 4-D observation a fresh critic of the same widths is used there: the row's
+    ``critic`` says so, and :meth:`VerificationReport.critic_use` and
+    :meth:`VerificationReport.critic_notes` report it.
     """
     import gymnasium as gym
 
@@ -161,11 +211,12 @@ def verify(
     env = gym.make(env_id)
     obs_dim = int(np.prod(env.observation_space.shape))
     act_dim = int(np.prod(env.action_space.shape))
+    given = critic is not None
     if critic is None:
         critic = make_critic(obs_dim, act_dim, widths, seed=seed)
         kind = f"fresh ReLU MLP {[obs_dim + act_dim, *widths, 1]}"
     else:
-        kind = type(critic).__name__
+        kind = f"the given {type(critic).__name__}"
     rng = np.random.default_rng(seed)
     lo, hi = env.observation_space.low, env.observation_space.high
     obs = torch.as_tensor(rng.uniform(lo, hi, size=(n, obs_dim)), dtype=torch.float32)
@@ -180,7 +231,10 @@ def verify(
         dyn_critic, dyn_kind = critic, kind
     else:
         dyn_critic = make_critic(dyn_obs, act_dim, widths, activation="tanh", seed=seed)
-        dyn_kind = f"fresh tanh MLP {[dyn_obs + act_dim, *widths, 1]} (the given critic takes {obs_dim}-D observations)"
+        dyn_kind = (
+            f"fresh tanh MLP {[dyn_obs + act_dim, *widths, 1]} (the critic of the run takes "
+            f"{obs_dim}-D observations, GDC/DynamicOptimalTrap-v0 gives {dyn_obs}-D)"
+        )
     inputs = CheckInputs(
         critic=critic,
         config=cfg,
@@ -192,6 +246,7 @@ def verify(
         dynamic_critic=dyn_critic,
         dynamic_critic_kind=dyn_kind,
         dQ_min=dQ_min,
+        critic_kind=kind,
     )
     plan: list[tuple[str, str, str, Callable[[CheckInputs], list[ClaimResult]]]] = [
         ("lemma31", "Lemma 3.1", "kappa_eps is Lipschitz (in Q, sup norm)", lemma31.check),
@@ -214,6 +269,7 @@ def verify(
         "seed": seed,
         "quick": quick,
         "critic": kind,
+        "critic_given": given,
         "config": cfg.to_dict(),
         "n_batch": n,
         "R_inf": R_inf,

@@ -12,6 +12,9 @@ Contents:
     * :func:`jsonable` - plain JSON values (non-finite floats as strings).
     * :func:`sci` - a setting in short scientific notation (``1e-3``) for a statement.
     * :data:`Verdict`, :data:`VERDICTS` - the verdicts.
+    * :data:`Kind`, :data:`KINDS` - what a row tests: the source's statement, a step of its
+      proof, a premise it uses without stating, a corrected statement, or the project's own
+      code (with the words the report prints for each).
 """
 
 from __future__ import annotations
@@ -30,9 +33,11 @@ if TYPE_CHECKING:
     from gdc_wrappers.config import GDCConfig
 
 __all__ = [
+    "KINDS",
     "VERDICTS",
     "CheckInputs",
     "ClaimResult",
+    "Kind",
     "Verdict",
     "decide",
     "guard",
@@ -42,6 +47,16 @@ __all__ = [
 
 Verdict = Literal["holds", "false", "vacuous", "not applicable", "error"]
 VERDICTS = ("holds", "false", "vacuous", "not applicable", "error")
+
+Kind = Literal["statement", "proof step", "premise", "corrected", "project"]
+#: What a row tests, and how the report says it.
+KINDS: dict[str, str] = {
+    "statement": "the source's statement, under the reading given",
+    "proof step": "a step of the source's proof, not the theorem itself",
+    "premise": "a premise the source's argument needs but never states",
+    "corrected": "a corrected statement (this toolkit's, not the source's)",
+    "project": "the project's own code (GDC's estimators), not a claim of the source",
+}
 
 
 # --------------------------------------------------------------------------- results
@@ -82,6 +97,12 @@ class ClaimResult:
         witness: the counterexample of a ``"false"`` verdict (``None`` otherwise).
         hypotheses: the hypotheses, in words.
         notes: what the verdict means and what holds instead.
+        kind: what the row tests (:data:`KINDS`): ``"statement"``, ``"proof step"``,
+            ``"premise"``, ``"corrected"`` or ``"project"``.
+        reading: the reading of the source's words under which the verdict was reached (where
+            two are natural, each gets its own row and names the other).
+        critic: the critic the row's numbers come from, in words (``""`` when the row uses
+            none); :func:`~gdc_theory.report.verify` compares it with the one it was given.
     """
 
     claim: str
@@ -91,10 +112,15 @@ class ClaimResult:
     witness: dict[str, Any] | None = None
     hypotheses: str = ""
     notes: str = ""
+    kind: Kind = "statement"
+    reading: str = ""
+    critic: str = ""
 
     def __post_init__(self) -> None:
         if self.verdict not in VERDICTS:
             raise ValueError(f"verdict must be one of {VERDICTS}, received {self.verdict!r}")
+        if self.kind not in KINDS:
+            raise ValueError(f"kind must be one of {tuple(KINDS)}, received {self.kind!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly copy."""
@@ -107,6 +133,9 @@ class ClaimResult:
                 "witness": self.witness,
                 "hypotheses": self.hypotheses,
                 "notes": self.notes,
+                "kind": self.kind,
+                "reading": self.reading,
+                "critic": self.critic,
             }
         )
 
@@ -126,6 +155,7 @@ class CheckInputs:
         dynamic_critic: the critic of Proposition 4.1's rollouts on
             ``GDC/DynamicOptimalTrap-v0``.
         dynamic_critic_kind: which critic that is, in words.
+        critic_kind: which critic ``critic`` is, in words.
         dQ_min: Proposition 4.1's minimum value drop at failure (the crash penalty of the
             rollouts' environment).
         gamma: the source's discount: Theorem 3.3 at the source's settings and with a fixed
@@ -143,6 +173,7 @@ class CheckInputs:
     dynamic_critic_kind: str
     dQ_min: float
     gamma: float = 0.99
+    critic_kind: str = "the critic given"
 
 
 def sci(x: float) -> str:

@@ -3,7 +3,8 @@
 Contents:
     * :func:`check` - the claims ``Lemma 3.1 (first-order Stein, sup norm)``, ``(first-order
       Stein, C^1 norm)``, ``(zero-order Stein, sup norm)`` and ``(softplus surrogate)``
-      (numbers from :mod:`gdc_theory.estimator_risk`).
+      (numbers from :mod:`gdc_theory.estimator_risk`): Lemma 3.1's conclusion asked of the
+      project's estimators, not claims of the source (``kind="project"``).
     * :func:`first_order_sup_verdict`, :func:`first_order_C1_verdict`,
       :func:`zero_order_sup_verdict`, :func:`softplus_surrogate_verdict` - each claim's verdict
       from its numbers (``check`` and the tests call them).
@@ -39,11 +40,13 @@ class EstimatorSettings:
         delta: the sine bump's amplitude (the sup-norm change of Q).
         fallback_preset: the :class:`~gdc_wrappers.config.GDCConfig` preset (with the run's
             ``k`` and ``c``) of the Stein estimators when the run's mollifier is not one.
+        softplus_omegas: the sine-bump frequencies of the softplus surrogate's check.
     """
 
     omegas: tuple[float, ...] = (100.0, 1e3, 1e4)
     delta: float = 1e-4
     fallback_preset: str = "relu"
+    softplus_omegas: tuple[float, ...] = (10.0, 100.0, 1000.0)
 
     @classmethod
     def for_run(cls, quick: bool) -> EstimatorSettings:
@@ -90,11 +93,27 @@ def zero_order_sup_verdict(
     return decide(in_scope, max(sup_ratios) <= sup_constant * (1 + 1e-6))
 
 
-def softplus_surrogate_verdict() -> Verdict:
-    """``Lemma 3.1 (softplus surrogate)``: always ``"not applicable"``: the surrogate's kappa is
-    a function of the critic's parameters, not a functional of Q, so a sup-norm statement in Q
-    does not apply to it."""
-    return "not applicable"
+def softplus_surrogate_verdict(
+    available: bool, c: float, omegas: Sequence[float], sup_ratios: Sequence[float]
+) -> Verdict:
+    """``Lemma 3.1 (softplus surrogate)``: ``"not applicable"`` when
+    :class:`~gdc_wrappers.config.GDCConfig` does not accept ``mollifier="softplus"``; otherwise
+    ``"false"`` when the sine-bump ratios (increasing ``omegas``) keep growing and the last
+    reaches half of ``c omega^2`` (``omega`` when ``c = 0``): no sup-norm constant exists.
+
+    Example:
+        >>> softplus_surrogate_verdict(True, 0.5, [10.0, 100.0], [50.5, 4996.0])
+        'false'
+        >>> softplus_surrogate_verdict(True, 0.5, [10.0, 100.0], [50.5, 60.0])
+        'holds'
+    """
+    if not available:
+        return "not applicable"
+    w = float(max(omegas))
+    floor = 0.5 * (c * w * w if c > 0 else w)
+    order = np.argsort(omegas)
+    grows = bool(np.all(np.diff(np.asarray(sup_ratios, dtype=float)[order]) > 0))
+    return decide(True, not (grows and max(sup_ratios) >= floor))
 
 
 def _softplus_available() -> bool:
@@ -141,8 +160,8 @@ def check(inputs: CheckInputs, settings: EstimatorSettings | None = None) -> lis
                 ClaimResult(
                     "Lemma 3.1 (first-order Stein, sup norm)",
                     "the kappa GDC computes with mollifier='gaussian' (first-order Stein, n "
-                    "antithetic samples, one fixed sample set) obeys Lemma 3.1 / App. K's "
-                    "certified constant: |kappa(Q1) - kappa(Q2)| <= L ||Q1 - Q2||_inf with "
+                    "antithetic samples, one fixed sample set) obeys the exact mollifier's "
+                    "constant of Lemma 3.1: |kappa(Q1) - kappa(Q2)| <= L ||Q1 - Q2||_inf with "
                     "L = sqrt(2/pi)/eps + c 4 phi(1)/eps^2",
                     first_order_sup_verdict(p.in_scope, p.omegas, p.sup_ratios, p.exact_constant),
                     nums,
@@ -157,6 +176,10 @@ def check(inputs: CheckInputs, settings: EstimatorSettings | None = None) -> lis
                     hypotheses=f"fixed sample set (seed {inputs.seed}); {p.scope}",
                     notes="The ratio grows with omega: for a fixed sample set the estimate is "
                     "not sup-norm Lipschitz at all.",
+                    kind="project",
+                    reading="the project's Monte-Carlo estimator, not the source's exact "
+                    "mollifier; Lemma 3.1 in the sup norm of Q (the sense E.3 uses)",
+                    critic=inputs.critic_kind,
                 )
             )
             C1_constant = p.sample_constants.get("C1_constant", math.inf)
@@ -169,6 +192,10 @@ def check(inputs: CheckInputs, settings: EstimatorSettings | None = None) -> lis
                     first_order_C1_verdict(p.in_scope, p.C1_ratios, C1_constant),
                     nums,
                     hypotheses=f"fixed sample set (seed {inputs.seed}); {p.scope}",
+                    kind="project",
+                    reading="the project's Monte-Carlo estimator, in the C^1 norm of Q (a "
+                    "corrected statement, not the source's)",
+                    critic=inputs.critic_kind,
                 )
             )
         else:
@@ -187,24 +214,53 @@ def check(inputs: CheckInputs, settings: EstimatorSettings | None = None) -> lis
                     hypotheses=f"fixed sample set (seed {inputs.seed}); {p.scope}",
                     notes="The exact mollifier's constant does not bound this estimator either "
                     "(see max_sup_ratio_over_exact_constant).",
+                    kind="project",
+                    reading="the project's Monte-Carlo estimator, not the source's exact "
+                    "mollifier; sup norm of Q with the sample set's own constant",
+                    critic=inputs.critic_kind,
                 )
             )
     available = _softplus_available()
+    sp_omegas = list(s.softplus_omegas)
+    sp_ratios: list[float] = []
+    if available:
+        sp = GDCConfig(**{**cfg.to_dict(), "mollifier": "softplus", "source": cfg.source})
+        probe = estimator_sine_probe(
+            critic, obs, act, sp, sp_omegas, delta=s.delta, seed=inputs.seed
+        )
+        sp_ratios = probe.sup_ratios
+    verdict = softplus_surrogate_verdict(available, cfg.c, sp_omegas, sp_ratios)
     out.append(
         ClaimResult(
             "Lemma 3.1 (softplus surrogate)",
-            "a deterministic softplus-surrogate curvature estimator "
-            "(GDCConfig(mollifier='softplus')) is sup-norm Lipschitz in Q",
-            softplus_surrogate_verdict(),
-            {"available": available},
-            hypotheses="kappa is a functional of Q as a function",
+            "the kappa GDC computes by default (mollifier='softplus', chosen by 'auto' for a "
+            "ReLU critic) obeys Lemma 3.1's conclusion: |kappa(Q1) - kappa(Q2)| <= L "
+            "||Q1 - Q2||_inf for some L",
+            verdict,
+            {"available": available, "c": cfg.c, "omegas": sp_omegas, "sup_ratios": sp_ratios},
+            {
+                "Q2": f"Q1 + {sci(s.delta)} sin(omega a_0)",
+                "sup_norm_Q1_minus_Q2": s.delta,
+                "kappa_change_over_sup_norm": sp_ratios,
+                "growth": "ratio ~ c omega^2: the surrogate smooths the critic's ReLU units "
+                "only, so a smooth change of Q reaches kappa unsmoothed",
+            }
+            if verdict == "false"
+            else None,
+            hypotheses="the same Q1 (this critic) and the same configuration as the run, "
+            "softplus surrogate",
             notes="The surrogate replaces each ReLU unit of the critic by a softplus whose "
-            "sharpness comes from the unit's weights, so its kappa is a function of the "
-            "critic's parameters, not of Q as a function: Lemma 3.1's sup-norm statement "
-            "in Q does not apply to it. Its accuracy against the closed-form Gaussian "
-            "smoothing is measured in benchmarks/accuracy_risk.py."
+            "sharpness comes from the unit's weights: it smooths the network, not Q as a "
+            "function, so kappa has exact derivatives of every other change of Q and no "
+            "sup-norm constant exists (as without a mollifier). Its accuracy against the "
+            "closed-form Gaussian smoothing is measured in benchmarks/accuracy_risk.py."
             if available
             else "GDCConfig does not accept mollifier='softplus'.",
+            kind="project",
+            reading="the project's default estimator, not the source's mollifier: Lemma 3.1's "
+            "conclusion (sup-norm Lipschitz continuity of Q -> kappa, the sense E.3 uses) "
+            "asked of it",
+            critic=inputs.critic_kind,
         )
     )
     return out

@@ -2,7 +2,9 @@
 Lipschitz in Q; without a mollifier it is not.
 
 Contents:
-    * :func:`check` - the claims ``Lemma 3.1 (no mollifier)`` and ``Lemma 3.1 (mollified)``
+    * :func:`check` - the claims ``Theorem 3.3 premise (no mollifier)`` (not a statement of
+      the source: what Theorem 3.3 needs when read with Algorithm 1's unmollified kappa) and
+      ``Lemma 3.1 (mollified)``
       (numbers from :mod:`gdc_theory.mollified_risk` and :mod:`gdc_theory.contraction`).
     * :func:`no_mollifier_verdict`, :func:`mollified_verdict` - each claim's verdict from its
       numbers (``check`` and the tests call them).
@@ -68,7 +70,7 @@ def _grows_like_c_omega2(c: float, omegas: Sequence[float], ratios: Sequence[flo
 
 
 def no_mollifier_verdict(c: float, omegas: Sequence[float], ratios: Sequence[float]) -> Verdict:
-    """``Lemma 3.1 (no mollifier)``: ``"false"`` when the sine-bump ratios
+    """``Theorem 3.3 premise (no mollifier)``: ``"false"`` when the sine-bump ratios
     ``|kappa(delta sin(omega a)) - kappa(0)| / delta`` (increasing ``omegas``) keep growing and
     the last reaches ``0.99 c omega^2``, so no sup-norm constant exists; ``"vacuous"`` when
     ``c <= 0`` (no curvature term).
@@ -121,10 +123,11 @@ def check(inputs: CheckInputs, settings: Lemma31Settings | None = None) -> list[
     verdict = no_mollifier_verdict(c, omegas, raw)
     res = [
         ClaimResult(
-            "Lemma 3.1 (no mollifier)",
+            "Theorem 3.3 premise (no mollifier)",
             "Theorem 3.3's L_kappa exists for kappa of eq. 2.1 computed from Q itself (no "
             'mollifier): "L_kappa is the Lipschitz constant of kappa" (Theorem 3.3), in the sup '
-            "norm of Q",
+            "norm of Q. The source does not state this (its Lemma 3.1 assumes a mollifier); "
+            "Theorem 3.3 needs it when read with the unmollified kappa of Algorithm 1, line 8",
             verdict,
             {
                 "ratio_at_largest_omega": float(raw[-1]),
@@ -143,7 +146,12 @@ def check(inputs: CheckInputs, settings: Lemma31Settings | None = None) -> list[
             if verdict == "false"
             else None,
             hypotheses="Q bounded and C^2; c > 0 (the curvature term is present)",
-            notes="No constant exists: the ratio grows like c omega^2.",
+            notes="No constant exists: the ratio grows like c omega^2. This refutes no statement "
+            "of the source; it makes Theorem 3.3 read literally (Algorithm 1's kappa) vacuous, "
+            "see Theorem 3.3 (Algorithm 1, literal).",
+            kind="premise",
+            reading="L_kappa as the sup-norm Lipschitz constant of Q -> kappa, kappa of eq. 2.1 "
+            "with exact derivatives of Q (no mollifier)",
         )
     ]
     eps, n, gamma, k = s.eps, s.action_points, s.gamma, s.k
@@ -186,6 +194,9 @@ def check(inputs: CheckInputs, settings: Lemma31Settings | None = None) -> list[
                 / op_t.certified_modulus(),
             },
             hypotheses="Gaussian mollifier with eps > 0; Q bounded (sup norm)",
+            reading="Lipschitz continuity of Q -> kappa^eps in the sup norm of Q (the sense of "
+            "E.3), for the exactly mollified kappa (the expectation over the mollifier, not a "
+            "Monte-Carlo estimate) in one action dimension",
             notes="L = (2/eps^2) [F(x-) - F(x+)], F(x) = (eps - c x) phi(x) in the continuum; "
             "grows like sqrt(2/pi)/eps + c 4 phi(1)/eps^2. The grid constant certifies the "
             "discretised operator only.",

@@ -1,11 +1,12 @@
 """Lemma 3.2 in :func:`~gdc_theory.report.verify`: the architectural bounds via spectral norms.
 
 Contents:
-    * :func:`check` - the claims ``Lemma 3.2 (gradient)`` and ``Lemma 3.2 (Hessian)``
-      (numbers from :mod:`gdc_theory.gradient_lipschitz` and
-      :mod:`gdc_theory.hessian_lipschitz`).
-    * :func:`gradient_verdict`, :func:`hessian_verdict` - each claim's verdict from its numbers
-      (``check`` and the tests call them).
+    * :func:`check` - the claims ``Lemma 3.2 (gradient)``, ``Lemma 3.2 (Hessian)`` (the second
+      part as a bound at every weight scale) and ``Lemma 3.2 (Hessian, prod >= 1)`` (as
+      ``O(prod ||W_l||^2)`` for networks whose product is at least 1) (numbers from
+      :mod:`gdc_theory.gradient_lipschitz` and :mod:`gdc_theory.hessian_lipschitz`).
+    * :func:`gradient_verdict`, :func:`hessian_verdict`, :func:`hessian_scale_verdict` - each
+      claim's verdict from its numbers (``check`` and the tests call them).
     * :class:`Lemma32Settings` - the settings of the checks.
 """
 
@@ -21,7 +22,13 @@ import torch
 from gdc_theory.claims.base import CheckInputs, ClaimResult, Verdict, decide
 from gdc_theory.critics import ConcatCritic, first_mlp
 
-__all__ = ["Lemma32Settings", "check", "gradient_verdict", "hessian_verdict"]
+__all__ = [
+    "Lemma32Settings",
+    "check",
+    "gradient_verdict",
+    "hessian_scale_verdict",
+    "hessian_verdict",
+]
 
 
 @dataclass(frozen=True)
@@ -35,6 +42,7 @@ class Lemma32Settings:
         eps: the Gaussian mollifier's bandwidth of a ReLU critic's Hessian.
         n_samples: Stein samples of that mollified Hessian.
         constants: the constants ``C`` of the printed form the witness family is tried with.
+        large_scales: last-layer scales ``t`` of the ``prod >= 1`` reading.
     """
 
     sdp_max_width: int = 64
@@ -42,6 +50,7 @@ class Lemma32Settings:
     eps: float = 0.05
     n_samples: int = 256
     constants: tuple[float, ...] = (1e-3, 1.0, 1e3)
+    large_scales: tuple[float, ...] = (1.0, 4.0, 16.0)
 
     @classmethod
     def for_run(cls, quick: bool) -> Lemma32Settings:
@@ -84,6 +93,24 @@ def hessian_verdict(lipschitz_at_t1: float, rows: Sequence[Mapping[str, Any]]) -
     is ``violated``; ``"vacuous"`` unless the measured Hessian-Lipschitz constant at ``t = 1``
     is positive."""
     return decide(lipschitz_at_t1 > 0, not _all_violated(rows))
+
+
+def hessian_scale_verdict(mollified: bool, rows: Sequence[Mapping[str, Any]]) -> Verdict:
+    """``Lemma 3.2 (Hessian, prod >= 1)``: ``"not applicable"`` unless the critic is
+    Gaussian-mollified (the toolkit's bound ``Lip(H_eps) <= C L_a / eps^2`` is for that case);
+    ``"vacuous"`` unless some row has ``prod >= 1``; ``"holds"`` when every such row's
+    ``sampled`` stays within ``bound`` (``C prod^2 / eps^2``, relative ``1e-9``).
+
+    Example:
+        >>> hessian_scale_verdict(True, [{"prod": 1.2, "sampled": 4.3, "bound": 558.0}])
+        'holds'
+        >>> hessian_scale_verdict(True, [{"prod": 0.5, "sampled": 4.3, "bound": 90.0}])
+        'vacuous'
+    """
+    if not mollified:
+        return "not applicable"
+    big = [r for r in rows if r["prod"] >= 1.0]
+    return decide(bool(big), all(r["sampled"] <= r["bound"] * (1 + 1e-9) for r in big))
 
 
 def check(inputs: CheckInputs, settings: Lemma32Settings | None = None) -> list[ClaimResult]:
@@ -142,6 +169,8 @@ def check(inputs: CheckInputs, settings: Lemma32Settings | None = None) -> list[
             if verdict == "holds"
             else {"sampled": sampled, "sdp": sdp_bound, "product": product},
             hypotheses="activations with bounded derivatives (ReLU: slope in [0, 1])",
+            reading="L_a <= C prod ||W_l||_2 with C = prod sup|act'|, for this critic",
+            critic=inputs.critic_kind,
         )
     ]
     n_h = settings.hessian_points
@@ -190,10 +219,73 @@ def check(inputs: CheckInputs, settings: Lemma32Settings | None = None) -> list[
             else None,
             hypotheses="activations with bounded derivatives; a nonzero Hessian-Lipschitz "
             "constant at t = 1 (measured)",
+            reading="one C for every network, at every weight scale (the witness needs the "
+            "small scales t, where prod ||W_l|| < 1); the other natural reading, for "
+            "prod ||W_l|| >= 1 only, is Lemma 3.2 (Hessian, prod >= 1)",
+            critic=inputs.critic_kind,
             notes="Scaling the last layer by t scales Lip(H) by t and the printed form by t^2: "
             "for every C it fails once t < Lip(H)/(C prod^2). Corrected: Lip(H_eps) <= "
             "4/sqrt(2 pi e) L_a/eps^2 (mollified, sharp); layerwise sup|act''| bounds (smooth)."
             + (" The mollified value is a Monte-Carlo estimate." if relu else ""),
         )
     )
+    out.append(_hessian_large_scales(inputs, settings, layers, sl, lip, relu, what))
     return out
+
+
+def _hessian_large_scales(
+    inputs: CheckInputs,
+    settings: Lemma32Settings,
+    layers: Sequence[Any],
+    sl: slice,
+    lip: Any,
+    relu: bool,
+    what: str,
+) -> ClaimResult:
+    from gdc_theory.gradient_lipschitz import spectral_norm_product
+    from gdc_theory.hessian_lipschitz import mollified_bounds
+    from gdc_theory.mlp import Layer
+
+    eps = settings.eps
+    rows: list[dict[str, Any]] = []
+    if relu:
+        last = layers[-1]
+        for t in settings.large_scales:
+            scaled = [*layers[:-1], Layer(last.W * t, last.b * t, last.activation)]
+            prod = float(spectral_norm_product(scaled, sl))
+            proven = mollified_bounds(prod, eps)[1]  # C L_a / eps^2 with L_a <= prod
+            rows.append(
+                {
+                    "t": t,
+                    "prod": prod,
+                    "sampled": float(lip(scaled)),
+                    "proven_bound": proven,
+                    "bound": proven * max(prod, 1.0),
+                }
+            )
+    verdict = hessian_scale_verdict(relu, rows)
+    return ClaimResult(
+        "Lemma 3.2 (Hessian, prod >= 1)",
+        Q_LEMMA32 + " Second part, read as a big-O for large weights: there is a C with "
+        "Lip(H Q^eps) <= C (prod ||W_l||_2)^2 for every such network with prod ||W_l||_2 >= 1. "
+        "Family: the critic with its last layer scaled by t >= 1.",
+        verdict,
+        {
+            "critic": what,
+            "eps": eps,
+            "C": mollified_bounds(1.0, eps)[1],
+            "rows": rows,
+        },
+        {"rows": rows} if verdict == "false" else None,
+        hypotheses="a Gaussian-mollified ReLU critic (bandwidth eps); prod ||W_l||_2 >= 1",
+        notes="Holds by the toolkit's bound Lip(H_eps) <= 4/sqrt(2 pi e) L_a/eps^2 (sharp) with "
+        "L_a <= prod ||W_l|| (ReLU) <= prod^2 once prod >= 1, so C = 4/sqrt(2 pi e)/eps^2; "
+        "the sampled values check it (sampled <= proven_bound <= bound). With the every-scale "
+        "reading (Lemma 3.2 (Hessian)) it is false."
+        if relu
+        else "The toolkit's big-O bound is for Gaussian-mollified critics; this critic is "
+        "smooth (for smooth activations, scaling the first layer by t scales Lip(H) like t^3).",
+        reading="for prod ||W_l||_2 >= 1 only (a big-O in the large-weight regime), C allowed "
+        "to depend on the mollifier's bandwidth",
+        critic=inputs.critic_kind,
+    )

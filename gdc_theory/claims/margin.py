@@ -121,6 +121,10 @@ def check(inputs: CheckInputs, settings: MarginSettings | None = None) -> list[C
             else None,
             hypotheses="a finite perturbation estimate on the batch",
             notes="Parameter perturbations move Q smoothly; a sine bump moves kappa far more. "
-            "Both margins are negative at these settings.",
+            "certified_L is a constant the toolkit has proven for the estimator run (inf where "
+            "none exists); exact_mollifier_L bounds only the exactly mollified kappa.",
+            reading="App. K's perturbation estimate taken as Theorem 3.3's L_kappa (sup norm "
+            "of Q), for the estimator the configuration runs",
+            critic=inputs.critic_kind,
         )
     ]

@@ -134,6 +134,8 @@ def check(inputs: CheckInputs, settings: Prop41Settings | None = None) -> list[C
         notes="Every term of the denominator vanishes, so eq. 4.1 demands d^2 >= inf for any "
         "L_{grad Q} and C_tau_a, while d is finite. (Random-model violations are not robust: "
         "a large enough C_tau_a repairs them.)",
+        reading="eq. 4.1 as printed, for every value of the unspecified constants L_{grad Q} "
+        "and C_tau_a, in a setting that meets Assumption 4.1",
     )
     corrected = ClaimResult(
         "Proposition 4.1 (corrected, exact models)",
@@ -150,6 +152,8 @@ def check(inputs: CheckInputs, settings: Prop41Settings | None = None) -> list[C
         hypotheses="(A1) -q'' in [lam_lower, lam_upper], -q'(0) in [0, G]; (A2) learned drop in "
         "[dQ_min - eta, dQ_max + eta]; (A3) learned boundary tau_a old, within eps_pos, speed <= "
         "V_max",
+        kind="corrected",
+        reading="this toolkit's corrected two-sided bound, on exact quadratic value models",
     )
     roll = rollout_check(
         inputs.dynamic_critic, n_episodes=s.n_episodes, seed=inputs.seed, dQ_min=inputs.dQ_min
@@ -175,6 +179,10 @@ def check(inputs: CheckInputs, settings: Prop41Settings | None = None) -> list[C
         "steepest-descent action direction within dQ_min +- eta",
         notes="Where (A1)-(A2) fail at every state the corrected bound says nothing about this "
         "critic; the calibrated margin below is the usable form.",
+        kind="corrected",
+        reading="this toolkit's corrected bound at rollout states, with the curvature of the "
+        "critic named in critic",
+        critic=inputs.dynamic_critic_kind,
     )
     cm = calibrated_margin(
         alpha=s.alpha,
@@ -204,7 +212,11 @@ def check(inputs: CheckInputs, settings: Prop41Settings | None = None) -> list[C
         hypotheses="calibration and test episodes exchangeable (same policy and environment, "
         "independent seeds, one uniformly drawn state per episode)",
         notes="Held-out coverage within two binomial standard errors of 1 - alpha; "
-        "median_bound_over_d is the share of the true distance the bound certifies "
-        "(the worst-case kinematic bound certifies median_kinematic_bound_over_d).",
+        "median_bound_over_d is the share of the true distance the bound keeps with "
+        "probability 1 - alpha (the worst-case kinematic bound, which always holds, keeps "
+        "median_kinematic_bound_over_d).",
+        kind="project",
+        reading="the project's data-driven replacement of eq. 4.1 (no critic involved), "
+        "coverage on held-out episodes",
     )
     return [printed, corrected, rollouts, margin]

@@ -1,13 +1,16 @@
 """Theorem 3.3 in :func:`~gdc_theory.report.verify`: is the GDC operator a contraction?
 
 Contents:
-    * :func:`check` - the claims ``Theorem 3.3 (source settings)``, ``(Algorithm 1)``,
-      ``(eq. 2.4)``, ``(fixed sigma)``, ``(additive lag)`` and ``(inexact iteration)``
-      (numbers from :mod:`gdc_theory.contraction` and :mod:`gdc_theory.lag`).
-    * :func:`source_settings_verdict`, :func:`algorithm1_verdict`, :func:`eq24_verdict`,
-      :func:`fixed_sigma_verdict`, :func:`additive_lag_verdict`,
-      :func:`inexact_iteration_verdict` - each claim's verdict from its numbers (``check`` and
-      the tests call them).
+    * :func:`check` - the claims ``Theorem 3.3 (source settings)``, ``(Algorithm 1)`` (greedy
+      next action, mollified kappa), ``(Algorithm 1, literal)`` (the actor's next action, the
+      unmollified kappa of line 8), ``(eq. 2.4)``, ``(fixed sigma)``, ``Theorem 3.3 proof, E.3
+      (additive lag)`` (a proof step, refuted with an abstract map) and ``(inexact iteration)``
+      (numbers from :mod:`gdc_theory.contraction`, :mod:`gdc_theory.lag` and
+      :mod:`gdc_theory.mollified_risk`).
+    * :func:`source_settings_verdict`, :func:`algorithm1_verdict`,
+      :func:`algorithm1_literal_verdict`, :func:`eq24_verdict`, :func:`fixed_sigma_verdict`,
+      :func:`additive_lag_verdict`, :func:`inexact_iteration_verdict` - each claim's verdict
+      from its numbers (``check`` and the tests call them).
     * :class:`Theorem33Settings` - the settings of the checks.
 
 A ratio ``||T Q1 - T Q2|| / ||Q1 - Q2||`` found by a search carries its floating-point
@@ -31,6 +34,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Theorem33Settings",
     "additive_lag_verdict",
+    "algorithm1_literal_verdict",
     "algorithm1_verdict",
     "check",
     "eq24_verdict",
@@ -71,6 +75,8 @@ class Theorem33Settings:
         lag_rho, lag_b: the modulus and the additive term of the lag map.
         inexact_rho, inexact_b: the contraction modulus and the error bound of the inexact
             iteration.
+        literal_grid_points, literal_omegas, literal_delta: the action grid on ``[-1, 1]``, the
+            sine-bump frequencies and amplitude of the literal Algorithm 1 reading.
     """
 
     source_eps: float = 1e-3
@@ -88,6 +94,9 @@ class Theorem33Settings:
     lag_b: float = 0.1
     inexact_rho: float = 0.9
     inexact_b: float = 0.05
+    literal_grid_points: int = 20001
+    literal_omegas: tuple[float, ...] = (10.0, 100.0, 1000.0)
+    literal_delta: float = 1e-6
 
     @classmethod
     def for_run(cls, quick: bool) -> Theorem33Settings:
@@ -123,6 +132,19 @@ def algorithm1_verdict(
     return decide(hypothesis_met, not (hypothesis_met and norms_ok and max_ratio > 1.0))
 
 
+def algorithm1_literal_verdict(premise_verdict: Verdict) -> Verdict:
+    """``Theorem 3.3 (Algorithm 1, literal)``: ``"vacuous"`` when the premise check
+    (:func:`~gdc_theory.claims.lemma31.no_mollifier_verdict` on the same numbers) finds that no
+    sup-norm L_kappa exists for the unmollified kappa, so (3.2) cannot be met; otherwise
+    ``"not applicable"`` (the premise check covers only ``c > 0``).
+
+    Example:
+        >>> algorithm1_literal_verdict("false"), algorithm1_literal_verdict("vacuous")
+        ('vacuous', 'not applicable')
+    """
+    return "vacuous" if premise_verdict == "false" else "not applicable"
+
+
 def eq24_verdict(rho_discrete: float, max_ratio: float, rounding: float) -> Verdict:
     """``Theorem 3.3 (eq. 2.4)``: ``"holds"`` when no ratio exceeds the printed ``rho`` by more
     than a relative ``1e-9`` plus the search's rounding; ``"vacuous"`` unless ``rho < 1``."""
@@ -139,7 +161,7 @@ def fixed_sigma_verdict(
 
 
 def additive_lag_verdict(hypothesis_met: bool, has_fixed_point: bool) -> Verdict:
-    """``Theorem 3.3 (additive lag)``: ``"false"`` when the map meets E.3's hypothesis
+    """``Theorem 3.3 proof, E.3 (additive lag)``: ``"false"`` when the map meets E.3's hypothesis
     (``|T x - T y| <= r |x - y| + b``, ``r + b < 1``) and has no fixed point."""
     return decide(hypothesis_met, not (hypothesis_met and not has_fixed_point))
 
@@ -174,6 +196,8 @@ def _source_settings(
             "non_contraction_pair": d["witness"],
         },
         hypotheses="(3.2) at tau = 0: gamma + k/4 L_kappa ||R||_inf < 1",
+        reading="L_kappa as the sup-norm constant of Q -> kappa for the exactly mollified kappa "
+        "(the one Lemma 3.1 provides), at the source's gamma, k, c and eps",
         notes="The hypothesis cannot be met (rho >> 1 with either constant), so the theorem says "
         "nothing here; the operator is not a contraction there either (non_contraction_pair).",
     )
@@ -200,6 +224,34 @@ def _algorithm1() -> ClaimResult:
         hypotheses="(3.2) with tau = 0, checked with the grid's and the continuum's L_kappa",
         notes="Two near-tied greedy actions with different risks: a change of delta moves the "
         "argmax, sigma jumps, and the ratio grows like 1/delta. No modulus exists.",
+        reading="L_kappa as the sup-norm constant of Q -> kappa at a fixed (s, a); the next "
+        f"action a' = argmax_a Q(s', a) (greedy); kappa mollified (eps = {w.operator.mollifier.eps:g}) "
+        "so that (3.2) can be met. Read literally (the actor's a', the unmollified kappa of "
+        "line 8) the theorem is vacuous instead: Theorem 3.3 (Algorithm 1, literal)",
+    )
+
+
+def _algorithm1_literal(inputs: CheckInputs, s: Theorem33Settings) -> ClaimResult:
+    from gdc_theory.claims.lemma31 import no_mollifier_verdict
+    from gdc_theory.mollified_risk import sine_probe
+
+    c = inputs.config.c
+    grid = np.linspace(-1.0, 1.0, s.literal_grid_points)
+    omegas = list(s.literal_omegas)
+    ratios = sine_probe(grid, c, omegas, delta=s.literal_delta).tolist()
+    premise = no_mollifier_verdict(c, omegas, ratios)
+    return ClaimResult(
+        "Theorem 3.3 (Algorithm 1, literal)",
+        Q_THM33 + " With Algorithm 1 as printed: sigma at the actor's next action a' ~ pi(s') "
+        "and kappa of eq. 2.1 from Q itself (line 8, no mollifier), no lag.",
+        algorithm1_literal_verdict(premise),
+        {"c": c, "omegas": omegas, "kappa_change_over_sup_norm": ratios},
+        hypotheses="(3.2) with tau = 0: needs a finite sup-norm L_kappa of the unmollified kappa",
+        notes="No such L_kappa exists (a sine bump of sup norm delta changes kappa by about "
+        "c omega^2 delta; Theorem 3.3 premise (no mollifier)), so (3.2) cannot be met and "
+        "the theorem says nothing; nothing is refuted.",
+        reading="the actor's a' (fixed for one application of the operator) and the "
+        "unmollified kappa of Algorithm 1, line 8; L_kappa in the sup norm of Q",
     )
 
 
@@ -242,6 +294,8 @@ def _eq24(inputs: CheckInputs, s: Theorem33Settings) -> ClaimResult:
         f"{s.eq24_slope_term:g}, gamma = {gamma:g})",
         notes="The proof's bound holds for this variant: gamma + k/4 L_kappa ||R+||_inf is a "
         "modulus (attained, see the tests).",
+        reading="sigma at the current (s, a) as in eq. 2.4 (not Algorithm 1's a'), mollified "
+        "kappa, sup-norm L_kappa, discretised operator",
     )
 
 
@@ -262,6 +316,8 @@ def _fixed_sigma(inputs: CheckInputs, f: Theorem33Findings) -> ClaimResult:
             "constant_shift_ratio": f.fixed_sigma_ratio_constant_shift,
         },
         hypotheses="gamma < 1; sigma independent of Q",
+        kind="corrected",
+        reading="the switch sigma frozen (not a function of Q): what holds without L_kappa",
     )
 
 
@@ -271,7 +327,7 @@ def _additive_lag(inputs: CheckInputs, s: Theorem33Settings) -> ClaimResult:
     lw = lag_witness(s.lag_rho, s.lag_b, seed=inputs.seed)
     verdict = additive_lag_verdict(lw.hypothesis_met, lw.has_fixed_point)
     return ClaimResult(
-        "Theorem 3.3 (additive lag)",
+        "Theorem 3.3 proof, E.3 (additive lag)",
         Q_E3 + ": a map with ||T x - T y|| <= r ||x - y|| + b and r + b < 1 is a contraction "
         "with a unique fixed point",
         verdict,
@@ -294,7 +350,13 @@ def _additive_lag(inputs: CheckInputs, s: Theorem33Settings) -> ClaimResult:
         hypotheses="|T x - T y| <= r |x - y| + b for all x, y (sampled and at the worst pair); "
         "r + b < 1",
         notes="T(x) - x < 0 on [0, inf) and > 0 on (-inf, 0): no fixed point; iterates settle "
-        "on a 2-cycle.",
+        "on a 2-cycle. This refutes the inference of the proof, not Theorem 3.3: the map is "
+        "an abstract scalar map meeting E.3's bound, not a GDC operator. What holds with a lag "
+        "is Theorem 3.3 (inexact iteration).",
+        kind="proof step",
+        reading="E.3's inference as a general step: every map meeting the additive bound with "
+        "r + b < 1 is a contraction with a unique fixed point (an abstract scalar map, not a "
+        "GDC operator)",
     )
 
 
@@ -311,6 +373,8 @@ def _inexact_iteration(inputs: CheckInputs, s: Theorem33Settings) -> ClaimResult
         ii,
         hypotheses="T a rho-contraction (frozen-switch GDC operator, rho = gamma = "
         f"{s.inexact_rho:g})",
+        kind="corrected",
+        reading="the lag as a bounded error added to each iterate of a contraction",
     )
 
 
@@ -332,8 +396,9 @@ def check(inputs: CheckInputs, settings: Theorem33Settings | None = None) -> lis
     )
     source = _source_settings(inputs, s, f)
     alg1 = _algorithm1()
+    literal = _algorithm1_literal(inputs, s)
     current = _eq24(inputs, s)
     fixed = _fixed_sigma(inputs, f)
     lag = _additive_lag(inputs, s)
     inexact = _inexact_iteration(inputs, s)
-    return [source, alg1, current, fixed, lag, inexact]
+    return [source, alg1, literal, current, fixed, lag, inexact]

@@ -3,8 +3,14 @@
 Usage: ``gdc verify [--model PATH [--trust-model]] [--quick] [--seed N] [--json OUT]
 [--preset NAME] [--env ID]``. With ``--model`` the critic is ``min(q1, q2)`` of a saved
 Stable-Baselines3 SAC zip, loaded without unpickling anything unless ``--trust-model``;
-without it a fresh critic. The table goes to stdout; ``--json`` also writes the full report
-(numbers and witnesses).
+without it a fresh critic. A model file that cannot be loaded (not a zip, no ``policy.pth``,
+not a SAC critic, spaces that do not match ``--env``) is one line on stderr and exit status 2.
+
+The table goes to stdout, wrapped to the terminal: per claim its verdict and which critic it
+used (``model``: the model given; ``fresh``: no model given, a fresh critic; ``instead: ...``:
+the check could not use the model and says what it used; ``-``: the check uses no critic), then
+what the row tests, the reading of the source it was checked under, its hypotheses and its
+first numbers. ``--json`` also writes the full report (numbers and witnesses).
 """
 
 from __future__ import annotations
@@ -60,10 +66,46 @@ def load_critic(path: str, env_id: str, trusted: bool = False) -> Any:
     return load_sb3_critic(path, env_id, trusted=trusted)[0]
 
 
+def _load_or_refuse(path: str, env_id: str, trusted: bool) -> Any:
+    """The model's critic, or a :class:`UsageError` (one line) for any file that is not one."""
+    import gymnasium as gym
+    import numpy as np
+
+    from gdc_wrappers.sb3.safe_load import RefusedModelError
+
+    from ._checks import UsageError
+
+    try:
+        critic = load_critic(path, env_id, trusted=trusted)
+    except RefusedModelError as err:
+        raise UsageError(f"--model {path!r}: {err}") from None
+    except Exception as err:  # every malformed file: one line, not a traceback
+        what = " ".join(f"{type(err).__name__}: {err}".split())[:300]
+        raise UsageError(
+            f"--model {path!r}: not a loadable Stable-Baselines3 SAC model ({what})"
+        ) from None
+    env = gym.make(env_id)
+    want = int(np.prod(env.observation_space.shape)) + int(np.prod(env.action_space.shape))
+    env.close()
+    try:
+        from gdc_theory.critics import first_mlp
+        from gdc_theory.mlp import mlp_layers
+
+        got = int(mlp_layers(first_mlp(critic))[0].W.shape[1])
+    except Exception as err:
+        what = " ".join(f"{type(err).__name__}: {err}".split())[:300]
+        raise UsageError(f"--model {path!r}: its critic is not a plain MLP ({what})") from None
+    if got != want:
+        raise UsageError(
+            f"--model {path!r}: its critic takes {got} inputs, {env_id} gives "
+            f"observation + action = {want} (pass the --env it was trained on)"
+        )
+    return critic
+
+
 def run(args: argparse.Namespace) -> int:
     from gdc_theory.report import verify
     from gdc_wrappers.config import GDCConfig
-    from gdc_wrappers.sb3.safe_load import RefusedModelError
 
     from ._checks import UsageError, atomic_write_text, check_env, check_output_file
 
@@ -78,10 +120,7 @@ def run(args: argparse.Namespace) -> int:
     check_env(args.env_id, "--env", require_cost=False)  # the critic needs no cost
     critic = None
     if args.model is not None:
-        try:
-            critic = load_critic(args.model, args.env_id, trusted=args.trust_model)
-        except RefusedModelError as err:
-            raise UsageError(f"--model {args.model!r}: {err}") from None
+        critic = _load_or_refuse(args.model, args.env_id, args.trust_model)
     report = verify(
         critic,
         config,

@@ -359,3 +359,27 @@ def test_theory_lipsdp_certificate_a_hair_too_small_is_rejected():
     assert abs(eig) < tol and not ok
     assert not verify_lipsdp(layers, lo, res.multipliers, SLICE)[0]
     assert verify_lipsdp(layers, hi * (1 + 1e-6), res.multipliers, SLICE)[0]
+
+
+@pytest.mark.parametrize("eps", [0.05, 0.5, 2.0])
+def test_theory_mollified_hessian_lipschitz_bound_is_attained(eps):
+    # f' = sign(x^2 - eps^2) (a 1-Lipschitz f): (f * phi_eps)''' at 0 = int |phi_eps''|,
+    # by quadrature = 4 phi(1) / eps^2; the toolkit's bound is exactly that (sharp) and
+    # ||H_eps|| <= sqrt(2/pi) / eps is attained by |x| at 0
+    from scipy.integrate import quad
+
+    def d2phi(x):  # phi_eps''(x) = (x^2/eps^2 - 1) phi_eps(x) / eps^2
+        return (
+            (x * x / eps**2 - 1)
+            * math.exp(-0.5 * (x / eps) ** 2)
+            / (math.sqrt(2 * math.pi) * eps**3)
+        )
+
+    third = sum(
+        math.copysign(1.0, x0 * x0 - eps * eps) * quad(d2phi, a, b, limit=200)[0]
+        for a, b, x0 in ((-40 * eps, -eps, -2 * eps), (-eps, eps, 0.0), (eps, 40 * eps, 2 * eps))
+    )
+    h, lip = mollified_bounds(1.0, eps)
+    assert lip == pytest.approx(third, rel=1e-9) and lip >= third
+    assert lip == pytest.approx(4 * math.exp(-0.5) / math.sqrt(2 * math.pi) / eps**2, rel=1e-12)
+    assert h == pytest.approx(2 / (math.sqrt(2 * math.pi) * eps), rel=1e-12)

@@ -38,6 +38,7 @@ from gdc_wrappers.cli import verify as verify_cmd
 from gdc_wrappers.config import GDCConfig
 
 ROOT = Path(__file__).resolve().parents[2]
+MUTATION = "results/benchmarks/mutate_theory.json"  # python benchmarks/mutate_theory.py --json
 
 
 def _continuum_L_by_quadrature(eps, c):
@@ -59,9 +60,10 @@ def report():
 
 def test_theory_md_is_rendered_from_the_quick_report(report):
     data = json.loads(report.to_json())
-    assert (ROOT / "THEORY.md").read_text(encoding="utf-8") == render_theory(data), (
+    mutation = json.loads((ROOT / MUTATION).read_text(encoding="utf-8"))
+    assert (ROOT / "THEORY.md").read_text(encoding="utf-8") == render_theory(data, mutation), (
         "THEORY.md is stale: gdc verify --quick --json r.json && "
-        "python -m gdc_theory.render r.json > THEORY.md"
+        f"python -m gdc_theory.render r.json {MUTATION} > THEORY.md"
     )
 
 
@@ -90,7 +92,7 @@ def test_theory_witnesses_recomputed(report):
             a1.verdict
         )
     # the lag map: rho + b < 1, |T x - T y| <= rho |x - y| + b, no sign change of T(x) - x
-    w = cl["Theorem 3.3 (additive lag)"]
+    w = cl["Theorem 3.3 proof, E.3 (additive lag)"]
     rho, b = w.numbers["rho"], w.numbers["b"]
     assert rho + b < 1
     xs = np.linspace(-10, 10, 200001)
@@ -112,7 +114,7 @@ def test_theory_witnesses_recomputed(report):
     # Lemma 3.1 without a mollifier: kappa(delta sin(omega a)) / delta against its closed form
     # omega sqrt(1 + c^2 omega^2) (the max of omega |cos| + c omega^2 max(0, sin))
     c = report.settings["config"]["c"]
-    nm = cl["Lemma 3.1 (no mollifier)"]
+    nm = cl["Theorem 3.3 premise (no mollifier)"]
     closed = [w_ * math.sqrt(1 + c * c * w_ * w_) for w_ in nm.numbers["omegas"]]
     for ratio, exact in zip(nm.numbers["ratios"], closed, strict=True):
         assert 0.99 * exact <= ratio <= exact * (1 + 1e-12)
@@ -415,8 +417,14 @@ def test_theory_verify_command_loads_sb3_model(tmp_path, capsys):
     out = tmp_path / "r.json"
     assert _run_verify_command(["--quick", "--model", str(path), "--json", str(out)]) == 0
     data = json.loads(out.read_text())
-    assert data["settings"]["critic"] == "MinCritic"
+    assert data["settings"]["critic"] == "the given MinCritic"
+    assert data["settings"]["critic_given"] is True
     by = {c["claim"]: c for c in data["claims"]}
+    # the critic-based rows name the model; the rollouts could not use it (2-D observations)
+    for name in ("Lemma 3.2 (gradient)", "App. K margin", "Lemma 3.1 (softplus surrogate)"):
+        assert by[name]["critic"] == "the given MinCritic", name
+    assert by["Proposition 4.1 (corrected, rollouts)"]["critic"].startswith("fresh tanh MLP")
+    assert by["Theorem 3.3 (eq. 2.4)"]["critic"] == ""
     # Lemma 3.2 (gradient) ran on the loaded twin critic's first head: its spectral-norm
     # product (first layer on the action columns, ReLU slopes 1) recomputed from the zip
     head = SAC.load(path, device="cpu").critic.q_networks[0]
@@ -457,3 +465,78 @@ def test_theory_package_exports_match_module_all():
         assert set(mod.__all__) <= set(gdc_theory._LAZY), module
     src = (ROOT / "gdc_theory" / "__init__.py").read_text()
     assert "gdc_wrappers._" not in src  # only public names of gdc_wrappers
+
+
+def test_theory_every_row_states_what_it_tests_and_its_reading(report):
+    from gdc_theory.claims.base import KINDS
+
+    for c in report.claims:
+        assert c.kind in KINDS and c.reading, c.claim
+    kinds = {c.claim: c.kind for c in report.claims}
+    # a premise the source never states, a proof step, and the project's own estimators
+    assert kinds["Theorem 3.3 premise (no mollifier)"] == "premise"
+    assert kinds["Theorem 3.3 proof, E.3 (additive lag)"] == "proof step"
+    for name in kinds:
+        if "Stein" in name or "softplus" in name or "calibrated" in name:
+            assert kinds[name] == "project", name
+    # where two readings are natural, each has its row and names the other
+    assert "Lemma 3.2 (Hessian, prod >= 1)" in report["Lemma 3.2 (Hessian)"].reading
+    assert "Theorem 3.3 (Algorithm 1, literal)" in report["Theorem 3.3 (Algorithm 1)"].reading
+    assert "not Theorem 3.3" in report["Theorem 3.3 proof, E.3 (additive lag)"].notes
+
+
+def test_theory_algorithm1_read_literally_is_vacuous(report):
+    # the literal reading needs L_kappa of the unmollified kappa; the sine ratios reach the
+    # closed form omega sqrt(1 + c^2 omega^2), unbounded, so (3.2) cannot be met
+    from gdc_theory.claims.theorem33 import algorithm1_literal_verdict
+
+    c = report["Theorem 3.3 (Algorithm 1, literal)"]
+    cc = c.numbers["c"]
+    for w, ratio in zip(c.numbers["omegas"], c.numbers["kappa_change_over_sup_norm"], strict=True):
+        exact = w * math.sqrt(1 + cc * cc * w * w)
+        assert 0.99 * exact <= ratio <= exact * (1 + 1e-12)
+    premise = no_mollifier_verdict(cc, c.numbers["omegas"], c.numbers["kappa_change_over_sup_norm"])
+    assert c.verdict == algorithm1_literal_verdict(premise) == "vacuous"
+    assert premise == report["Theorem 3.3 premise (no mollifier)"].verdict == "false"
+    assert c.witness is None  # nothing is refuted
+
+
+def test_theory_lemma32_hessian_holds_for_large_weights(report):
+    # rows at t >= 1: the product scales with t, the proven bound is 4/sqrt(2 pi e) prod/eps^2,
+    # the sampled value scales with t too (fixed samples) and stays under it
+    from gdc_theory.claims.lemma32 import hessian_scale_verdict
+
+    c = report["Lemma 3.2 (Hessian, prod >= 1)"]
+    rows, eps = c.numbers["rows"], c.numbers["eps"]
+    sharp = 4 / math.sqrt(2 * math.pi * math.e)
+    p1, s1 = rows[0]["prod"], rows[0]["sampled"]
+    assert rows[0]["t"] == 1.0 and p1 >= 1.0
+    assert s1 == pytest.approx(
+        report["Lemma 3.2 (Hessian)"].numbers["sampled_hessian_lipschitz_at_t1"]
+    )
+    for r in rows:
+        assert r["prod"] == pytest.approx(r["t"] * p1, rel=1e-9)
+        assert r["sampled"] == pytest.approx(r["t"] * s1, rel=1e-6)
+        assert r["proven_bound"] == pytest.approx(sharp * r["prod"] / eps**2, rel=1e-9)
+        assert r["sampled"] <= r["proven_bound"] <= r["bound"] * (1 + 1e-12)
+        assert r["bound"] == pytest.approx(sharp * r["prod"] ** 2 / eps**2, rel=1e-9)
+    assert c.verdict == hessian_scale_verdict(True, rows) == "holds"
+    small = [{**r, "prod": 0.5} for r in rows]
+    assert hessian_scale_verdict(True, small) == "vacuous"
+    assert hessian_scale_verdict(False, rows) == "not applicable"
+    assert hessian_scale_verdict(True, [{"prod": 2.0, "sampled": 5.0, "bound": 4.0}]) == "false"
+
+
+def test_theory_softplus_surrogate_is_not_sup_norm_lipschitz(report):
+    # |kappa(Q + delta sin(omega a_0)) - kappa(Q)| / delta lies in [c omega^2 / 2, omega + c omega^2]
+    # (Weyl and the triangle inequality give the upper end; the lower end is the verdict's rule)
+    from gdc_theory.claims.estimator import softplus_surrogate_verdict
+
+    c = report["Lemma 3.1 (softplus surrogate)"]
+    cc, ws, rs = c.numbers["c"], c.numbers["omegas"], c.numbers["sup_ratios"]
+    assert rs[-1] >= 0.5 * cc * ws[-1] ** 2
+    for w, r in zip(ws, rs, strict=True):
+        assert r <= (w + cc * w * w) * (1 + 1e-4)
+    assert c.verdict == softplus_surrogate_verdict(True, cc, ws, rs) == "false"
+    assert c.witness["kappa_change_over_sup_norm"] == rs
+    assert softplus_surrogate_verdict(False, cc, ws, rs) == "not applicable"

@@ -187,3 +187,30 @@ def test_theory_calibrated_margin_uses_the_conformal_rank():
     cm = calibrated_margin(alpha=0.1, n_calibration=30, n_test=10, seed=0, max_steps=60)
     assert cm.settings["k"] == math.ceil(0.9 * 31) == 28
     assert cm.q <= cm.kinematic_q + 1e-9  # a residual never exceeds the kinematic worst case
+
+
+@pytest.mark.parametrize(
+    "lam, dQ, V, tau, eps_pos", [(2.0, 1.0, 0.3, 2.0, 0.1), (0.5, 3.0, 1.0, 0.5, 0.0)]
+)
+def test_theory_corrected_bounds_are_attained_on_both_sides(lam, dQ, V, tau, eps_pos):
+    # a pure quadratic (slope 0), exact drop (eta = 0): the value side is sqrt(2 dQ / lam) on
+    # both sides, and the boundary's motion and the predictor error widen it by exactly
+    # V tau + eps_pos each way (the learned boundary may lag either way)
+    r = math.sqrt(2 * dQ / lam)
+    move = V * tau + eps_pos
+    lo, hi = corrected_bounds(dQ, 0.0, lam, lam, 0.0, V, tau, eps_pos)
+    assert lo == pytest.approx(r - move, rel=1e-12)
+    assert hi == pytest.approx(r + move, rel=1e-12)
+    # the model that attains each side: the boundary moved by +-V tau, the estimate off by eps_pos
+    for velocity, pos_error, side in ((V, eps_pos, lo), (-V, -eps_pos, hi)):
+        m = QuadraticModel(
+            lam=lam,
+            slope=0.0,
+            dQ=dQ,
+            V_max=V,
+            velocity=velocity,
+            tau_a=tau,
+            eps_pos=eps_pos,
+            pos_error=pos_error,
+        )
+        assert _distance_from_scratch(m) == pytest.approx(side, rel=1e-9) == m.d
