@@ -9,7 +9,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "gdc_wrappers"
-ADAPTERS = {"sb3", "wrappers", "baselines", "torchrl", "cleanrl", "tianshou"}
+ADAPTERS = {"sb3", "batched", "wrappers", "baselines", "torchrl", "cleanrl", "tianshou"}
 
 
 def _module_name(path: Path, base: Path, package: str) -> str:

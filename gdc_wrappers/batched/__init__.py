@@ -1,0 +1,25 @@
+"""The seed-batched engine: S seeds of SAC / A-GDC trained as stacked tensors in one process.
+
+Modules:
+    * :mod:`gdc_wrappers.batched.nets` - stacked ReLU MLPs and the squashed Gaussian.
+    * :mod:`gdc_wrappers.batched.sac` - SAC's update for S seeds (:class:`StackedSAC`).
+    * :mod:`gdc_wrappers.batched.convert` - copy S SB3 models into the engine.
+
+An adapter like :mod:`gdc_wrappers.sb3`: it builds on :mod:`gdc_wrappers.core` (the GDC
+risk, switch and controller) and :mod:`gdc_wrappers.config`, and nothing of the lab.
+"""
+
+from __future__ import annotations
+
+from .convert import copy_from_sb3
+from .nets import StackedMLP, squashed_sample
+from .sac import StackedBatch, StackedSAC, UpdateInfo
+
+__all__ = [
+    "StackedBatch",
+    "StackedMLP",
+    "StackedSAC",
+    "UpdateInfo",
+    "copy_from_sb3",
+    "squashed_sample",
+]

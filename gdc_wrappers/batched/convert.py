@@ -1,0 +1,95 @@
+"""Move S single-seed SB3 SAC models into a :class:`~gdc_wrappers.batched.sac.StackedSAC`.
+
+Functions:
+    * :func:`copy_from_sb3` - copy the weights, and temperature of S untrained SB3 ``SAC``
+      models (``MlpPolicy``, one model per seed) into the engine's stacked tensors.
+
+The models are read through their attributes only (``actor.latent_pi``, ``actor.mu``,
+``actor.log_std``, ``critic.q_networks``, ``critic_target.q_networks``, ``log_ent_coef``
+and the three optimisers), so this module imports nothing of SB3.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+
+from .nets import StackedMLP
+from .sac import StackedSAC
+
+__all__ = ["copy_from_sb3"]
+
+
+def _linears(module: Any) -> list[torch.nn.Linear]:
+    return [m for m in module.modules() if isinstance(m, torch.nn.Linear)]
+
+
+def _copy_layers(net: StackedMLP, per_member: Sequence[list[torch.nn.Linear]], what: str) -> None:
+    for s, layers in enumerate(per_member):
+        if len(layers) != len(net.weights):
+            raise ValueError(
+                f"{what} member {s} has {len(layers)} "
+                f"Linear layers, the engine {len(net.weights)} (net_arch must match)"
+            )
+        for w, b, lin in zip(net.weights, net.biases, layers, strict=True):
+            if tuple(lin.weight.shape) != tuple(w.shape[1:]):
+                raise ValueError(
+                    f"{what}: layer of shape {tuple(lin.weight.shape)} where the engine has "
+                    f"{tuple(w.shape[1:])} (obs/action size and net_arch must match)"
+                )
+            with torch.no_grad():
+                w[s].copy_(lin.weight)
+                b[s, 0].copy_(lin.bias)
+
+
+def _fresh(optimizer: Any, what: str, s: int) -> None:
+    if optimizer is not None and optimizer.state:
+        raise ValueError(
+            f"model {s}'s {what} optimiser has already stepped; copy_from_sb3 copies models "
+            "whose optimisers have no state yet (copy before training)"
+        )
+
+
+def copy_from_sb3(engine: StackedSAC, models: Sequence[Any]) -> None:
+    """Copy S SB3 ``SAC`` models (seed ``s`` = ``models[s]``) into ``engine``.
+
+    Weights of actor, critics and target critics and the learned log-temperature; SB3's actor ``mu`` and
+    ``log_std`` heads and its latent MLP map to the engine's actor, critic ``k`` of model
+    ``s`` to member ``2 s + k``.
+
+    Raises:
+        ValueError: the number of models is not ``engine.n_seeds``, a model's layers do not
+            match the engine's sizes, a model's temperature is learned where the engine's is
+            fixed (or the other way round), or a model's optimiser has already stepped (its
+            Adam moments are not copied).
+    """
+    models = list(models)
+    if len(models) != engine.n_seeds:
+        raise ValueError(
+            f"copy_from_sb3 needs {engine.n_seeds} models (one per seed), received {len(models)}"
+        )
+    _copy_layers(
+        engine.actor_latent, [_linears(m.actor.latent_pi) for m in models], "actor.latent_pi"
+    )
+    _copy_layers(engine.actor_mu, [[m.actor.mu] for m in models], "actor.mu")
+    _copy_layers(engine.actor_log_std, [[m.actor.log_std] for m in models], "actor.log_std")
+    for name, net in (("critic", engine.critic), ("critic_target", engine.critic_target)):
+        heads = [_linears(q) for m in models for q in getattr(m, name).q_networks]
+        if len(heads) != net.n_members:
+            raise ValueError(f"every model must have 2 {name} networks (n_critics=2)")
+        _copy_layers(net, heads, name)
+    learned = [getattr(m, "log_ent_coef", None) is not None for m in models]
+    if any(learned) != (engine.log_ent_coef is not None) or len(set(learned)) != 1:
+        raise ValueError(
+            "the models' and the engine's temperatures must all be learned or all fixed"
+        )
+    for s, m in enumerate(models):
+        _fresh(m.actor.optimizer, "actor", s)
+        _fresh(m.critic.optimizer, "critic", s)
+        _fresh(getattr(m, "ent_coef_optimizer", None), "ent_coef", s)
+    if engine.log_ent_coef is not None:
+        with torch.no_grad():
+            for s, m in enumerate(models):
+                engine.log_ent_coef[s] = m.log_ent_coef.detach().reshape(())
