@@ -1,0 +1,246 @@
+"""A-GDC-SAC for S seeds at once: the stacked SAC update on rewards shaped by the GDC core.
+
+Classes:
+    * :class:`StackedAGDC` - :class:`~gdc_wrappers.batched.sac.StackedSAC` with one GDC
+      controller and risk generator per seed; :meth:`StackedAGDC.update` is the update of
+      :meth:`gdc_wrappers.sb3.sac.AGDCSAC.train` for every seed.
+    * :class:`ShapedStack` - what the shaping of one update computed, per seed.
+
+Functions:
+    * :func:`member_critic` - one member of a stacked critic as a plain MLP callable.
+
+The update, per seed, in the order of ``AGDCSAC.train``:
+
+1. ``a' ~ pi(s')`` from the current actor (the caller's ``next_noise``) and
+   ``log pi(a'|s')``;
+2. the batch is shaped by :func:`gdc_wrappers.core.hook.gdc_shaped_rewards`, the function
+   the SB3 adapter calls: the risk ``kappa`` of the seed's twin *target* critics at
+   ``(s', a')`` (``evaluate_at="next"``; ``(s, a)`` for ``"current"``), the seed's
+   controller updated with the batch's costs, ``sigma`` and ``R_G``;
+3. the soft target uses the risk's ``a'`` and the twin target values the risk evaluated
+   (``min_k Q_tgt,k(s', a')``; with ``evaluate_at="current"`` the target critics are
+   evaluated at ``(s', a')``);
+4. SAC's steps: ``a ~ pi(s)`` (the caller's ``noise``), temperature, critic, actor, Polyak
+   (:meth:`~gdc_wrappers.batched.sac.StackedSAC.finish_update`).
+
+The risk is computed per seed: each seed's target critics are read as two ordinary MLP
+callables on the seed's slices of the stacked weights (``F.linear`` on ``weight[j]``, the
+layout of an ``nn.Linear``), so the core parses them and forms the softplus surrogate's
+closed form exactly as it does for an SB3 critic. That costs one core call per seed and
+update; a closed form batched over the seed axis is the faster form of the same step.
+
+Supported settings: every :class:`~gdc_wrappers.config.GDCConfig` except
+``horizontal=True`` (the core finds the MLP of an ``nn.Module`` critic for it), an
+adaptive controller or a fixed ``kappa0``; ``a'`` is always a sample of the policy
+(``next_action="sample"``); a per-batch curvature weight (GDC-Dynamic) is not supported.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+
+from ..config import GDCConfig
+from ..core.controller import AdaptiveThreshold
+from ..core.hook import gdc_shaped_rewards
+from .nets import StackedMLP, squashed_sample
+from .sac import StackedBatch, StackedSAC, UpdateInfo
+
+__all__ = ["ShapedStack", "StackedAGDC", "member_critic"]
+
+
+@dataclass(frozen=True)
+class ShapedStack:
+    """The shaping of one update, per seed (detached).
+
+    Attributes:
+        rewards: ``(S, B, 1)`` shaped rewards ``R_G``.
+        kappa: ``(S, B)`` risk (``+inf`` where a sample fell back).
+        sigma: ``(S, B)`` switch values.
+        kappa0: ``(S,)`` thresholds the batch was shaped with (after the controllers' update).
+        next_actions: ``(S, B, d)`` the ``a'`` of the risk and the target.
+        next_log_prob: ``(S, B)`` ``log pi(a'|s')``.
+        next_q: ``(S, B)`` ``min_k Q_tgt,k(s', a')``.
+        fallback_share: ``(S,)`` share of each batch whose risk fell back.
+    """
+
+    rewards: torch.Tensor
+    kappa: torch.Tensor
+    sigma: torch.Tensor
+    kappa0: torch.Tensor
+    next_actions: torch.Tensor
+    next_log_prob: torch.Tensor
+    next_q: torch.Tensor
+    fallback_share: torch.Tensor
+
+
+def member_critic(net: StackedMLP, j: int) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """Member ``j`` of ``net`` as a critic ``(obs (B, o), actions (B, d)) -> (B, 1)``: a plain
+    ``cat`` / ``F.linear`` / ``relu`` chain on the member's slices of the stacked weights
+    (read at call time, so it follows in-place updates)."""
+
+    def q(obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([obs, actions], dim=1)
+        last = len(net.weights) - 1
+        for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+            x = F.linear(x, w[j], b[j, 0])
+            if i < last:
+                x = F.relu(x)
+        return x
+
+    return q
+
+
+class StackedAGDC(StackedSAC):
+    """A-GDC-SAC (or GDC-SAC with a fixed threshold) for ``S`` seeds.
+
+    Takes :class:`~gdc_wrappers.batched.sac.StackedSAC`'s arguments plus:
+
+    Args:
+        gdc_config: the GDC settings (one config for all seeds; or its dict).
+        adaptive: one :class:`~gdc_wrappers.core.controller.AdaptiveThreshold` per seed
+            (A-GDC), or the fixed ``gdc_config.kappa0``.
+        risk_generators: one CPU generator per seed for the core's Stein samples and
+            Lanczos start vectors (the softplus closed form draws nothing); ``None``
+            seeds seed ``s``'s with ``gdc_config.seed + s``.
+
+    Attributes:
+        controllers: ``S`` controllers, or ``None`` entries for a fixed threshold.
+
+    Raises:
+        ValueError: ``gdc_config.horizontal`` is set (not supported by the engine).
+    """
+
+    def __init__(
+        self,
+        n_seeds: int,
+        obs_dim: int,
+        action_dim: int,
+        net_arch: Sequence[int] = (64, 64),
+        *,
+        gdc_config: GDCConfig | dict[str, Any] | None = None,
+        adaptive: bool = True,
+        risk_generators: Sequence[torch.Generator] | None = None,
+        **sac_kwargs: Any,
+    ) -> None:
+        config = GDCConfig.coerce(gdc_config)
+        if config.horizontal:
+            raise ValueError(
+                "the batched engine does not support GDCConfig.horizontal=True (the core's "
+                "horizontal subspace needs an nn.Module critic); use the SB3 engine for it"
+            )
+        if not isinstance(adaptive, bool):
+            raise TypeError(f"adaptive must be True or False, received {adaptive!r}")
+        super().__init__(n_seeds, obs_dim, action_dim, net_arch, **sac_kwargs)
+        self.gdc_config = config
+        self.adaptive = adaptive
+        self.controllers: list[AdaptiveThreshold | None] = [
+            AdaptiveThreshold(config) if adaptive else None for _ in range(n_seeds)
+        ]
+        if risk_generators is None:
+            risk_generators = [
+                torch.Generator().manual_seed(config.seed + s) for s in range(n_seeds)
+            ]
+        if len(risk_generators) != n_seeds:
+            raise ValueError(
+                f"risk_generators must hold one generator per seed ({n_seeds}), "
+                f"received {len(risk_generators)}"
+            )
+        self.risk_generators = list(risk_generators)
+
+    # ------------------------------------------------------------------ shaping
+    def shape(
+        self,
+        batch: StackedBatch,
+        next_noise: torch.Tensor,
+        costs: torch.Tensor,
+        active: Sequence[bool] | None = None,
+    ) -> ShapedStack:
+        """Steps 1-3 of the update (module docstring): ``a'``, the shaped rewards and the
+        target's ``min Q_tgt(s', a')``; ``costs`` is ``(S, B)``.
+
+        A seed whose entry of ``active`` is false (a seed that failed) is not shaped: its
+        controller is not updated and its rewards pass unchanged.
+        """
+        s_n, b_n, d = self.n_seeds, batch.observations.shape[1], self.action_dim
+        if tuple(costs.shape) != (s_n, b_n):
+            raise ValueError(
+                f"costs must have shape {(s_n, b_n)} (S, B), received {tuple(costs.shape)}"
+            )
+        active = [True] * s_n if active is None else [bool(a) for a in active]
+        cfg = self.gdc_config
+        low = -torch.ones(d, dtype=batch.actions.dtype)
+        high = torch.ones(d, dtype=batch.actions.dtype)
+        with torch.no_grad():
+            mean, log_std = self.dist_params(batch.next_observations)
+            next_actions, next_log_prob = squashed_sample(mean, log_std, next_noise)
+            rewards = batch.rewards.clone()
+            kappa = torch.full((s_n, b_n), math.inf, dtype=rewards.dtype)
+            sigma = torch.ones((s_n, b_n), dtype=rewards.dtype)
+            kappa0 = torch.full((s_n,), math.nan, dtype=torch.float64)
+            fallback = torch.ones(s_n, dtype=torch.float64)
+            next_q: torch.Tensor | None = None
+            if cfg.evaluate_at == "next":
+                next_q = torch.full((s_n, b_n), math.nan, dtype=rewards.dtype)
+            for s in range(s_n):
+                if not active[s]:
+                    continue
+                heads = [member_critic(self.critic_target, 2 * s + k) for k in range(2)]
+                out = gdc_shaped_rewards(
+                    batch.rewards[s],
+                    batch.next_observations[s],
+                    next_actions[s],
+                    heads,
+                    cfg,
+                    generator=self.risk_generators[s],
+                    controller=self.controllers[s],
+                    costs=costs[s],
+                    obs=batch.observations[s],
+                    actions=batch.actions[s],
+                    action_low=low,
+                    action_high=high,
+                )
+                rewards[s] = out.rewards
+                kappa[s], sigma[s] = out.kappa, out.sigma
+                kappa0[s], fallback[s] = out.kappa0, out.fallback_share
+                if next_q is not None:
+                    q_min = out.q_min
+                    assert q_min is not None  # two critics: the risk evaluated both
+                    next_q[s] = q_min
+            if next_q is None:
+                values = self.q_values(self.critic_target, batch.next_observations, next_actions)
+                next_q = values.min(dim=1).values
+        return ShapedStack(
+            rewards, kappa, sigma, kappa0, next_actions, next_log_prob, next_q, fallback
+        )
+
+    def update_gdc(
+        self,
+        batch: StackedBatch,
+        noise: torch.Tensor,
+        next_noise: torch.Tensor,
+        costs: torch.Tensor,
+        active: Sequence[bool] | None = None,
+    ) -> tuple[UpdateInfo, ShapedStack]:
+        """One A-GDC update of every seed (module docstring, steps 1-4).
+
+        Args:
+            batch: one minibatch per seed, raw rewards.
+            noise: ``(S, B, d)`` standard normal noise of ``a ~ pi(s)``.
+            next_noise: ``(S, B, d)`` standard normal noise of ``a' ~ pi(s')``.
+            costs: ``(S, B)`` the sampled transitions' costs, in ``[0, 1]``.
+            active: per seed, whether it is shaped (see :meth:`shape`).
+        """
+        self._check_batch(batch, noise, next_noise)
+        shaped = self.shape(batch, next_noise, costs, active)
+        actions_pi, log_prob = self.action_log_prob(batch.observations, noise)
+        alpha, alpha_loss = self.temperature_step(log_prob)
+        shaped_batch = batch.replace_rewards(shaped.rewards)
+        target = self.soft_target(shaped_batch, shaped.next_q, shaped.next_log_prob, alpha)
+        info = self.finish_update(shaped_batch, target, actions_pi, log_prob, alpha, alpha_loss)
+        return info, shaped

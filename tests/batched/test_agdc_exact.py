@@ -1,0 +1,206 @@
+"""The stacked A-GDC update against S separate ``AGDCSAC.train`` calls.
+
+Each ``AGDCSAC`` model's own ``GDCReplayBuffer`` holds the same transitions (and costs) as
+the engine's batches are cut from; before each ``train(1)`` numpy's and torch's global
+generators are seeded, so the model's minibatch rows and its ``a ~ pi(s)`` noise are
+reproducible, and the ``a'`` noise is the next draw of the model's own sampler generator.
+The model's shaped batches are read by wrapping its buffer's ``sample_with_target`` with a
+pass-through recorder (it returns what the buffer returns).
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.logger import configure
+
+from gdc_wrappers.batched import StackedAGDC, StackedBatch, copy_from_sb3
+from gdc_wrappers.config import GDCConfig
+from gdc_wrappers.sb3 import AGDCSAC
+
+OBS, ACT, B, N = 3, 2, 64, 300
+
+
+class _Env(gym.Env):
+    observation_space = gym.spaces.Box(-1.0, 1.0, (OBS,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (ACT,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        return np.zeros(OBS, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(OBS, np.float32), 0.0, False, False, {"cost": 0.0}
+
+
+def _data(n_seeds, seed):
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(-1, 1, (n_seeds, N, OBS)).astype(np.float32)
+    return {
+        "obs": obs,
+        "actions": rng.uniform(-1, 1, (n_seeds, N, ACT)).astype(np.float32),
+        "next_obs": np.clip(obs + 0.1 * rng.standard_normal(obs.shape), -1, 1).astype(np.float32),
+        "rewards": rng.standard_normal((n_seeds, N)).astype(np.float32),
+        "dones": (rng.uniform(size=(n_seeds, N)) < 0.05).astype(np.float32),
+        "costs": (rng.uniform(size=(n_seeds, N)) < 0.2).astype(np.float32),
+    }
+
+
+class _Recorder:
+    def __init__(self, method):
+        self.method, self.batches = method, []
+
+    def __call__(self, *args, **kwargs):
+        out = self.method(*args, **kwargs)
+        self.batches.append(out)
+        return out
+
+
+def _models(n_seeds, arch, config, adaptive, data):
+    models = []
+    for s in range(n_seeds):
+        m = AGDCSAC(
+            "MlpPolicy",
+            _Env(),
+            gdc_config=config,
+            adaptive=adaptive,
+            seed=200 + s,
+            batch_size=B,
+            learning_rate=1e-3,
+            buffer_size=N,
+            policy_kwargs={"net_arch": arch},
+            device="cpu",
+        )
+        m.set_logger(configure(None, []))
+        buf = m.replay_buffer
+        for i in range(N):
+            buf.add(
+                data["obs"][s, i : i + 1],
+                data["next_obs"][s, i : i + 1],
+                data["actions"][s, i : i + 1],
+                data["rewards"][s, i : i + 1],
+                data["dones"][s, i : i + 1],
+                [{"cost": float(data["costs"][s, i])}],
+            )
+        buf.sample_with_target = _Recorder(buf.sample_with_target)
+        models.append(m)
+    return models
+
+
+def _seed(s, t):
+    return 5000 * s + t + 11
+
+
+def _engine_inputs(models, data, t):
+    """The rows, the noise of a ~ pi(s) and of a' ~ pi(s') that model s's train(1) uses at step t."""
+    rows, noise, next_noise = [], [], []
+    for s, m in enumerate(models):
+        # SB3's buffers draw rows from numpy's global generator; the buffer is full: rows 0..N-1
+        np.random.seed(_seed(s, t))  # noqa: NPY002
+        rows.append(np.random.randint(0, N, size=B))  # noqa: NPY002
+        g = torch.Generator().manual_seed(0)
+        g.set_state(m.gdc_state.generator.get_state())
+        next_noise.append(torch.randn((B, ACT), generator=g, dtype=torch.float32))
+        torch.manual_seed(_seed(s, t))
+        noise.append(torch.empty(B, ACT).normal_())
+    take = lambda key: torch.as_tensor(np.stack([data[key][s][r] for s, r in enumerate(rows)]))  # noqa: E731
+    batch = StackedBatch(
+        take("obs"),
+        take("actions"),
+        take("next_obs"),
+        take("dones")[..., None],
+        take("rewards")[..., None],
+    )
+    return batch, torch.stack(noise), torch.stack(next_noise), take("costs")
+
+
+def _rel(a, b):
+    a, b = torch.as_tensor(a, dtype=torch.float64), torch.as_tensor(b, dtype=torch.float64)
+    finite = torch.isfinite(b)
+    assert torch.equal(finite, torch.isfinite(a))
+    scale = float(b[finite].abs().max()) if bool(finite.any()) else 1.0
+    return (
+        float((a[finite] - b[finite]).abs().max()) / max(scale, 1e-12)
+        if bool(finite.any())
+        else 0.0
+    )
+
+
+CONFIG = GDCConfig.preset("softplus", warmup_steps=5, eta=0.05, cost_target=0.01)
+
+
+@pytest.mark.parametrize(
+    "arch, config, adaptive, n_updates, tol",
+    [
+        ([64, 64], CONFIG, True, 1, 1e-5),
+        ([16], CONFIG, True, 50, 1e-4),
+        ([64, 64], CONFIG, True, 50, 1e-4),
+        ([16], CONFIG.replace(kappa0=1.0), False, 20, 1e-4),  # fixed threshold
+        ([16], CONFIG.replace(c=0.0), True, 20, 1e-4),  # gradient only
+        ([16], CONFIG.replace(use_gradient=False), True, 20, 1e-4),  # curvature only
+        ([16], CONFIG.replace(controller_direction="paper"), True, 20, 1e-4),
+        ([16], CONFIG.replace(kappa_max_mode="running"), True, 20, 1e-4),
+    ],
+)
+def test_stacked_agdc_matches_agdcsac(arch, config, adaptive, n_updates, tol):
+    n_seeds = 2
+    data = _data(n_seeds, seed=1)
+    models = _models(n_seeds, arch, config, adaptive, data)
+    engine = StackedAGDC(n_seeds, OBS, ACT, arch, gdc_config=config, adaptive=adaptive)
+    copy_from_sb3(engine, models)
+    worst = {"kappa": 0.0, "sigma": 0.0, "rewards": 0.0, "params": 0.0}
+    for t in range(n_updates):
+        batch, noise, next_noise, costs = _engine_inputs(models, data, t)
+        for s, m in enumerate(models):
+            np.random.seed(_seed(s, t))  # noqa: NPY002
+            torch.manual_seed(_seed(s, t))
+            m.train(gradient_steps=1, batch_size=B)
+        _, shaped = engine.update_gdc(batch, noise, next_noise, costs)
+        for s, m in enumerate(models):
+            ref = m.replay_buffer.sample_with_target.batches[-1]
+            worst["kappa"] = max(worst["kappa"], _rel(shaped.kappa[s], ref.shaped.kappa))
+            worst["sigma"] = max(worst["sigma"], _rel(shaped.sigma[s], ref.shaped.sigma))
+            worst["rewards"] = max(worst["rewards"], _rel(shaped.rewards[s], ref.samples.rewards))
+            assert math.isclose(
+                float(shaped.kappa0[s]), ref.shaped.kappa0, rel_tol=tol, abs_tol=1e-9
+            )
+    for s, m in enumerate(models):
+        ctrl, ref = engine.controllers[s], m.gdc_state.controller
+        if adaptive:
+            assert ctrl.n_updates == ref.n_updates == n_updates
+            for name in ("kappa0", "cost_ema"):
+                assert math.isclose(
+                    getattr(ctrl, name), getattr(ref, name), rel_tol=tol, abs_tol=1e-12
+                )
+            if ref.kappa_max is not None:
+                assert math.isclose(ctrl.kappa_max, ref.kappa_max, rel_tol=tol)
+        pairs = [
+            (engine.actor_mu.weights[0][s], m.actor.mu.weight),
+            (engine.critic.weights[-1][2 * s + 1], m.critic.q_networks[1][-1].weight),
+            (engine.log_ent_coef[s], m.log_ent_coef[0]),
+        ]
+        for mine, theirs in pairs:
+            worst["params"] = max(worst["params"], _rel(mine.detach(), theirs.detach()))
+    assert max(worst.values()) <= tol, worst
+    # the shaping did something: some positive reward was reduced
+    assert bool((shaped.rewards < batch.rewards).any())
+
+
+def test_unsupported_settings_are_refused_before_any_work():
+    with pytest.raises(ValueError, match="horizontal=True"):
+        StackedAGDC(2, OBS, ACT, [8], gdc_config=CONFIG.replace(horizontal=True))
+    engine = StackedAGDC(2, OBS, ACT, [8], gdc_config=CONFIG)
+    data = _data(2, seed=0)
+    take = lambda key: torch.as_tensor(data[key][:, :B])  # noqa: E731
+    batch = StackedBatch(
+        take("obs"),
+        take("actions"),
+        take("next_obs"),
+        take("dones")[..., None],
+        take("rewards")[..., None],
+    )
+    with pytest.raises(ValueError, match=r"costs must have shape \(2, 64\)"):
+        engine.update_gdc(batch, torch.zeros(2, B, ACT), torch.zeros(2, B, ACT), torch.zeros(3, B))
