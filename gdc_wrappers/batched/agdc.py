@@ -174,19 +174,19 @@ class StackedAGDC(StackedSAC):
             )
         active = [True] * s_n if active is None else [bool(a) for a in active]
         cfg = self.gdc_config
-        low = -torch.ones(d, dtype=batch.actions.dtype)
-        high = torch.ones(d, dtype=batch.actions.dtype)
+        low = -torch.ones(d, dtype=batch.actions.dtype, device=batch.actions.device)
+        high = torch.ones(d, dtype=batch.actions.dtype, device=batch.actions.device)
         with torch.no_grad():
             mean, log_std = self.dist_params(batch.next_observations)
             next_actions, next_log_prob = squashed_sample(mean, log_std, next_noise)
             rewards = batch.rewards.clone()
-            kappa = torch.full((s_n, b_n), math.inf, dtype=rewards.dtype)
-            sigma = torch.ones((s_n, b_n), dtype=rewards.dtype)
+            kappa = torch.full_like(rewards[..., 0], math.inf)
+            sigma = torch.ones_like(rewards[..., 0])
             kappa0 = torch.full((s_n,), math.nan, dtype=torch.float64)
             fallback = torch.ones(s_n, dtype=torch.float64)
             next_q: torch.Tensor | None = None
             if cfg.evaluate_at == "next":
-                next_q = torch.full((s_n, b_n), math.nan, dtype=rewards.dtype)
+                next_q = torch.full_like(rewards[..., 0], math.nan)
             for s in range(s_n):
                 if not active[s]:
                     continue
