@@ -1,0 +1,72 @@
+"""The engine's training loop on the trap's vector env: storage, failures, bad input."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import pytest
+import torch
+
+import gdc_envs  # noqa: F401
+from gdc_wrappers.batched import BatchedTrainer
+from gdc_wrappers.config import GDCConfig
+
+SMALL = {"net_arch": [16, 16], "batch_size": 32, "learning_starts": 50, "buffer_size": 1000}
+
+
+def _envs(n):
+    return gym.make_vec("GDC/OptimalTrap-v0", num_envs=n)
+
+
+def test_mismatched_seeds_and_unknown_algorithm_fail_before_any_work():
+    envs = _envs(2)
+    with pytest.raises(ValueError, match="num_envs=2, received 3 seeds"):
+        BatchedTrainer(envs, [0, 1, 2])
+    with pytest.raises(ValueError, match="algorithm must be one of"):
+        BatchedTrainer(envs, [0, 1], algorithm="ppo")
+    with pytest.raises(ValueError, match="horizontal=True"):
+        BatchedTrainer(envs, [0, 1], algorithm="gdc", gdc_config=GDCConfig(horizontal=True))
+
+
+def test_gdc_run_stores_transitions_and_trains_every_seed():
+    trainer = BatchedTrainer(
+        _envs(2),
+        [3, 4],
+        algorithm="gdc",
+        gdc_config=GDCConfig.preset("softplus", warmup_steps=20),
+        **SMALL,
+    )
+    before = trainer.engine.actor_mu.weights[0].detach().clone()
+    result = trainer.learn(300)
+    assert result.failures == []
+    replay = trainer.replay
+    # 300 steps minus the NEXT_STEP reset steps after each finished episode
+    for s in range(2):
+        assert replay.size[s] == 300 - len(result.episode_returns[s])
+    assert torch.all(replay.actions.abs() <= 1.0)
+    changed = (trainer.engine.actor_mu.weights[0].detach() != before).flatten(1).any(1)
+    assert changed.all()
+    for ctrl in trainer.engine.controllers:
+        assert ctrl.n_updates == 300 - 50
+
+
+def _independent_envs(n):
+    # The trap's numpy-batched vector env draws every sub-env's noise from one generator
+    # (seeded with the first seed), so its sub-envs are coupled; separate envs are not.
+    return gym.vector.SyncVectorEnv([lambda: gym.make("GDC/OptimalTrap-v0")] * n)
+
+
+def test_a_diverging_seed_is_reported_and_the_others_continue():
+    trainer = BatchedTrainer(_independent_envs(2), [5, 6], **SMALL)
+    with torch.no_grad():
+        trainer.engine.critic.weights[0][0].fill_(float("nan"))  # seed 0's first critic
+    reference = BatchedTrainer(_independent_envs(2), [5, 6], **SMALL)
+    result = trainer.learn(80)
+    ref = reference.learn(80)
+    assert [f.seed_index for f in result.failures] == [0]
+    assert result.failures[0].step == 50 and "non-finite" in result.failures[0].reason
+    assert ref.failures == []
+    for mine, theirs in zip(
+        trainer.engine.parameters(), reference.engine.parameters(), strict=True
+    ):
+        members = mine.shape[0] // 2
+        assert torch.equal(mine[members:], theirs[members:])  # seed 1 untouched by seed 0
