@@ -15,7 +15,7 @@ The update, per seed and in this order (the order of SB3's ``SAC.train``):
    ``a' ~ pi(s')`` (the caller's second noise; :meth:`StackedSAC.soft_target`);
 4. the critic step on ``0.5 * sum_k mse(Q_k(s, a), target)``;
 5. the actor step on ``mean(alpha log pi(a|s) - min_k Q_k(s, a))``, read from the critics
-   *after* their step (gradients into the critics from this loss are discarded);
+   *after* their step (the critics' weights are not differentiated by this loss);
 6. every ``target_update_interval``-th update, the Polyak average
    ``Q_tgt <- (1 - tau) Q_tgt + tau Q``.
 
@@ -330,10 +330,16 @@ class StackedSAC(torch.nn.Module):
         critic_loss.sum().backward()
         self.critic_optimizer.step()
 
-        q_pi = self.q_values(self.critic, batch.observations, actions_pi).min(dim=1).values
-        actor_loss = (alpha[:, None] * log_prob - q_pi).mean(dim=1)
-        self.actor_optimizer.zero_grad()
-        actor_loss.sum().backward()
+        # The critics' weights get no gradient from the actor loss (the next critic step
+        # would discard it): only the actions' path through them is differentiated.
+        self.critic.requires_grad_(False)
+        try:
+            q_pi = self.q_values(self.critic, batch.observations, actions_pi).min(dim=1).values
+            actor_loss = (alpha[:, None] * log_prob - q_pi).mean(dim=1)
+            self.actor_optimizer.zero_grad()
+            actor_loss.sum().backward()
+        finally:
+            self.critic.requires_grad_(True)
         self.actor_optimizer.step()
 
         if self.n_updates % self.target_update_interval == 0:
