@@ -375,6 +375,10 @@ class ParsedChain:
         d: action dimension.
         layers: ``[(weight, bias, unit leak or None)]``, the critic's own parameters
             (references, not copies: they follow in-place updates).
+
+    A stacked chain (``S`` critics of one shape, built by its caller rather than parsed)
+    holds ``(S, out, in)`` weights, ``(S, out)`` biases, ``x0`` ``(S, B, n_in)`` and
+    ``values`` ``(S, B)``; :func:`chain_from_parsed` computes each member on its own rows.
     """
 
     values: torch.Tensor
@@ -409,26 +413,46 @@ def parse_chain(critic: Critic, obs: torch.Tensor, actions: torch.Tensor) -> Par
     return ParsedChain(values, x0.detach(), offset, d, layers)
 
 
+def _linear(h: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+    """``F.linear`` for a ``(out, in)`` weight; one batched product per member for stacked
+    ``(S, out, in)`` weights (``h`` ``(S, B, in)``, ``bias`` ``(S, out)``)."""
+    if weight.ndim == 2:
+        return F.linear(h, weight, bias)
+    if bias is None:
+        return torch.bmm(h, weight.mT)
+    return torch.baddbmm(bias.unsqueeze(-2), h, weight.mT)
+
+
 def chain_from_parsed(
     parsed: ParsedChain, sigma: torch.Tensor, *, match: float = PEAK_MATCH
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Value, gradient and Hessian of the softplus surrogate of a parsed chain
-    (:func:`chain_derivatives` without the evaluation that parses it)."""
+    (:func:`chain_derivatives` without the evaluation that parses it).
+
+    Stacked chains: when the layers hold ``(S, out, in)`` weights and ``(S, out)`` biases
+    (``S`` independent critics of one shape, e.g. the seeds of a batched trainer) and
+    ``x0`` is ``(S, B, n_in)``, every member is computed as its own chain, in batched
+    products, and the results are ``(S, B)``, ``(S, B, d)`` and ``(S, B, d, d)``; each
+    member's per-unit scales (and their floor) are its own.
+    """
     x0, offset, layers, d = parsed.x0, parsed.offset, parsed.layers, parsed.d
     sigma = torch.as_tensor(sigma, dtype=x0.dtype, device=x0.device)
-    batch = x0.shape[0]
+    lead = tuple(x0.shape[:-1])  # (B,) or, stacked, (S, B)
+    stacked = len(lead) == 2
     with torch.no_grad():
         # Per-unit scales of the half-active linearisation, from the weights alone (what
         # _site_scales measures by forward-mode AD for any critic).
-        lin = layers[0][0][:, offset : offset + d]  # (H_1, d)
+        lin = layers[0][0][..., offset : offset + d]  # (H_1, d), stacked (S, H_1, d)
         slopes, curves, jacobians = [], [], []
         h = x0
         for i, (weight, bias, leak) in enumerate(layers[:-1]):
             assert leak is not None  # the parser pairs every hidden Linear with a unit
             if i > 0:  # the mean slope of the previous unit: 1/2, (1 + leak)/2 for leaky ReLU
                 lin = weight @ ((1.0 + layers[i - 1][2]) / 2.0 * lin)  # type: ignore[operator]
-            beta = _betas([(lin * sigma).square().sum(1).sqrt()], match)[0]
-            pre = F.linear(h, weight, bias)
+            beta = _betas([(lin * sigma).square().sum(-1).sqrt()], match)[0]
+            if stacked:
+                beta = beta.unsqueeze(-2)  # (S, 1, H): one row of scales per member
+            pre = _linear(h, weight, bias)
             z = (pre * beta).clamp_(min=Z_MIN)
             sig = torch.sigmoid(z)
             curve = torch.sub(1.0, sig).mul_(sig).mul_(beta)  # phi'' of the softplus part
@@ -440,45 +464,61 @@ def chain_from_parsed(
             else:
                 slopes.append(sig)
             curves.append(curve)
-            if i == 0:
-                jacobians.append(weight[:, offset : offset + d])  # (H_1, d), the same for all rows
+            if i == 0:  # (H_1, d) (stacked (S, H_1, d)), the same for all rows
+                jacobians.append(weight[..., offset : offset + d])
             else:
                 # J_i^T = J_{i-1}^T diag(phi'(u_{i-1})) W_i^T, kept transposed as (B, d, H) so
                 # that the product over all rows and action columns is one GEMM, and the
                 # curvature's batched products below read it without a transposed copy.
                 prev = jacobians[-1]
-                if prev.ndim == 2:  # the shared first-layer Jacobian (H_1, d)
-                    scaled = slopes[-2].unsqueeze(1) * prev.T.contiguous().unsqueeze(0)
+                if i == 1:  # the shared first-layer Jacobian
+                    scaled = slopes[-2].unsqueeze(-2) * prev.mT.contiguous().unsqueeze(-3)
                 else:
-                    scaled = slopes[-2].unsqueeze(1) * prev
-                rows = scaled.reshape(batch * d, scaled.shape[-1]) @ weight.T
-                jacobians.append(rows.reshape(batch, d, weight.shape[0]))
+                    scaled = slopes[-2].unsqueeze(-2) * prev
+                flat = scaled.reshape(*lead[:-1], lead[-1] * d, scaled.shape[-1])
+                rows = flat @ weight.mT
+                jacobians.append(rows.reshape(*lead, d, weight.shape[-2]))
         last_w, last_b = layers[-1][0], layers[-1][1]
-        value = F.linear(h, last_w, last_b)[:, 0]
+        value = _linear(h, last_w, last_b)[..., 0]
         # backward: delta = dQ / dh_i; curvature sum_i J_i^T diag(delta_i phi''(u_i)) J_i
-        delta = last_w[0].expand(batch, -1)
-        hess = torch.zeros(batch, d, d, dtype=x0.dtype, device=x0.device)
-        grad = torch.zeros(batch, d, dtype=x0.dtype, device=x0.device)
+        delta = (
+            last_w[..., 0, :].unsqueeze(-2).expand(*lead, -1)
+            if stacked
+            else last_w[0].expand(lead[0], -1)
+        )
+        hess = torch.zeros(*lead, d, d, dtype=x0.dtype, device=x0.device)
+        grad = torch.zeros(*lead, d, dtype=x0.dtype, device=x0.device)
         for i in range(len(layers) - 2, -1, -1):
             weight = layers[i][0]
             j = jacobians[i]
             coef = delta * curves[i]  # (B, H_i)
             g = delta * slopes[i]  # dQ / du_i
             if i == 0:  # J_1 is shared: sum_h coef[b, h] J[h, :] J[h, :]^T as one GEMM
-                outer = (j.unsqueeze(2) * j.unsqueeze(1)).reshape(j.shape[0], d * d)
-                hess = hess + (coef @ outer).reshape(batch, d, d)
+                outer = (j.unsqueeze(-1) * j.unsqueeze(-2)).reshape(
+                    *j.shape[:-2], j.shape[-2], d * d
+                )
+                hess = hess + (coef @ outer).reshape(*lead, d, d)
                 grad = g @ j
             else:  # j is J_i^T, (B, d, H_i): (J^T diag(coef)) J with both factors read
                 # in place (a contiguous (B, d, H) times a transposed view: one BLAS call
                 # per row with the transpose flag, no strided elementwise pass)
-                hess = hess + torch.bmm(j * coef.unsqueeze(1), j.transpose(1, 2))
+                left = (j * coef.unsqueeze(-2)).reshape(-1, d, j.shape[-1])
+                right = j.reshape(-1, d, j.shape[-1]).transpose(1, 2)
+                hess = hess + torch.bmm(left, right).reshape(*lead, d, d)
                 delta = g @ weight
-    return value, grad, 0.5 * (hess + hess.transpose(1, 2))
+    return value, grad, 0.5 * (hess + hess.transpose(-1, -2))
 
 
 def _betas(scales: list[torch.Tensor], match: float) -> list[torch.Tensor]:
+    """``match / s`` per unit; a scale ``(..., H)`` with leading dimensions (stacked
+    members) is floored per member, relative to that member's largest scale."""
     betas = []
     for s in scales:
+        if s.ndim > 1:
+            top = s.amax(dim=-1, keepdim=True)
+            floor = torch.where(top > 0, 1e-12 * top, torch.full_like(top, 1e-12))
+            betas.append(match / torch.maximum(s, floor))
+            continue
         top = float(s.max()) if s.numel() else 0.0
         floor = 1e-12 * top if top > 0 else 1e-12
         # A unit that does not move with the action keeps its ReLU (an enormous beta).

@@ -16,7 +16,10 @@ from gdc_wrappers.core.hook import min_critic
 from gdc_wrappers.core.risk import geometric_risk
 from gdc_wrappers.core.surrogate import (
     PEAK_MATCH,
+    ParsedChain,
     UnsupportedCritic,
+    chain_from_parsed,
+    parse_chain,
     relu_sites,
     softplus_surrogate,
 )
@@ -343,3 +346,39 @@ def test_explicit_lanczos_runs_lanczos_on_the_closed_form_hessian(horizontal):
     assert torch.all(short.lambda_min >= exact.lambda_min - 1e-9)
     assert torch.any(short.lambda_min > exact.lambda_min + 1e-6)
     torch.testing.assert_close(full.lambda_min, exact.lambda_min, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("widths", [[8], [8, 6], [5, 7, 4]])
+def test_a_stacked_chain_is_each_member_computed_as_its_own_chain(widths):
+    """S critics of one shape as one stacked ParsedChain ((S, out, in) weights) give, member
+    by member, what chain_from_parsed gives for each critic parsed alone."""
+    torch.manual_seed(3)
+    n_members, batch, n_obs, d = 3, 5, 3, 2
+    nets = []
+    for _ in range(n_members):
+        layers, width = [], n_obs + d
+        for w in widths:
+            layers += [torch.nn.Linear(width, w), torch.nn.ReLU()]
+            width = w
+        nets.append(torch.nn.Sequential(*layers, torch.nn.Linear(width, 1)))
+    obs, actions = torch.randn(n_members, batch, n_obs), torch.rand(n_members, batch, d) * 2 - 1
+    sigma = torch.tensor([0.05, 0.1])
+    singles = [
+        chain_from_parsed(parse_chain(lambda s, a, n=n: n(torch.cat([s, a], 1)), o, a), sigma)
+        for n, o, a in zip(nets, obs, actions, strict=True)
+    ]
+    linears = [[m for m in n if isinstance(m, torch.nn.Linear)] for n in nets]
+    stacked_layers = []
+    for i in range(len(linears[0])):
+        weight = torch.stack([ls[i].weight.detach() for ls in linears])
+        bias = torch.stack([ls[i].bias.detach() for ls in linears])
+        stacked_layers.append((weight, bias, 0.0 if i < len(linears[0]) - 1 else None))
+    x0 = torch.cat([obs, actions], dim=-1)
+    values = torch.stack([s[0] for s in singles])
+    stacked = chain_from_parsed(ParsedChain(values, x0, n_obs, d, stacked_layers), sigma)
+    assert stacked[0].shape == (n_members, batch)
+    assert stacked[2].shape == (n_members, batch, d, d)
+    for part, single in zip(stacked, zip(*singles, strict=True), strict=True):
+        torch.testing.assert_close(part, torch.stack(single), rtol=1e-5, atol=1e-6)
+    # members differ, so a mix-up of members would show
+    assert not torch.allclose(stacked[2][0], stacked[2][1])
