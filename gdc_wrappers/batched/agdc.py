@@ -8,6 +8,7 @@ Classes:
 
 Functions:
     * :func:`member_critic` - one member of a stacked critic as a plain MLP callable.
+    * :func:`stacked_risk_supported` - whether a config's risk runs on the stacked path.
 
 The update, per seed, in the order of ``AGDCSAC.train``:
 
@@ -23,11 +24,22 @@ The update, per seed, in the order of ``AGDCSAC.train``:
 4. SAC's steps: ``a ~ pi(s)`` (the caller's ``noise``), temperature, critic, actor, Polyak
    (:meth:`~gdc_wrappers.batched.sac.StackedSAC.finish_update`).
 
-The risk is computed per seed: each seed's target critics are read as two ordinary MLP
-callables on the seed's slices of the stacked weights (``F.linear`` on ``weight[j]``, the
-layout of an ``nn.Linear``), so the core parses them and forms the softplus surrogate's
-closed form exactly as it does for an SB3 critic. That costs one core call per seed and
-update; a closed form batched over the seed axis is the faster form of the same step.
+Two paths to the same risk, both through the core:
+
+* stacked (``risk_path="stacked"``, the default where it applies): the ``2 S`` target
+  critics form one stacked :class:`~gdc_wrappers.core.surrogate.ParsedChain` (their
+  ``(2S, out, in)`` weights, on ``2 S B`` rows), and one
+  :func:`~gdc_wrappers.core.risk.geometric_risk` call forms the softplus surrogate's closed
+  form for every critic of every seed; each sample's kappa is then its smaller critic's
+  (what :func:`~gdc_wrappers.core.hook.min_critic_risk` computes, at twice the risk's
+  arithmetic and none of its per-seed calls), the controllers are updated seed by seed
+  and :func:`~gdc_wrappers.core.switch.risk_switch` /
+  :func:`~gdc_wrappers.core.switch.shape_reward` shape all seeds at once;
+* per seed (``"per_seed"``; every other setting, e.g. ``c = 0`` or the Stein mollifiers):
+  each seed's target critics are read as two ordinary MLP callables on the seed's slices
+  of the stacked weights (:func:`member_critic`) and
+  :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards` shapes the seed's batch exactly as
+  it does for an SB3 critic: one core call per seed and update.
 
 Supported settings: every :class:`~gdc_wrappers.config.GDCConfig` except
 ``horizontal=True`` (the core finds the MLP of an ``nn.Module`` critic for it), an
@@ -48,10 +60,13 @@ import torch.nn.functional as F
 from ..config import GDCConfig
 from ..core.controller import AdaptiveThreshold
 from ..core.hook import gdc_shaped_rewards
+from ..core.risk import geometric_risk
+from ..core.surrogate import ParsedChain
+from ..core.switch import risk_switch, shape_reward
 from .nets import StackedMLP, squashed_sample
 from .sac import StackedBatch, StackedSAC, UpdateInfo
 
-__all__ = ["ShapedStack", "StackedAGDC", "member_critic"]
+__all__ = ["ShapedStack", "StackedAGDC", "member_critic", "stacked_risk_supported"]
 
 
 @dataclass(frozen=True)
@@ -96,6 +111,19 @@ def member_critic(net: StackedMLP, j: int) -> Callable[[torch.Tensor, torch.Tens
     return q
 
 
+def stacked_risk_supported(config: GDCConfig) -> bool:
+    """Whether the stacked risk path covers ``config``: the softplus surrogate's closed form
+    (``mollifier`` ``"softplus"`` or ``"auto"`` on the engine's ReLU critics) with a
+    curvature term (``c > 0``) read from the full Hessian (``curvature_method`` ``"auto"``
+    or ``"exact"``), no horizontal restriction."""
+    return (
+        config.mollifier in ("softplus", "auto")
+        and config.c > 0
+        and config.curvature_method in ("auto", "exact")
+        and not config.horizontal
+    )
+
+
 class StackedAGDC(StackedSAC):
     """A-GDC-SAC (or GDC-SAC with a fixed threshold) for ``S`` seeds.
 
@@ -108,12 +136,17 @@ class StackedAGDC(StackedSAC):
         risk_generators: one CPU generator per seed for the core's Stein samples and
             Lanczos start vectors (the softplus closed form draws nothing); ``None``
             seeds seed ``s``'s with ``gdc_config.seed + s``.
+        risk_path: ``"stacked"`` (one core call for all seeds on the stacked chain; the
+            softplus closed form with a curvature term only), ``"per_seed"`` (one
+            :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards` call per seed, any supported
+            setting) or ``"auto"`` (stacked where it applies).
 
     Attributes:
         controllers: ``S`` controllers, or ``None`` entries for a fixed threshold.
 
     Raises:
-        ValueError: ``gdc_config.horizontal`` is set (not supported by the engine).
+        ValueError: ``gdc_config.horizontal`` is set (not supported by the engine), or
+            ``risk_path="stacked"`` for a setting it does not cover.
     """
 
     def __init__(
@@ -126,6 +159,7 @@ class StackedAGDC(StackedSAC):
         gdc_config: GDCConfig | dict[str, Any] | None = None,
         adaptive: bool = True,
         risk_generators: Sequence[torch.Generator] | None = None,
+        risk_path: str = "auto",
         **sac_kwargs: Any,
     ) -> None:
         config = GDCConfig.coerce(gdc_config)
@@ -136,6 +170,16 @@ class StackedAGDC(StackedSAC):
             )
         if not isinstance(adaptive, bool):
             raise TypeError(f"adaptive must be True or False, received {adaptive!r}")
+        if risk_path not in ("auto", "stacked", "per_seed"):
+            raise ValueError(
+                f"risk_path must be 'auto', 'stacked' or 'per_seed', received {risk_path!r}"
+            )
+        if risk_path == "stacked" and not stacked_risk_supported(config):
+            raise ValueError(
+                "risk_path='stacked' needs the softplus surrogate's closed form with a "
+                f"curvature term (mollifier 'softplus'/'auto', c > 0, curvature_method "
+                f"'auto'/'exact'); received {config}"
+            )
         super().__init__(n_seeds, obs_dim, action_dim, net_arch, **sac_kwargs)
         self.gdc_config = config
         self.adaptive = adaptive
@@ -152,6 +196,11 @@ class StackedAGDC(StackedSAC):
                 f"received {len(risk_generators)}"
             )
         self.risk_generators = list(risk_generators)
+        self.risk_path = (
+            ("stacked" if stacked_risk_supported(config) else "per_seed")
+            if risk_path == "auto"
+            else risk_path
+        )
 
     # ------------------------------------------------------------------ shaping
     def shape(
@@ -173,6 +222,8 @@ class StackedAGDC(StackedSAC):
                 f"costs must have shape {(s_n, b_n)} (S, B), received {tuple(costs.shape)}"
             )
         active = [True] * s_n if active is None else [bool(a) for a in active]
+        if self.risk_path == "stacked":
+            return self._shape_stacked(batch, next_noise, costs, active)
         cfg = self.gdc_config
         low = -torch.ones(d, dtype=batch.actions.dtype, device=batch.actions.device)
         high = torch.ones(d, dtype=batch.actions.dtype, device=batch.actions.device)
@@ -217,6 +268,87 @@ class StackedAGDC(StackedSAC):
                 next_q = values.min(dim=1).values
         return ShapedStack(
             rewards, kappa, sigma, kappa0, next_actions, next_log_prob, next_q, fallback
+        )
+
+    def _shape_stacked(
+        self,
+        batch: StackedBatch,
+        next_noise: torch.Tensor,
+        costs: torch.Tensor,
+        active: list[bool],
+    ) -> ShapedStack:
+        """:meth:`shape` with one core call for all seeds: the ``2 S`` target critics as one
+        stacked chain on ``2 S B`` rows, each sample's kappa read from its smaller critic."""
+        s_n, b_n, o_n, d = self.n_seeds, batch.observations.shape[1], self.obs_dim, self.action_dim
+        cfg = self.gdc_config
+        net = self.critic_target
+        with torch.no_grad():
+            mean, log_std = self.dist_params(batch.next_observations)
+            next_actions, next_log_prob = squashed_sample(mean, log_std, next_noise)
+            if cfg.evaluate_at == "next":
+                obs, acts = batch.next_observations, next_actions
+            else:
+                obs, acts = batch.observations, batch.actions
+            alive = torch.tensor(active)[:, None, None]
+            # a failed seed's rows are evaluated at zeros (their results are not used)
+            obs, acts = torch.where(alive, obs, 0.0), torch.where(alive, acts, 0.0)
+            x0 = torch.cat([obs, acts], dim=-1)
+            x0 = x0.unsqueeze(1).expand(s_n, 2, b_n, o_n + d).reshape(2 * s_n, b_n, o_n + d)
+            values = net(x0)[..., 0]  # (2S, B)
+            last = len(net.weights) - 1
+            layers = [
+                (w, b[:, 0], None if i == last else 0.0)
+                for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True))
+            ]
+            chain = ParsedChain(values, x0, o_n, d, layers)
+
+            def rows_critic(o: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+                x = torch.cat([o, a], dim=-1).reshape(2 * s_n, -1, o_n + d)
+                return net(x).reshape(-1)
+
+            risk = geometric_risk(
+                rows_critic,
+                x0[..., :o_n].reshape(-1, o_n),
+                x0[..., o_n:].reshape(-1, d),
+                cfg,
+                generator=self.risk_generators[0],
+                chain=chain,
+            )
+            pair = values.reshape(s_n, 2, b_n)
+            owner = torch.nan_to_num(pair, nan=-torch.inf).argmin(dim=1, keepdim=True)
+
+            def pick(t: torch.Tensor) -> torch.Tensor:
+                return t.reshape(s_n, 2, b_n).gather(1, owner)[:, 0]
+
+            kappa, fallback = pick(risk.kappa), pick(risk.fallback)
+            kappa0 = torch.full((s_n,), math.nan, dtype=torch.float64)
+            for s in range(s_n):
+                if not active[s]:
+                    continue
+                ctrl = self.controllers[s]
+                if ctrl is None:
+                    kappa0[s] = float(cfg.kappa0)
+                else:
+                    kappa0[s] = float(ctrl.update(costs[s].detach().cpu(), kappa=kappa[s].cpu()))
+            rewards = batch.rewards[..., 0]
+            alive2 = torch.tensor(active)[:, None]
+            sigma = risk_switch(kappa, torch.nan_to_num(kappa0, nan=0.0)[:, None], cfg.k)
+            sigma = torch.where(alive2, sigma.to(rewards.dtype), 1.0)
+            shaped = torch.where(alive2, shape_reward(rewards, sigma), rewards)
+            kappa = torch.where(alive2, kappa, math.inf)
+            next_q = pair.min(dim=1).values
+            if cfg.evaluate_at != "next":
+                q_next = self.q_values(self.critic_target, batch.next_observations, next_actions)
+                next_q = q_next.min(dim=1).values
+        return ShapedStack(
+            shaped.unsqueeze(-1),
+            kappa,
+            sigma,
+            kappa0,
+            next_actions,
+            next_log_prob,
+            next_q,
+            fallback.to(torch.float64).mean(dim=1),
         )
 
     def update_gdc(

@@ -295,7 +295,9 @@ class SoftplusClosedForm(DerivativeEstimator):
     estimator is called on (:func:`~gdc_wrappers.core.surrogate.parse_chain`); without it
     each call parses its batch. A Hessian-vector function is a product with the dense
     (restricted) Hessian, so an explicit ``curvature_method="lanczos"`` runs Lanczos on it.
-    ``actions`` is ``(B, d)``.
+    ``actions`` is ``(B, d)``. A stacked ``parsed`` (``S`` members on ``B_m`` rows each, see
+    :class:`~gdc_wrappers.core.surrogate.ParsedChain`) serves a batch of ``B = S B_m``
+    rows, member ``0``'s rows first.
     """
 
     mollifier = "softplus"
@@ -324,6 +326,10 @@ class SoftplusClosedForm(DerivativeEstimator):
                 "cat([features, actions]); use SoftplusAutodiff for this one"
             )
         values, gradient, hessian = chain_from_parsed(parsed, self.sigma)
+        if values.ndim == 2:  # a stacked chain: its rows are its members' rows, in order
+            d = gradient.shape[-1]
+            values, gradient = values.reshape(-1), gradient.reshape(-1, d)
+            hessian = hessian.reshape(-1, d, d)
         return gradient, torch.isfinite(values), hessian
 
     def gradient(self, obs: torch.Tensor, actions: torch.Tensor) -> ActionDerivatives:

@@ -133,23 +133,28 @@ CONFIG = GDCConfig.preset("softplus", warmup_steps=5, eta=0.05, cost_target=0.01
 
 
 @pytest.mark.parametrize(
-    "arch, config, adaptive, n_updates, tol",
+    "arch, config, adaptive, n_updates, tol, risk_path",
     [
-        ([64, 64], CONFIG, True, 1, 1e-5),
-        ([16], CONFIG, True, 50, 1e-4),
-        ([64, 64], CONFIG, True, 50, 1e-4),
-        ([16], CONFIG.replace(kappa0=1.0), False, 20, 1e-4),  # fixed threshold
-        ([16], CONFIG.replace(c=0.0), True, 20, 1e-4),  # gradient only
-        ([16], CONFIG.replace(use_gradient=False), True, 20, 1e-4),  # curvature only
-        ([16], CONFIG.replace(controller_direction="paper"), True, 20, 1e-4),
-        ([16], CONFIG.replace(kappa_max_mode="running"), True, 20, 1e-4),
+        ([64, 64], CONFIG, True, 1, 1e-5, "stacked"),
+        ([64, 64], CONFIG, True, 1, 1e-5, "per_seed"),
+        ([16], CONFIG, True, 50, 1e-4, "stacked"),
+        ([64, 64], CONFIG, True, 50, 1e-4, "stacked"),
+        ([64, 64], CONFIG, True, 50, 1e-4, "per_seed"),
+        ([16], CONFIG.replace(kappa0=1.0), False, 20, 1e-4, "auto"),  # fixed threshold
+        ([16], CONFIG.replace(c=0.0), True, 20, 1e-4, "auto"),  # gradient only: per seed
+        ([16], CONFIG.replace(use_gradient=False), True, 20, 1e-4, "auto"),  # curvature only
+        ([16], CONFIG.replace(controller_direction="paper"), True, 20, 1e-4, "auto"),
+        ([16], CONFIG.replace(kappa_max_mode="running"), True, 20, 1e-4, "auto"),
+        ([16], CONFIG.replace(evaluate_at="current"), True, 20, 1e-4, "auto"),
     ],
 )
-def test_stacked_agdc_matches_agdcsac(arch, config, adaptive, n_updates, tol):
+def test_stacked_agdc_matches_agdcsac(arch, config, adaptive, n_updates, tol, risk_path):
     n_seeds = 2
     data = _data(n_seeds, seed=1)
     models = _models(n_seeds, arch, config, adaptive, data)
-    engine = StackedAGDC(n_seeds, OBS, ACT, arch, gdc_config=config, adaptive=adaptive)
+    engine = StackedAGDC(
+        n_seeds, OBS, ACT, arch, gdc_config=config, adaptive=adaptive, risk_path=risk_path
+    )
     copy_from_sb3(engine, models)
     worst = {"kappa": 0.0, "sigma": 0.0, "rewards": 0.0, "params": 0.0}
     for t in range(n_updates):
@@ -190,6 +195,8 @@ def test_stacked_agdc_matches_agdcsac(arch, config, adaptive, n_updates, tol):
 
 
 def test_unsupported_settings_are_refused_before_any_work():
+    with pytest.raises(ValueError, match="risk_path='stacked' needs"):
+        StackedAGDC(2, OBS, ACT, [8], gdc_config=CONFIG.replace(c=0.0), risk_path="stacked")
     with pytest.raises(ValueError, match="horizontal=True"):
         StackedAGDC(2, OBS, ACT, [8], gdc_config=CONFIG.replace(horizontal=True))
     engine = StackedAGDC(2, OBS, ACT, [8], gdc_config=CONFIG)
