@@ -299,9 +299,7 @@ class BatchedTrainer:
                 if s not in self.failures and not bool(finite[s]):
                     self._fail(s, step, "non-finite policy at s'")
             active = [s not in self.failures for s in range(n)]
-            info, shaped = self.engine.update_gdc(
-                batch, noise, next_noise, costs.clamp(0, 1), active
-            )
+            info, shaped = self.engine.update_gdc(batch, noise, next_noise, costs, active)
             every_fallback = shaped.fallback_share >= 1.0
             for s in range(n):
                 if active[s] and bool(every_fallback[s]):

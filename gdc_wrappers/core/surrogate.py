@@ -413,6 +413,11 @@ def parse_chain(critic: Critic, obs: torch.Tensor, actions: torch.Tensor) -> Par
     return ParsedChain(values, x0.detach(), offset, d, layers)
 
 
+#: Stacked chains with at most this many Hessian entries per row (``d * d``) form the deep
+#: layers' curvature by an elementwise product and a sum instead of per-row products.
+_SMALL_OUTER = 16
+
+
 def _linear(h: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
     """``F.linear`` for a ``(out, in)`` weight; one batched product per member for stacked
     ``(S, out, in)`` weights (``h`` ``(S, B, in)``, ``bias`` ``(S, out)``)."""
@@ -502,9 +507,15 @@ def chain_from_parsed(
             else:  # j is J_i^T, (B, d, H_i): (J^T diag(coef)) J with both factors read
                 # in place (a contiguous (B, d, H) times a transposed view: one BLAS call
                 # per row with the transpose flag, no strided elementwise pass)
-                left = (j * coef.unsqueeze(-2)).reshape(-1, d, j.shape[-1])
-                right = j.reshape(-1, d, j.shape[-1]).transpose(1, 2)
-                hess = hess + torch.bmm(left, right).reshape(*lead, d, d)
+                if stacked and d * d <= _SMALL_OUTER:
+                    # small action spaces: B * S products of (d, H) by (H, d) are too small
+                    # for a GEMM each; one elementwise product and a sum over H instead
+                    left = j * coef.unsqueeze(-2)
+                    hess = hess + (left.unsqueeze(-2) * j.unsqueeze(-3)).sum(-1)
+                else:
+                    left = (j * coef.unsqueeze(-2)).reshape(-1, d, j.shape[-1])
+                    right = j.reshape(-1, d, j.shape[-1]).transpose(1, 2)
+                    hess = hess + torch.bmm(left, right).reshape(*lead, d, d)
                 delta = g @ weight
     return value, grad, 0.5 * (hess + hess.transpose(-1, -2))
 
