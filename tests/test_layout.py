@@ -320,3 +320,29 @@ def test_docstring_bullets_name_only_what_the_module_defines_and_exports(module)
     if MODULE_FILES[module].name != "__init__.py":
         elsewhere = sorted(listed - _defined(MODULE_FILES[module]))
         assert not elsewhere, f"{module} lists {elsewhere}, which are defined elsewhere"
+
+
+#: Rooms whose modules export only what they define (re-exports only in a package ``__init__``).
+NO_REEXPORT_ROOMS = ("gdc_wrappers.core.", "gdc_wrappers.batched.")
+
+
+@pytest.mark.parametrize(
+    "module",
+    sorted(
+        m
+        for m, p in MODULE_FILES.items()
+        if m.startswith(NO_REEXPORT_ROOMS) and p.name != "__init__.py"
+    ),
+)
+def test_the_core_and_the_engine_export_only_what_they_define(module):
+    import importlib
+    import inspect
+
+    mod = importlib.import_module(module)
+    borrowed = [
+        f"{name} (from {value.__module__})"
+        for name in getattr(mod, "__all__", ())
+        if (inspect.isclass(value := getattr(mod, name)) or inspect.isfunction(value))
+        and value.__module__ != module
+    ]
+    assert not borrowed, f"{module} exports {borrowed}"
