@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import stat
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -15,6 +16,7 @@ import numpy as np
 
 __all__ = [
     "MissingCostError",
+    "OutputError",
     "atomic_path",
     "atomic_write_text",
     "check_nonneg",
@@ -155,26 +157,72 @@ def vector_costs(
     return np.where(rows, cost, 0.0)
 
 
+class OutputError(OSError):
+    """An output that cannot be written: not a regular file, disk full, file too large, ..."""
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _mode_for(path: Path) -> int:
+    """The mode a written ``path`` gets: the existing file's, else ``0o666`` less the umask."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return 0o666 & ~_umask()
+    if not stat.S_ISREG(st.st_mode):
+        kind = (
+            "symbolic link" if stat.S_ISLNK(st.st_mode)
+            else "folder" if stat.S_ISDIR(st.st_mode)
+            else "named pipe" if stat.S_ISFIFO(st.st_mode)
+            else "device or socket"
+        )  # fmt: skip
+        raise OutputError(f"{path}: is a {kind}, not a regular file; refusing to replace it")
+    return stat.S_IMODE(st.st_mode)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """A temporary path beside ``path`` (same suffix) that replaces ``path`` on success.
 
     A crash or an exception leaves ``path`` as it was and removes the temporary file.
+    ``path`` keeps its mode (a new file gets ``0o666`` less the umask); a ``path`` that
+    is not a regular file (a link, a pipe, a device) is not replaced.
+
+    Raises:
+        OutputError: that refusal, or a write that fails (disk full, file too large, ...),
+            in one line naming ``path``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        mode = _mode_for(path)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+        os.close(fd)
+    except OutputError:
+        raise
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write it ({exc.strerror or exc})") from None
     tmp_path = Path(tmp)
     try:
-        yield tmp_path
-        os.replace(tmp_path, path)
+        try:
+            yield tmp_path
+            os.chmod(tmp_path, mode)
+            _mode_for(path)  # still not replaced by a link or pipe meanwhile
+            os.replace(tmp_path, path)
+        except OutputError:
+            raise
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot write it ({exc.strerror or exc})") from None
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`atomic_path`)."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")

@@ -7,26 +7,32 @@ ones that need torch or gymnasium run at the start of a command's ``run`` and ra
 :class:`UsageError`, which :func:`gdc_wrappers.cli.main.main` reports like argparse does.
 
 Functions:
-    * :func:`positive_int` / :func:`nonnegative_int` - count and seed converters.
+    * :func:`positive_int` / :func:`nonnegative_int` - count and seed converters
+      (:data:`MAX_SEED` bounds a seed, :data:`MAX_STEPS` a training length).
     * :func:`device` - a torch device that exists on this machine.
     * :func:`check_env` - a Gymnasium id with a ``Box`` action space that reports ``info["cost"]``.
     * :func:`check_output_file` / :func:`check_output_dir` - output paths that can be written.
-    * :func:`~gdc_wrappers._checks.atomic_write_text` / :func:`~gdc_wrappers._checks.atomic_path`
-      (re-exported) - write beside the target, then ``os.replace``.
+    * :func:`atomic_write_text` / :func:`atomic_path` - write beside the target, then
+      ``os.replace`` (:func:`gdc_wrappers._checks.atomic_path`); a failed write (not a
+      regular file, disk full, file too large) is a :class:`UsageError`.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
+import stat
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from .._checks import atomic_path, atomic_write_text
+from .. import _checks as shared
 
 __all__ = [
+    "MAX_SEED",
+    "MAX_STEPS",
     "UsageError",
     "atomic_path",
     "atomic_write_text",
@@ -37,14 +43,40 @@ __all__ = [
     "device",
     "nonnegative_int",
     "positive_int",
+    "steps_int",
 ]
+
+MAX_SEED = 2**32 - 1
+"""The largest seed: numpy's legacy seeding (which SB3 calls) takes 0 to 2**32 - 1."""
+MAX_STEPS = 10**9
+"""The most environment steps one ``gdc`` training run takes."""
 
 
 class UsageError(ValueError):
     """A bad command-line value found after parsing; reported as one line, exit status 2."""
 
 
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """:func:`gdc_wrappers._checks.atomic_path`, its failures as a :class:`UsageError`."""
+    try:
+        with shared.atomic_path(path) as tmp:
+            yield tmp
+    except shared.OutputError as err:
+        raise UsageError(str(err)) from None
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """:func:`gdc_wrappers._checks.atomic_write_text`, its failures as a :class:`UsageError`."""
+    try:
+        shared.atomic_write_text(path, text)
+    except shared.OutputError as err:
+        raise UsageError(str(err)) from None
+
+
 def _int(text: str) -> int:
+    if isinstance(text, str) and len(text.strip()) > 40:
+        raise argparse.ArgumentTypeError(f"expected an integer, received {text[:40]!r}...")
     try:
         return int(text)
     except (TypeError, ValueError):
@@ -60,10 +92,22 @@ def positive_int(text: str) -> int:
 
 
 def nonnegative_int(text: str) -> int:
-    """An integer >= 0 (a seed)."""
+    """A seed: an integer from 0 to :data:`MAX_SEED` (what numpy and torch both accept)."""
     value = _int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, received {text!r}")
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(
+            f"expected a seed >= 0 and at most {MAX_SEED} (2**32 - 1), received {text!r}"
+        )
+    return value
+
+
+def steps_int(text: str) -> int:
+    """A training length: an integer from 1 to :data:`MAX_STEPS`."""
+    value = _int(text)
+    if not 1 <= value <= MAX_STEPS:
+        raise argparse.ArgumentTypeError(
+            f"expected a number of steps >= 1 and at most {MAX_STEPS}, received {text!r}"
+        )
     return value
 
 
@@ -185,6 +229,11 @@ def check_output_file(value: str, option: str) -> Path:
     path = Path(value)
     if path.is_dir():
         raise UsageError(f"{option} {value!r}: expected a file path, this is a folder")
+    if os.path.lexists(path) and not stat.S_ISREG(os.lstat(path).st_mode):
+        raise UsageError(
+            f"{option} {value!r}: exists and is not a regular file (a link, pipe or device); "
+            "expected a new or regular file"
+        )
     _writable_dir(path.parent if str(path.parent) else Path("."), option, value)
     return path
 

@@ -24,7 +24,7 @@ __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from ._checks import device, nonnegative_int, positive_int
+    from ._checks import device, nonnegative_int, steps_int
     from ._options import add_env, add_progress
     from .compare import VARIANT_HELP
 
@@ -43,9 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="agdc",
         help="variant name: " + VARIANT_HELP,
     )
-    p.add_argument(
-        "--steps", type=positive_int, default=10_000, help="environment steps of training"
-    )
+    p.add_argument("--steps", type=steps_int, default=10_000, help="environment steps of training")
     p.add_argument(
         "--seed", type=nonnegative_int, default=0, help="seed of the agent and its environment"
     )

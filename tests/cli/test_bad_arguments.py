@@ -31,6 +31,26 @@ def _fails(argv: list[str], capsys, *named: str) -> str:
     return lines[0]
 
 
+def test_seeds_beyond_what_numpy_takes_and_ranges_not_expanded(tmp_path, capsys):
+    out = tmp_path / "m.zip"
+    big = str(2**32)
+    _fails(["train", "--seed", big, "--out", str(out)], capsys, "--seed", big, "2**32 - 1")
+    _fails(["verify", "--seed", big], capsys, "--seed", big)
+    _fails(["eval", "--model", str(out), "--seed", str(2**32 - 1)], capsys, "seed + i")
+    for seeds in ("0-99999999999", "0-20000"):
+        _fails(["sweep", "--seeds", seeds], capsys, "--seeds", seeds)  # ends in < 10 s
+    for seeds in ("1,,2", "1,", ",1"):
+        _fails(["sweep", "--seeds", seeds], capsys, "--seeds", "empty item")
+    _fails(
+        ["compare", "--seeds", "0-99999999999", "--out", str(tmp_path / "c")],
+        capsys,
+        "0-99999999999",
+    )
+    _fails(["train", "--steps", str(10**23), "--out", str(out)], capsys, "--steps", "at most")
+    _fails(["train", "--steps", "9" * 5000, "--out", str(out)], capsys, "--steps")
+    assert not out.exists()
+
+
 def test_negative_seed(tmp_path, capsys):
     out = tmp_path / "m.zip"
     _fails(["train", "--seed", "-1", "--out", str(out)], capsys, "--seed", "-1", ">= 0")
