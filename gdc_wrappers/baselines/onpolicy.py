@@ -33,6 +33,8 @@ unless the agent is given ``cost_default`` (one rule for every buffer, agent and
 from __future__ import annotations
 
 import abc
+import io
+import itertools
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -60,6 +62,56 @@ __all__ = [
 ]
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
+
+
+_SAVED_KEYS = (
+    "algorithm", "env_id", "kwargs", "actor", "critic", "cost_critic", "critic_optimizer",
+    "extra_state", "multipliers", "obs_rms", "rng", "counters",
+)  # fmt: skip
+# What a saved file may ask :meth:`OnPolicyAgent.load` to build.
+_LOAD_BOUNDS = {"num_envs": 256, "n_steps": 1_000_000, "batch_size": 1_000_000}
+_MAX_WEIGHTS = 50_000_000
+
+
+def _check_saved(data: Any, path: Any, algorithm: str) -> None:
+    """What :meth:`OnPolicyAgent.load` reads: the keys, bounded sizes, finite tensors."""
+    from ..sb3.safe_load import RefusedModelError
+
+    if not isinstance(data, dict) or not all(key in data for key in _SAVED_KEYS):
+        raise RefusedModelError(
+            f"{path}: not a saved {algorithm} agent (expected {list(_SAVED_KEYS)})"
+        )
+    if data["algorithm"] != algorithm:
+        raise RefusedModelError(f"{path} holds a {data['algorithm']!r} agent, not {algorithm!r}")
+    kwargs = data["kwargs"]
+    if not isinstance(kwargs, dict):
+        raise RefusedModelError(
+            f"{path}: its settings are {type(kwargs).__name__}, expected a dict"
+        )
+    for name, bound in _LOAD_BOUNDS.items():
+        value = kwargs.get(name, 1)
+        if not (isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= bound):
+            raise RefusedModelError(
+                f"{path}: {name} {value!r}, expected an integer from 1 to {bound}"
+            )
+    hidden = kwargs.get("hidden_sizes", (256, 256))
+    ok = isinstance(hidden, list | tuple) and len(hidden) <= 64
+    ok = ok and all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in hidden)
+    if not ok or sum(a * b for a, b in itertools.pairwise(hidden)) > _MAX_WEIGHTS:
+        raise RefusedModelError(
+            f"{path}: hidden_sizes {str(hidden)[:80]}, expected at most 64 widths >= 1 and "
+            f"{_MAX_WEIGHTS} weights"
+        )
+    stack: list[Any] = [data]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            stack.extend(item.values())
+        elif isinstance(item, list | tuple):
+            stack.extend(item)
+        elif isinstance(item, torch.Tensor) and item.is_floating_point():
+            if not bool(torch.isfinite(item).all()):
+                raise RefusedModelError(f"{path}: holds non-finite weights (NaN or inf)")
 
 
 def _mlp(sizes: Sequence[int], activation: str) -> nn.Sequential:
@@ -593,28 +645,65 @@ class OnPolicyAgent(abc.ABC):
 
     @classmethod
     def load(
-        cls, path: str | Path, env: str | gym.vector.VectorEnv | None = None, device: str = "cpu"
+        cls,
+        path: str | Path,
+        env: str | gym.vector.VectorEnv | None = None,
+        device: str = "cpu",
+        *,
+        trusted: bool = False,
+        max_bytes: int = 1 << 30,
     ) -> OnPolicyAgent:
-        """Rebuild an agent saved by :meth:`save`; ``env`` defaults to the saved env id."""
-        data = torch.load(path, map_location=device, weights_only=True)
-        if data["algorithm"] != cls.algorithm:
-            raise ValueError(f"{path} holds a {data['algorithm']!r} agent, not {cls.algorithm!r}")
-        env = env if env is not None else data["env_id"]
+        """Rebuild an agent saved by :meth:`save`; ``env`` defaults to the saved env id.
+
+        The file is read once (at most ``max_bytes``) and loaded with
+        ``torch.load(weights_only=True)``; the saved env id must be a registered Gymnasium
+        id (a ``module:`` prefix, which would import the module, needs ``trusted``); sizes
+        it asks for (envs, steps, hidden layers) are bounded and every tensor is finite.
+
+        Raises:
+            RefusedModelError: (a ``ValueError``) one line naming what is wrong with the file.
+        """
+        from ..sb3.safe_load import RefusedModelError, check_env_id, read_bounded
+
+        raw = read_bounded(path, max_bytes, suffix="pt")
+        try:
+            data = torch.load(io.BytesIO(raw), map_location=device, weights_only=True)
+        except Exception as exc:  # torch raises many types for a file that is not its own
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+            raise RefusedModelError(
+                f"{path}: not a saved {cls.algorithm} agent (expected a file written by its "
+                f"save; {first})"
+            ) from None
+        _check_saved(data, path, cls.algorithm)
         if env is None:
-            raise ValueError(f"{path} was saved from an env without an id: pass env=")
+            env = check_env_id(data["env_id"], str(path), trusted=trusted)
         kwargs = dict(data["kwargs"])
         if not isinstance(env, str):
             kwargs.pop("env_kwargs", None)  # an explicit env is used as given
-        agent = cls(env, device=device, **kwargs)
-        agent.actor.load_state_dict(data["actor"])
-        agent.critic.load_state_dict(data["critic"])
-        agent.cost_critic.load_state_dict(data["cost_critic"])
-        agent.critic_optimizer.load_state_dict(data["critic_optimizer"])
-        agent._load_extra_state(data["extra_state"])
-        agent._set_multipliers(data["multipliers"])
-        mean, var, count = data["obs_rms"]
-        agent.obs_rms.mean, agent.obs_rms.var = mean.numpy().copy(), var.numpy().copy()
-        agent.obs_rms.count = float(count)
-        agent._gen.set_state(data["rng"])
-        agent.num_timesteps, agent.n_iterations, agent.numerical_fallbacks = data["counters"]
+        try:
+            agent = cls(env, device=device, **kwargs)
+        except (TypeError, ValueError) as exc:
+            raise RefusedModelError(f"{path}: its settings are refused ({exc})") from None
+        try:
+            agent.actor.load_state_dict(data["actor"])
+            agent.critic.load_state_dict(data["critic"])
+            agent.cost_critic.load_state_dict(data["cost_critic"])
+            agent.critic_optimizer.load_state_dict(data["critic_optimizer"])
+            agent._load_extra_state(data["extra_state"])
+            agent._set_multipliers(data["multipliers"])
+            mean, var, count = data["obs_rms"]
+            agent.obs_rms.mean, agent.obs_rms.var = mean.numpy().copy(), var.numpy().copy()
+            agent.obs_rms.count = float(count)
+            agent._gen.set_state(data["rng"])
+            agent.num_timesteps, agent.n_iterations, agent.numerical_fallbacks = data["counters"]
+        except (RuntimeError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            text = " ".join(str(exc).split())[:300]
+            raise RefusedModelError(
+                f"{path}: the saved weights do not fit a {cls.algorithm} agent on {env} ({text})"
+            ) from None
+        if agent.obs_rms.mean.shape != agent.env.single_observation_space.shape:
+            raise RefusedModelError(
+                f"{path}: saved for observations of shape {agent.obs_rms.mean.shape}, the env's "
+                f"are {agent.env.single_observation_space.shape}"
+            )
         return agent

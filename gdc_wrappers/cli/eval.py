@@ -81,7 +81,8 @@ def load_agent(
     so the agent is for prediction only.
 
     Raises:
-        RefusedModelError: (a ``ValueError``) the file cannot be loaded without unpickling.
+        RefusedModelError: (a ``ValueError``) the file cannot be loaded without unpickling,
+            or is refused on load (sizes, weights, another variant's or env's file).
     """
     from ..sb3.safe_load import load_model
 
@@ -89,7 +90,7 @@ def load_agent(
     if variant in torch_files:
         from .. import baselines
 
-        return getattr(baselines, torch_files[variant]).load(str(path))
+        return getattr(baselines, torch_files[variant]).load(str(path), env=env_id, trusted=trusted)
     algorithm: type[Any]
     kwargs: dict[str, Any] = {"device": "cpu"}
     if variant == "sac-lag":
@@ -121,11 +122,16 @@ def run(args: argparse.Namespace) -> int:
 
     from ..lab.runner.agents import VARIANTS
     from ..lab.runner.evaluation import evaluate
-    from ..sb3.safe_load import RefusedModelError
-    from ._checks import UsageError, check_env, check_output_file
+    from ..sb3.safe_load import RefusedModelError, check_env_id
+    from ._checks import MAX_SEED, UsageError, check_env, check_output_file
 
     if args.json_out not in (None, "-"):
         check_output_file(args.json_out, "--json")
+    if args.seed + args.episodes - 1 > MAX_SEED:
+        raise UsageError(
+            f"--seed {args.seed} with --episodes {args.episodes}: episode i resets with seed + i, "
+            f"which must stay at most {MAX_SEED} (2**32 - 1)"
+        )
     path = Path(args.model)
     if not path.is_file():
         raise UsageError(f"--model {args.model!r}: expected an existing model file (.zip)")
@@ -138,20 +144,30 @@ def run(args: argparse.Namespace) -> int:
     meta: dict[str, Any] = {}
     if meta_path.exists() and meta_path != path:
         try:
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
+            meta = json.loads(meta_path.read_bytes()[: 1 << 20].decode("utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError):
             raise UsageError(
                 f"--model {args.model!r}: the settings file {str(meta_path)!r} beside it is "
                 "not valid JSON (delete it and pass --env and --variant)"
             ) from None
         if not isinstance(meta, dict):
             meta = {}
+    variant = args.variant or meta.get("variant")
+    if variant is not None and variant not in VARIANTS:
+        raise UsageError(
+            f"--model {args.model!r}: the settings file {str(meta_path)!r} names variant "
+            f"{variant!r}; expected one of {', '.join(sorted(VARIANTS))} (or pass --variant)"
+        )
+    if args.env is None and "env" in meta:
+        # An id from a file: registered, and no module to import unless the file is trusted.
+        try:
+            check_env_id(meta["env"], str(meta_path), trusted=args.trust_model)
+        except RefusedModelError as err:
+            raise UsageError(f"--model {args.model!r}: {err} (or pass --env)") from None
     env_id = args.env or meta.get("env", "GDC/OptimalTrap-v0")
     check_env(env_id)
     try:
-        agent = load_agent(
-            path, args.variant or meta.get("variant"), env_id=env_id, trusted=args.trust_model
-        )
+        agent = load_agent(path, variant, env_id=env_id, trusted=args.trust_model)
     except RefusedModelError as err:
         raise UsageError(f"--model {args.model!r}: {err}") from None
     res = evaluate(agent, env_id, args.episodes, args.seed)

@@ -21,6 +21,20 @@ schedule, a ``curvature_schedule`` object, a zip without the plain copies),
 is refused with a :class:`RefusedModelError` that names it. ``trusted=True`` keeps SB3's
 own loading (it unpickles: only for files you made yourself).
 
+Nothing else in the file steers the load either (:class:`LoadLimits` holds the bounds):
+
+* the file is read once into memory (at most ``max_bytes``), and checked and loaded from
+  those bytes, so swapping the file during a load changes nothing;
+* every member is stored or deflated, not encrypted, and all of them inflate to at most
+  ``max_bytes`` together (the sizes are checked before anything is inflated);
+* ``data`` is UTF-8 JSON (no BOM); a plain ``"env"`` (SB3 never writes one) must be a
+  registered Gymnasium id and is not made (a ``module:`` prefix, which would import the
+  module, needs ``trusted``); keys SB3 never saves (``policy``, ``device``, ...) are refused;
+* ``buffer_size`` and the network ``policy_kwargs`` asks for (``net_arch``, ``n_critics``)
+  stay under ``max_buffer_size`` and ``max_parameters``;
+* every tensor of every ``.pth`` member is finite, and the weights must fit the policy
+  the file describes; with an env, its spaces must be the file's.
+
 Functions:
     * :func:`load_model` - ``algorithm.load`` with safe ``custom_objects`` (or trusted).
     * :func:`safe_custom_objects` - the ``custom_objects`` for one zip's ``data``.
@@ -28,17 +42,26 @@ Functions:
     * :func:`plain_save_data` - the plain copies :class:`~gdc_wrappers.sb3.sac.AGDCSAC` saves
       under ``_gdc_plain``.
 
+    * :func:`check_env_id` - an env id read from a file: registered, no module prefix.
+    * :func:`read_bounded` - a file's bytes, read once and at most a limit.
+
 Classes:
     * :class:`RefusedModelError` - a file that cannot be loaded without unpickling.
+    * :class:`LoadLimits` - the sizes a loaded file may ask for.
 """
 
 from __future__ import annotations
 
 import base64
+import io
+import itertools
 import json
 import math
+import os
 import zipfile
-from collections.abc import Callable
+import zlib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import cloudpickle
@@ -46,7 +69,6 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
-from stable_baselines3.common.save_util import open_path
 from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.utils import FloatSchedule
 
@@ -56,10 +78,13 @@ from .state import GDCState
 
 __all__ = [
     "PLAIN_KEY",
+    "LoadLimits",
     "PlainSaveLoad",
     "RefusedModelError",
+    "check_env_id",
     "load_model",
     "plain_save_data",
+    "read_bounded",
     "read_data",
     "safe_custom_objects",
     "serialized_keys",
@@ -108,28 +133,208 @@ class _CannotRebuild(Exception):
     """One key cannot be rebuilt from plain data (the message says why)."""
 
 
+# ---------------------------------------------------------------------------- limits
+@dataclass(frozen=True)
+class LoadLimits:
+    """The sizes a loaded file may ask for; pass a larger one as ``limits=`` to raise them.
+
+    Attributes:
+        max_bytes: the file, and all its members inflated together (bytes).
+        max_parameters: weights of the network ``policy_kwargs`` describes (actor plus critics).
+        max_buffer_size: the replay buffer's ``buffer_size`` (transitions).
+    """
+
+    max_bytes: int = 1 << 30
+    max_parameters: int = 50_000_000
+    max_buffer_size: int = 10_000_000
+
+
+_LIMITS = LoadLimits()
+_MAX_MEMBERS = 64
+# Keys SB3's ``save`` never writes (its ``_excluded_save_params``): in a file, they are crafted.
+_NEVER_SAVED = frozenset(
+    {"policy", "device", "replay_buffer", "rollout_buffer", "_vec_normalize_env"}
+    | {"_episode_storage", "_logger", "_custom_logger", "actor", "critic", "critic_target"}
+    | {"cost_critic", "cost_critic_target", "lagrange"}
+)
+
+
+def _refuse_limit(what: str, limit: int, field: str) -> RefusedModelError:
+    return RefusedModelError(
+        f"{what}; the limit is {limit} (raise it with limits=LoadLimits({field}=...))"
+    )
+
+
+def read_bounded(path: Any, max_bytes: int = _LIMITS.max_bytes, suffix: str = "zip") -> bytes:
+    """The bytes of ``path`` (a path, with or without ``.suffix``, or a binary file object).
+
+    The file is read once, so what is checked is what is loaded.
+
+    Raises:
+        RefusedModelError: a file larger than ``max_bytes``, or one that cannot be read.
+    """
+    if isinstance(path, str | os.PathLike):
+        name = os.fspath(path)
+        if not os.path.exists(name) and os.path.exists(f"{name}.{suffix}"):
+            name = f"{name}.{suffix}"
+        try:
+            with open(name, "rb") as file:
+                raw = file.read(max_bytes + 1)
+        except OSError as exc:
+            raise RefusedModelError(
+                f"{path}: cannot read the file ({exc.strerror or exc})"
+            ) from None
+    elif hasattr(path, "read"):
+        raw = path.read(max_bytes + 1)
+        if not isinstance(raw, bytes):
+            raise RefusedModelError(f"{path!r}: expected a binary file object")
+    else:
+        raise RefusedModelError(f"{path!r}: expected a path or a binary file object")
+    if len(raw) > max_bytes:
+        raise _refuse_limit(f"{path}: the file is over {max_bytes} bytes", max_bytes, "max_bytes")
+    return raw
+
+
+def check_env_id(env_id: Any, source: str, *, trusted: bool = False) -> str:
+    """``env_id`` read from ``source`` (a file): a registered Gymnasium id, no ``module:`` prefix.
+
+    A prefix would make ``gym.make`` import that module, so it needs ``trusted``; the GDC
+    ids are registered here first.
+
+    Raises:
+        RefusedModelError: naming the id and what is expected.
+    """
+    import gymnasium as gym
+
+    import gdc_envs  # noqa: F401 - registers the GDC/... ids
+
+    if not isinstance(env_id, str) or not env_id:
+        raise RefusedModelError(f"{source}: env {env_id!r} is not a Gymnasium id")
+    if ":" in env_id:
+        if trusted:
+            return env_id
+        raise RefusedModelError(
+            f"{source}: env {env_id!r} names a module to import; expected a registered id "
+            f"such as {env_id.split(':', 1)[1]!r} (trust the file to allow the import)"
+        )
+    if env_id not in gym.registry:
+        raise RefusedModelError(f"{source}: env {env_id!r} is not a registered Gymnasium id")
+    return env_id
+
+
 # ---------------------------------------------------------------------------- reading
-def read_data(path: Any) -> dict[str, Any]:
+def _archive(raw: bytes, path: Any, max_bytes: int) -> zipfile.ZipFile:
+    """``raw`` as a zip whose members are checked before anything is inflated."""
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(raw))
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, ValueError, EOFError) as exc:
+        raise RefusedModelError(f"{path}: not an SB3 model zip ({exc})") from None
+    members = archive.infolist()
+    if len(members) > _MAX_MEMBERS:
+        raise RefusedModelError(f"{path}: {len(members)} members; an SB3 zip has a few")
+    total = 0
+    for info in members:
+        if info.flag_bits & 0x1:
+            raise RefusedModelError(f"{path}: member {info.filename!r} is encrypted")
+        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+            raise RefusedModelError(
+                f"{path}: member {info.filename!r} uses compression {info.compress_type}; "
+                "expected stored or deflated (what SB3 writes)"
+            )
+        total += info.file_size
+        if total > max_bytes:
+            raise _refuse_limit(
+                f"{path}: member {info.filename!r} inflates the members past {max_bytes} bytes",
+                max_bytes,
+                "max_bytes",
+            )
+    return archive
+
+
+def _member(archive: zipfile.ZipFile, name: str, path: Any) -> bytes:
+    """One member, inflated a chunk at a time up to its checked size (a lying size fails)."""
+    info = archive.getinfo(name)
+    chunks: list[bytes] = []
+    got = 0
+    try:
+        with archive.open(info) as member:
+            while chunk := member.read(1 << 20):
+                got += len(chunk)
+                chunks.append(chunk)
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as exc:
+        raise RefusedModelError(f"{path}: member {name!r} is damaged ({exc})") from None
+    if got != info.file_size:
+        raise RefusedModelError(
+            f"{path}: member {name!r} is damaged (its size is not the stated one)"
+        )
+    return b"".join(chunks)
+
+
+def _parse_data(raw: bytes, path: Any) -> dict[str, Any]:
+    if raw.startswith((b"\xef\xbb\xbf", b"\xff\xfe", b"\xfe\xff")):
+        raise RefusedModelError(
+            f"{path}: the 'data' entry starts with a byte-order mark; expected UTF-8 JSON"
+        )
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        why = "nested too deep" if isinstance(exc, RecursionError) else str(exc)
+        raise RefusedModelError(f"{path}: the 'data' entry is not UTF-8 JSON ({why})") from None
+    if not isinstance(data, dict):
+        raise RefusedModelError(f"{path}: the 'data' entry is not a JSON object")
+    return data
+
+
+def read_data(path: Any, limits: LoadLimits = _LIMITS) -> dict[str, Any]:
     """The zip's ``data`` entry as parsed JSON (nothing is unpickled).
 
     ``path`` is what SB3's ``load`` takes (a path, with or without ``.zip``, or a file object).
     """
-    file = open_path(path, "r", verbose=0, suffix="zip")
-    try:
-        with zipfile.ZipFile(file) as archive:
-            if "data" not in archive.namelist():
-                raise RefusedModelError(f"{path}: not an SB3 model zip (no 'data' entry)")
-            data = json.loads(archive.read("data"))
-    except (zipfile.BadZipFile, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise RefusedModelError(f"{path}: not an SB3 model zip ({exc})") from None
-    finally:
-        if isinstance(path, str) or hasattr(path, "__fspath__"):
-            file.close()
-        else:
-            file.seek(0)
-    if not isinstance(data, dict):
-        raise RefusedModelError(f"{path}: the 'data' entry is not a JSON object")
-    return data
+    raw = read_bounded(path, limits.max_bytes)
+    archive = _archive(raw, path, limits.max_bytes)
+    if "data" not in archive.namelist():
+        raise RefusedModelError(f"{path}: not an SB3 model zip (no 'data' entry)")
+    return _parse_data(_member(archive, "data", path), path)
+
+
+def _tensors(value: Any, where: str) -> Iterator[tuple[str, Any]]:
+    import torch
+
+    if isinstance(value, torch.Tensor):
+        yield where, value
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            yield from _tensors(item, f"{where}.{key}")
+    elif isinstance(value, list | tuple):
+        for i, item in enumerate(value):
+            yield from _tensors(item, f"{where}[{i}]")
+
+
+def _check_weights(archive: zipfile.ZipFile, path: Any) -> None:
+    """Every ``.pth`` member loads as plain tensors and every floating one is finite."""
+    import torch
+
+    names = archive.namelist()
+    if "policy.pth" not in names:
+        raise RefusedModelError(f"{path}: no 'policy.pth' member (the policy's weights)")
+    for name in names:
+        if not name.endswith(".pth"):
+            continue
+        raw = _member(archive, name, path)
+        try:
+            value = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises many types for a damaged or crafted file
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+            raise RefusedModelError(
+                f"{path}: member {name!r} is not plain weights ({first})"
+            ) from None
+        for where, tensor in _tensors(value, name.removesuffix(".pth")):
+            if (tensor.is_floating_point() or tensor.is_complex()) and not bool(
+                torch.isfinite(tensor).all()
+            ):
+                raise RefusedModelError(
+                    f"{path}: {where} holds non-finite values (NaN or inf); expected finite weights"
+                )
 
 
 def serialized_keys(data: dict[str, Any]) -> list[str]:
@@ -260,6 +465,100 @@ def safe_custom_objects(
     return out
 
 
+def _dims(data: dict[str, Any], objects: dict[str, Any], key: str) -> int:
+    """Elements of space ``key``: the rebuilt one, else the shape SB3 wrote beside the pickle."""
+    space = objects.get(key)
+    if space is not None and getattr(space, "shape", None) is not None:
+        return max(1, math.prod(space.shape))
+    entry = data.get(key)
+    shape = entry.get("_shape") if isinstance(entry, dict) else None
+    if isinstance(shape, list) and all(isinstance(n, int) and n >= 0 for n in shape):
+        return max(1, math.prod(shape))
+    return 1
+
+
+def _is_count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _check_sizes(data: dict[str, Any], objects: dict[str, Any], limits: LoadLimits) -> None:
+    """``buffer_size`` and the network of ``policy_kwargs`` within ``limits``."""
+    size = data.get("buffer_size")
+    if size is not None and not (_is_count(size) and size <= limits.max_buffer_size):
+        raise _refuse_limit(
+            f"buffer_size {size!r}: expected an integer from 1 to {limits.max_buffer_size}",
+            limits.max_buffer_size,
+            "max_buffer_size",
+        )
+    kwargs = data.get("policy_kwargs")
+    if not isinstance(kwargs, dict) or ":serialized:" in kwargs:
+        return
+    arch = kwargs.get("net_arch", [256, 256])
+    if isinstance(arch, list) and arch and isinstance(arch[0], dict):
+        arch = arch[0]  # SB3 < 1.8's form, which its load converts
+    layers = dict(arch) if isinstance(arch, dict) else {"pi": arch, "qf": arch}
+    critics = kwargs.get("n_critics", 2)
+    if not (_is_count(critics) and critics <= 64):
+        raise RefusedModelError(
+            f"policy_kwargs.n_critics {critics!r}: expected an integer from 1 to 64"
+        )
+    obs, act = _dims(data, objects, "observation_space"), _dims(data, objects, "action_space")
+    total = 0
+    for name, widths in layers.items():
+        if not (isinstance(widths, list) and len(widths) <= 64 and all(map(_is_count, widths))):
+            raise RefusedModelError(
+                f"policy_kwargs.net_arch {name} {str(widths)[:80]}: expected a list of at most "
+                "64 integers >= 1"
+            )
+        # The critics see (obs, action) and give one value; the actor's head gives mean
+        # and log-std per action.
+        sizes = [obs + act, *widths, 1] if name == "qf" else [obs, *widths, 2 * act]
+        count = sum(a * b + b for a, b in itertools.pairwise(sizes))
+        total += critics * count if name == "qf" else count
+    if total > limits.max_parameters:
+        raise _refuse_limit(
+            f"policy_kwargs.net_arch {str(arch)[:80]} asks for {total} weights",
+            limits.max_parameters,
+            "max_parameters",
+        )
+
+
+def _check_keys(data: dict[str, Any], path: Any, trusted: bool) -> dict[str, Any]:
+    """Refuse keys SB3 never saves; a plain ``"env"`` is checked and (unless trusted) not made."""
+    crafted = sorted(_NEVER_SAVED & set(data))
+    if crafted and not trusted:
+        raise RefusedModelError(
+            f"{path}: the 'data' entry holds {crafted}, which SB3 never saves; the file is crafted"
+        )
+    if "env" not in data:
+        return {}
+    env = data["env"]
+    if not (isinstance(env, dict) and ":serialized:" in env):
+        check_env_id(env, f"{path} (its 'env' entry)", trusted=trusted)
+    return {} if trusted else {"env": None}
+
+
+def _check_spaces(model: Any, source: Any, path: Any) -> None:
+    """The loaded model's spaces are those of ``source`` (an env or an object with the spaces)."""
+    for key in ("observation_space", "action_space"):
+        theirs = getattr(source, key, None)
+        ours = getattr(model, key, None)
+        if theirs is None or ours is None:
+            continue
+        if getattr(theirs, "shape", None) != getattr(ours, "shape", None) or type(
+            theirs
+        ) is not type(ours):
+            raise RefusedModelError(
+                f"{path}: the file's {key} is {ours}, the env's is {theirs}; "
+                "expected the env the model was trained on"
+            )
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
 def load_model(
     algorithm: type[BaseAlgorithm],
     path: Any,
@@ -269,6 +568,7 @@ def load_model(
     predict_only: bool = False,
     spaces_from: Any = None,
     custom_objects: dict[str, Any] | None = None,
+    limits: LoadLimits = _LIMITS,
     **kwargs: Any,
 ) -> Any:
     """SB3's ``algorithm.load(path, env, ...)`` that unpickles nothing unless ``trusted``.
@@ -281,26 +581,49 @@ def load_model(
             unpickled is then an error (SB3 would warn and drop it).
         predict_only: see :func:`safe_custom_objects`.
         spaces_from: an env (or object with the two spaces) used for the spaces when
-            ``env`` is ``None`` and the file has no plain copy of them.
+            ``env`` is ``None`` and the file has no plain copy of them; the loaded model's
+            spaces must match it.
         custom_objects: as for SB3's ``load``; these win over the rebuilt ones.
+        limits: the sizes the file may ask for (:class:`LoadLimits`).
 
     Raises:
-        RefusedModelError: (not ``trusted``) see :func:`safe_custom_objects`.
+        RefusedModelError: a file this module refuses (see the module docstring), or one
+            SB3 cannot load (wrong shapes, another algorithm's file); one line, naming why.
     """
-    data = read_data(path)
-    objects: dict[str, Any] = {}
+    raw = read_bounded(path, limits.max_bytes)
+    archive = _archive(raw, path, limits.max_bytes)
+    if "data" not in archive.namelist():
+        raise RefusedModelError(f"{path}: not an SB3 model zip (no 'data' entry)")
+    for name in archive.namelist():  # so what SB3 reads next is what was stated and checked
+        if name != "data" and not name.endswith(".pth"):
+            _member(archive, name, path)
+    data = _parse_data(_member(archive, "data", path), path)
+    _check_weights(archive, path)
+    objects = _check_keys(data, path, trusted)
     if not trusted:
         source = env if env is not None else spaces_from
         try:
-            objects = safe_custom_objects(data, algorithm, source, predict_only=predict_only)
+            objects.update(safe_custom_objects(data, algorithm, source, predict_only=predict_only))
         except RefusedModelError as exc:
             raise RefusedModelError(f"refusing to load {path}: {exc}") from None
     elif "gdc_state" in serialized_keys(data):
         objects["gdc_state"] = _trusted_state(data["gdc_state"], path)
+    _check_sizes(data, objects, limits)
     objects.update(custom_objects or {})
-    # SB3's own ``load`` (AGDCSAC.load comes here, so do not call it again).
+    # SB3's own ``load`` (AGDCSAC.load comes here, so do not call it again), from the bytes
+    # checked above.
     load = BaseAlgorithm.load.__func__  # type: ignore[attr-defined]
-    return load(algorithm, path, env=env, custom_objects=objects, **kwargs)
+    try:
+        model = load(algorithm, io.BytesIO(raw), env=env, custom_objects=objects, **kwargs)
+    except (RuntimeError, ValueError, KeyError, TypeError, AssertionError, AttributeError) as exc:
+        if isinstance(exc, RefusedModelError):
+            raise
+        raise RefusedModelError(
+            f"{path}: cannot load it as a {algorithm.__name__} ({_one_line(exc)})"
+        ) from None
+    if env is None and spaces_from is not None:
+        _check_spaces(model, spaces_from, path)
+    return model
 
 
 def _trusted_state(entry: dict[str, Any], path: Any) -> GDCState:
