@@ -29,7 +29,6 @@ import hashlib
 import importlib
 import itertools
 import json
-import math
 import multiprocessing as mp
 import multiprocessing.connection
 import os
@@ -44,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..records import load_results
+from ..records import bad_result, load_results
 
 __all__ = [
     "BUILTIN_JOBS",
@@ -337,13 +336,9 @@ def _bad_record(record: Any, job: Job) -> str | None:
         return f"not a JSON object but {type(record).__name__}"
     if record.get("job") != job.to_dict():
         return "it records a different job"
-    result = record.get("result")
-    if not isinstance(result, dict):
+    if "result" not in record or record["result"] is None:
         return "no 'result' object"
-    for key, value in result.items():
-        if isinstance(value, float) and not math.isfinite(value):
-            return f"result[{key!r}] is {value}"
-    return None
+    return bad_result(record["result"], record["job"])
 
 
 def _move_aside(path: Path, why: str) -> None:
@@ -458,6 +453,31 @@ def _claim(job: Job, cache_dir: str | None) -> bool:
     return False
 
 
+def _clear_stale_claim(job: Job, cache_dir: str | None, *, finished: bool) -> None:
+    """Remove ``job``'s claim left by a killed sweep: its owner is dead, or the job is done.
+
+    A claim of a finished job whose owner still lives is that sweep's to release.
+    """
+    if cache_dir is None:
+        return
+    path = _claim_path(job, cache_dir)
+    if not path.exists():
+        return
+    owner = _claim_owner(path)
+    if owner is None:
+        try:
+            stale = time.time() - path.stat().st_mtime >= 5.0  # not one being written now
+        except FileNotFoundError:
+            return
+    else:
+        stale = owner != os.getpid() and not _pid_alive(owner)
+    if stale or (finished and owner is None):
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            pass
+
+
 def _release(job: Job, cache_dir: str | None) -> None:
     if cache_dir is None:
         return
@@ -506,7 +526,8 @@ def run_sweep(
     no ``result`` object, a NaN or infinite number in ``result``) is renamed to
     ``<name>.bad-<timestamp>`` with a warning, and the job runs again. Before running a
     job the sweep claims it (``<key>.claim``, created exclusively, holding the pid), so
-    that two sweeps on one cache directory split the jobs: a job claimed by a live
+    that two sweeps on one cache directory split the jobs (claims a killed sweep left,
+    of finished jobs or dead owners, are removed at the start): a job claimed by a live
     process is not run again here, its result is read when it lands; the claim of a dead
     process is taken over.
     """
@@ -523,6 +544,7 @@ def run_sweep(
         else:
             todo.append(i)
         records.append(found)
+        _clear_stale_claim(job, cache, finished=found is not None)
     # Resolve every experiment name here (fails fast on an unknown one); workers get the
     # "module:function" reference, so they need no registry of their own.
     targets = {name: job_reference(name) for name in {jobs[i].experiment for i in todo}}
