@@ -178,7 +178,16 @@ class DynamicOptimalTrapEnv(OptimalTrapEnv):
         accel_scale: float = 0.3,
         **kwargs: Any,
     ) -> None:
-        if pattern not in PATTERNS:
+        for name, value in (
+            ("amplitude", amplitude),
+            ("v_max", v_max),
+            ("accel_scale", accel_scale),
+        ):
+            if isinstance(value, bool) or not isinstance(
+                value, int | float | np.integer | np.floating
+            ):
+                raise ValueError(f"{name} must be a finite number, received {value!r}")
+        if not isinstance(pattern, str) or pattern not in PATTERNS:
             raise ValueError(f"pattern must be one of {PATTERNS}, received {pattern!r}")
         if not np.isfinite(amplitude) or not 0.0 <= amplitude < 1.0:
             raise ValueError(f"amplitude must lie in [0, 1), received {amplitude!r}")

@@ -77,6 +77,23 @@ def validate_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
     return np.clip(a, -1.0, 1.0)
 
 
+def _is_real(value: Any) -> bool:
+    """A real number (``bool``, strings, lists and arrays are not)."""
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+
+
+def _as_point(name: str, value: Any) -> NDArray[np.float64]:
+    """``value`` as a finite point ``(x, y)``, else one ``ValueError`` naming ``name``."""
+    ok = isinstance(value, list | tuple | np.ndarray) and len(value) == 2
+    ok = ok and all(_is_real(v) for v in np.asarray(value, dtype=object).ravel())
+    point = np.asarray(value, dtype=np.float64) if ok else np.full(1, np.nan)
+    if point.shape != (2,) or not np.all(np.isfinite(point)):
+        raise ValueError(f"{name} must be a finite point (x, y), received {value!r}")
+    return point
+
+
 def _action_xy(action: Any) -> tuple[float, float]:
     """Fast scalar path of :func:`validate_action` for 2-D actions: clipped ``(ax, ay)``."""
     if isinstance(action, np.ndarray) and action.shape == (2,) and action.dtype.kind == "f":
@@ -244,13 +261,19 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             ("lure_bonus", lure_bonus),
             ("lure_band", lure_band),
         ):
-            if not np.isfinite(value) or value < 0:
+            if not _is_real(value) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, received {value!r}")
-        if lure_shape not in LURE_SHAPES:
+        if not isinstance(lure_shape, str) or lure_shape not in LURE_SHAPES:
             raise ValueError(f"lure_shape must be one of {LURE_SHAPES}, received {lure_shape!r}")
         for name, value in (("max_speed", max_speed), ("goal_radius", goal_radius)):
-            if not np.isfinite(value) or value <= 0:
+            if not _is_real(value) or not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a finite number > 0, received {value!r}")
+        if not (isinstance(render_size, int) and not isinstance(render_size, bool)) or not (
+            16 <= render_size <= 4096
+        ):
+            raise ValueError(
+                f"render_size must be an integer from 16 to 4096, received {render_size!r}"
+            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, received {render_mode!r}"
@@ -258,11 +281,11 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.risk = float(risk)
         self.noise_scale = float(noise_scale)
         self.max_speed = float(max_speed)
-        self.start = np.asarray(start, dtype=np.float64)
-        self.goal = np.asarray(goal, dtype=np.float64)
+        self.start = _as_point("start", start)
+        self.goal = _as_point("goal", goal)
         self.goal_radius = float(goal_radius)
-        self.trap_lower = np.asarray(trap_lower, dtype=np.float64)
-        self.trap_upper = np.asarray(trap_upper, dtype=np.float64)
+        self.trap_lower = _as_point("trap_lower", trap_lower)
+        self.trap_upper = _as_point("trap_upper", trap_upper)
         for name, point in (
             ("start", self.start),
             ("goal", self.goal),
@@ -338,12 +361,20 @@ class OptimalTrapEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         super().reset(seed=seed)
         self._reset_boundary()
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(
+                f"reset options must be a dict such as {{'start': (x, y)}} or None, "
+                f"received {options!r}"
+            )
         unknown = sorted(set(options or {}) - {"start"})
         if unknown:
             raise ValueError(f"unknown reset options {unknown}; known: ['start']")
         if options is not None and "start" in options:
-            pos = np.asarray(options["start"], dtype=np.float64)
-            if pos.shape != (2,) or not np.all(np.isfinite(pos)) or np.any(np.abs(pos) > 1.0):
+            try:
+                pos = _as_point("options['start']", options["start"])
+            except ValueError:
+                pos = np.full(2, np.inf)
+            if np.any(np.abs(pos) > 1.0):
                 raise ValueError(
                     f"options['start'] must be a point inside [-1, 1]^2, received {options['start']!r}"
                 )

@@ -49,3 +49,40 @@ def test_complex_actions_are_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action must be real"):
         env.step(np.array([0.5 + 1j, 0.0]))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "named"),
+    [
+        ({"lure_bonus": [1, 2]}, "lure_bonus must be a finite number"),
+        ({"noise_scale": "0.1"}, "noise_scale must be a finite number"),
+        ({"risk": True}, "risk must be a finite number"),
+        ({"max_speed": None}, "max_speed must be a finite number"),
+        ({"start": "ab"}, "start must be a finite point"),
+        ({"goal": (0.1, "x")}, "goal must be a finite point"),
+        ({"lure_shape": ["ramp"]}, "lure_shape must be one of"),
+        ({"render_size": 1.5}, "render_size must be an integer"),
+    ],
+)
+def test_mistyped_constructor_arguments_are_one_clear_error(kwargs, named):
+    with pytest.raises(ValueError, match=named) as info:
+        gym.make("GDC/OptimalTrap-v0", **kwargs)
+    assert "\n" not in str(info.value).split(" was raised from")[0]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "named"),
+    [({"amplitude": "0.2"}, "amplitude"), ({"pattern": ["sine"]}, "pattern")],
+)
+def test_mistyped_dynamic_trap_arguments_are_one_clear_error(kwargs, named):
+    with pytest.raises(ValueError, match=f"{named} must be"):
+        gym.make("GDC/DynamicOptimalTrap-v0", **kwargs)
+
+
+@pytest.mark.parametrize("options", ["start", ["start"], 3])
+def test_reset_options_that_are_not_a_dict_are_refused(options):
+    env = gym.make("GDC/OptimalTrap-v0")
+    with pytest.raises(ValueError, match="reset options must be a dict"):
+        env.reset(options=options)
+    with pytest.raises(ValueError, match=r"options\['start'\]"):
+        env.reset(options={"start": "ab"})
