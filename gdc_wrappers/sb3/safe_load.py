@@ -140,11 +140,13 @@ class LoadLimits:
 
     Attributes:
         max_bytes: the file, and all its members inflated together (bytes).
+        max_data_bytes: the ``data`` JSON inflated (parsing takes several times its size).
         max_parameters: weights of the network ``policy_kwargs`` describes (actor plus critics).
         max_buffer_size: the replay buffer's ``buffer_size`` (transitions).
     """
 
     max_bytes: int = 1 << 30
+    max_data_bytes: int = 16 << 20
     max_parameters: int = 50_000_000
     max_buffer_size: int = 10_000_000
 
@@ -292,8 +294,18 @@ def read_data(path: Any, limits: LoadLimits = _LIMITS) -> dict[str, Any]:
     """
     raw = read_bounded(path, limits.max_bytes)
     archive = _archive(raw, path, limits.max_bytes)
+    return _data(archive, path, limits)
+
+
+def _data(archive: zipfile.ZipFile, path: Any, limits: LoadLimits) -> dict[str, Any]:
     if "data" not in archive.namelist():
         raise RefusedModelError(f"{path}: not an SB3 model zip (no 'data' entry)")
+    if archive.getinfo("data").file_size > limits.max_data_bytes:
+        raise _refuse_limit(
+            f"{path}: the 'data' entry inflates past {limits.max_data_bytes} bytes",
+            limits.max_data_bytes,
+            "max_data_bytes",
+        )
     return _parse_data(_member(archive, "data", path), path)
 
 
@@ -346,7 +358,8 @@ def serialized_keys(data: dict[str, Any]) -> list[str]:
 def plain_save_data(model: BaseAlgorithm) -> dict[str, Any]:
     """Plain (JSON) copies of what SB3 would pickle, for :func:`safe_custom_objects`.
 
-    Written by ``AGDCSAC.save`` under :data:`PLAIN_KEY`: the policy alias, the spaces
+    Written by ``AGDCSAC.save`` under :data:`PLAIN_KEY`: the class name (for messages
+    only), the policy alias, the spaces
     (``Box`` only), ``train_freq``, the replay buffer class name and its plain kwargs
     (the names of the others under ``"unsaved_replay_buffer_kwargs"``), ``gdc_config`` and
     the ``gdc_state``'s :meth:`~gdc_wrappers.sb3.GDCState.state_dict`.
@@ -368,6 +381,7 @@ def plain_save_data(model: BaseAlgorithm) -> dict[str, Any]:
     config = getattr(model, "gdc_config", None)
     return {
         "version": _PLAIN_VERSION,
+        "algorithm": type(model).__name__,
         "policy_class": policy,
         "observation_space": _encode_space(model.observation_space),
         "action_space": _encode_space(model.action_space),
@@ -592,12 +606,10 @@ def load_model(
     """
     raw = read_bounded(path, limits.max_bytes)
     archive = _archive(raw, path, limits.max_bytes)
-    if "data" not in archive.namelist():
-        raise RefusedModelError(f"{path}: not an SB3 model zip (no 'data' entry)")
     for name in archive.namelist():  # so what SB3 reads next is what was stated and checked
         if name != "data" and not name.endswith(".pth"):
             _member(archive, name, path)
-    data = _parse_data(_member(archive, "data", path), path)
+    data = _data(archive, path, limits)
     _check_weights(archive, path)
     objects = _check_keys(data, path, trusted)
     if not trusted:
@@ -618,8 +630,12 @@ def load_model(
     except (RuntimeError, ValueError, KeyError, TypeError, AssertionError, AttributeError) as exc:
         if isinstance(exc, RefusedModelError):
             raise
+        plain = data.get(PLAIN_KEY)
+        saved = plain.get("algorithm") if isinstance(plain, dict) else None
+        what = f"a {saved} file" if isinstance(saved, str) else "the file"
         raise RefusedModelError(
-            f"{path}: cannot load it as a {algorithm.__name__} ({_one_line(exc)})"
+            f"{path}: {what} cannot load as a {algorithm.__name__} "
+            f"(another variant's file?): {_one_line(exc)}"
         ) from None
     if env is None and spaces_from is not None:
         _check_spaces(model, spaces_from, path)

@@ -146,6 +146,9 @@ def test_a_member_that_inflates_past_the_limit_is_refused_in_bounded_memory(
     errors: list[str] = []
     peak = _peak(lambda: errors.append(refused(bomb, limits=limits)))
     assert member in errors[0] and "max_bytes" in errors[0] and str(limit) in errors[0]
+    small = LoadLimits(max_data_bytes=1_000_000)
+    if member == "data":
+        assert "max_data_bytes" in refused(bomb, limits=small)
     assert peak < 2 * limit, peak
 
 
@@ -320,6 +323,12 @@ def test_onpolicy_files_are_bounded_and_name_no_module(tmp_path, capsys, monkeyp
         with pytest.raises(RefusedModelError, match=named):
             PCPO.load(crafted(**edit))
     assert not marker.exists()
+    from gdc_wrappers.baselines import SACLagrangian
+
+    lag = tmp_path / "lag.zip"
+    SACLagrangian("MlpPolicy", gym.make(ENV_ID), **SMALL).save(lag)
+    line = _one_line_exit_2(["eval", "--model", str(lag)], capsys)
+    assert "SACLagrangian file cannot load as a SAC" in line
     sac = tmp_path / "sac.zip"
     SAC("MlpPolicy", gym.make(ENV_ID), **SMALL).save(sac)
     line = _one_line_exit_2(["eval", "--model", str(sac), "--variant", "focops"], capsys)
