@@ -109,7 +109,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from gdc_wrappers.lab.runner.sweep import make_grid, resolve_job_function, run_sweep
 
-    from ._checks import UsageError, atomic_write_text, check_output_dir, check_output_file
+    from ._checks import (
+        UsageError,
+        atomic_write_text,
+        check_output_dir,
+        check_output_file,
+        check_variants,
+    )
 
     fixed: dict[str, Any] = {}
     for key, values in args.fixed:
@@ -132,7 +138,12 @@ def run(args: argparse.Namespace) -> int:
     jobs = make_grid(args.experiment, variants, args.seeds, dict(args.grid), fixed=fixed)
     from gdc_wrappers.lab.settings import SETTINGS, SettingError, parse_setting
 
-    if args.experiment in SETTINGS:  # a built-in job kind: its settings are typed
+    if args.experiment in SETTINGS:  # a built-in job kind: its variants and settings are typed
+        if args.experiment == "scripted":
+            from gdc_envs.calibration import SCRIPTED_POLICIES as known
+        else:
+            from gdc_wrappers.lab.runner.agents import VARIANTS as known
+        check_variants(args.variants, sorted(known))
         for job in jobs:
             try:
                 parse_setting(job.experiment, job.setting)

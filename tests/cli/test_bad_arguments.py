@@ -238,3 +238,17 @@ def test_train_out_json_would_be_overwritten_by_the_settings(tmp_path, capsys):
 def test_unknown_option_is_one_line(capsys):
     _fails(["train", "--no-such-flag"], capsys, "--no-such-flag")
     _fails(["nope"], capsys, "nope")
+
+
+def test_sweep_unknown_variant_of_a_built_in_kind(tmp_path, capsys):
+    cache = str(tmp_path / "c")
+    _fails(
+        ["sweep", "--experiment", "trap", "--variants", "nope", "--cache", cache], capsys, "'nope'"
+    )
+    _fails(
+        ["sweep", "--experiment", "scripted", "--variants", "sac", "--cache", cache],
+        capsys,
+        "'sac'",
+        "edge",
+    )
+    assert not list((tmp_path / "c").glob("*/*.json"))
