@@ -111,7 +111,7 @@ def test_the_file_is_read_once_so_a_swap_during_the_load_runs_nothing(saved, tmp
         for raw in (saved.read_bytes(), crafted):
             with open(fifo, "wb") as out:
                 out.write(raw)
-            time.sleep(0.3)  # so the first reader sees the end of the benign file
+            time.sleep(1.0)  # so the first reader sees the end of the benign file
 
     writer = threading.Thread(target=serve, daemon=True)
     writer.start()
