@@ -31,7 +31,8 @@ Nothing else in the file steers the load either (:class:`LoadLimits` holds the b
   registered Gymnasium id and is not made (a ``module:`` prefix, which would import the
   module, needs ``trusted``); keys SB3 never saves (``policy``, ``device``, ...) are refused;
 * ``buffer_size`` and the network ``policy_kwargs`` asks for (``net_arch``, ``n_critics``)
-  stay under ``max_buffer_size`` and ``max_parameters``;
+  stay under ``max_buffer_size`` and ``max_parameters``; plain hyperparameters SB3 sets
+  as they are (``gamma``, ``batch_size``, ``n_envs``, ...) have their type and range;
 * every tensor of every ``.pth`` member is finite, and the weights must fit the policy
   the file describes; with an env, its spaces must be the file's.
 
@@ -537,6 +538,41 @@ def _check_sizes(data: dict[str, Any], objects: dict[str, Any], limits: LoadLimi
         )
 
 
+def _in(lo: float, hi: float, *, integer: bool = False) -> Callable[[Any], bool]:
+    def check(v: Any) -> bool:
+        kind = int if integer else int | float
+        return (
+            isinstance(v, kind) and not isinstance(v, bool) and math.isfinite(v) and lo <= v <= hi
+        )
+
+    return check
+
+
+# Plain hyperparameters SB3 sets on the model as they are: type and range.
+_PLAIN_FIELDS: dict[str, tuple[str, Callable[[Any], bool]]] = {
+    "gamma": ("a number in [0, 1]", _in(0, 1)),
+    "tau": ("a number in [0, 1]", _in(0, 1)),
+    "batch_size": ("an integer >= 1", _in(1, math.inf, integer=True)),
+    "target_update_interval": ("an integer >= 1", _in(1, math.inf, integer=True)),
+    "gradient_steps": ("an integer >= -1", _in(-1, math.inf, integer=True)),
+    "learning_starts": ("an integer >= 0", _in(0, math.inf, integer=True)),
+    "num_timesteps": ("an integer >= 0", _in(0, math.inf, integer=True)),
+    "_total_timesteps": ("an integer >= 0", _in(0, math.inf, integer=True)),
+    "_n_updates": ("an integer >= 0", _in(0, math.inf, integer=True)),
+    "_episode_num": ("an integer >= 0", _in(0, math.inf, integer=True)),
+    "n_envs": ("an integer from 1 to 1024", _in(1, 1024, integer=True)),
+    "verbose": ("an integer from 0 to 2", _in(0, 2, integer=True)),
+}
+
+
+def _check_fields(data: dict[str, Any], path: Any) -> None:
+    for key, (expected, check) in _PLAIN_FIELDS.items():
+        if key in data and not check(data[key]):
+            raise RefusedModelError(
+                f"{path}: {key} is {str(data[key])[:40]!r}, expected {expected}"
+            )
+
+
 def _check_keys(data: dict[str, Any], path: Any, trusted: bool) -> dict[str, Any]:
     """Refuse keys SB3 never saves; a plain ``"env"`` is checked and (unless trusted) not made."""
     crafted = sorted(_NEVER_SAVED & set(data))
@@ -612,6 +648,7 @@ def load_model(
     data = _data(archive, path, limits)
     _check_weights(archive, path)
     objects = _check_keys(data, path, trusted)
+    _check_fields(data, path)
     if not trusted:
         source = env if env is not None else spaces_from
         try:

@@ -191,6 +191,10 @@ def test_a_file_over_the_limit_is_refused_and_the_limit_can_be_raised(saved):
         (lambda d: d["policy_kwargs"].update(n_critics=10**6), "n_critics"),
         (lambda d: d.update(buffer_size=10**12), "max_buffer_size"),
         (lambda d: d.update(buffer_size="many"), "buffer_size"),
+        (lambda d: d.update(gamma="x"), "gamma"),
+        (lambda d: d.update(n_envs=10**9), "n_envs"),
+        (lambda d: d.update(batch_size=True), "batch_size"),
+        (lambda d: d.update(learning_starts=-5), "learning_starts"),
     ],
 )
 def test_plain_sizes_the_file_asks_for_are_bounded(saved, tmp_path, edit, named):
