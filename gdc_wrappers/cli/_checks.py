@@ -28,7 +28,9 @@ import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from .. import _checks as shared
+from .._checks import OutputError
+from .._checks import atomic_path as shared_atomic_path
+from .._checks import atomic_write_text as shared_atomic_write_text
 
 __all__ = [
     "MAX_SEED",
@@ -60,17 +62,17 @@ class UsageError(ValueError):
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """:func:`gdc_wrappers._checks.atomic_path`, its failures as a :class:`UsageError`."""
     try:
-        with shared.atomic_path(path) as tmp:
+        with shared_atomic_path(path) as tmp:
             yield tmp
-    except shared.OutputError as err:
+    except OutputError as err:
         raise UsageError(str(err)) from None
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """:func:`gdc_wrappers._checks.atomic_write_text`, its failures as a :class:`UsageError`."""
     try:
-        shared.atomic_write_text(path, text)
-    except shared.OutputError as err:
+        shared_atomic_write_text(path, text)
+    except OutputError as err:
         raise UsageError(str(err)) from None
 
 
