@@ -160,6 +160,23 @@ def _reward_bound(env: Any) -> float:
     return float(progress + b.step_penalty + max(b.goal_bonus, b.crash_penalty))
 
 
+def _refuse_non_finite(critic: Any, obs: torch.Tensor, act: torch.Tensor, env_id: str) -> None:
+    """A ``ValueError`` when the given critic's values on the batch are not all finite:
+    every comparison with NaN is false, so a check could read "holds" on such a critic. A
+    critic that raises is left to the checks, which report the error per claim."""
+    try:
+        with torch.no_grad():
+            q = torch.as_tensor(critic(obs, act))
+    except Exception:
+        return
+    bad = int((~torch.isfinite(q)).sum())
+    if bad:
+        raise ValueError(
+            f"the critic returns non-finite values at {bad} of {q.numel()} points of the "
+            f"{env_id} batch: no claim can be checked on it"
+        )
+
+
 def verify(
     critic: Any = None,
     config: Any = None,
@@ -220,6 +237,8 @@ def verify(
     lo, hi = env.observation_space.low, env.observation_space.high
     obs = torch.as_tensor(rng.uniform(lo, hi, size=(n, obs_dim)), dtype=torch.float32)
     act = torch.as_tensor(rng.uniform(-1, 1, size=(n, act_dim)), dtype=torch.float32)
+    if given:
+        _refuse_non_finite(critic, obs, act, env_id)
     R_inf = _reward_bound(env)
     dyn_env = gym.make("GDC/DynamicOptimalTrap-v0")
     dyn_obs = int(np.prod(dyn_env.observation_space.shape))

@@ -146,8 +146,9 @@ def parse_risks(text: str | None, env_id: str) -> list[float]:
         return []
     import math
 
+    items = text.split(",")
     try:
-        values = [float(t) for t in text.split(",") if t.strip()]
+        values = [] if any(not t.strip() for t in items) else [float(t) for t in items]
     except ValueError:
         values = []
     if not values or any(not math.isfinite(v) or v < 0 for v in values):

@@ -16,10 +16,11 @@ first numbers. ``--json`` also writes the full report (numbers and witnesses).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "load_critic", "run"]
+__all__ = ["add_parser", "failed_checks", "load_critic", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -121,16 +122,26 @@ def run(args: argparse.Namespace) -> int:
     critic = None
     if args.model is not None:
         critic = _load_or_refuse(args.model, args.env_id, args.trust_model)
-    report = verify(
-        critic,
-        config,
-        env_id=args.env_id,
-        seed=args.seed,
-        quick=args.quick,
-    )
+    try:
+        report = verify(critic, config, env_id=args.env_id, seed=args.seed, quick=args.quick)
+    except ValueError as err:  # a critic no claim can be checked on (non-finite values)
+        raise UsageError(f"--model {args.model!r}: {err}") from None
     print(report.to_table())
     print(f"\n{len(report.claims)} claims checked in {report.seconds:.1f} s (seed {args.seed}).")
     if args.json_out is not None:
         atomic_write_text(args.json_out, report.to_json())
         print(f"report written to {args.json_out}")
+    failed = failed_checks(report)
+    if failed:
+        print(
+            f"gdc verify: {len(failed)} of {len(report.claims)} checks could not run: "
+            + ", ".join(failed),
+            file=sys.stderr,
+        )
+        return 1
     return 0
+
+
+def failed_checks(report: Any) -> list[str]:
+    """The claims of ``report`` whose check raised (verdict ``"error"``)."""
+    return [c.claim for c in report.claims if c.verdict == "error"]

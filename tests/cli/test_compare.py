@@ -107,7 +107,7 @@ def test_compare_keeps_finished_runs_and_resumes(
 
 
 def test_compare_refuses_bad_risks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    for bad in ("a,b", "-1", "nan"):
+    for bad in ("a,b", "-1", "nan", "0,,1", "1,"):
         with pytest.raises(SystemExit) as err:
             main(["compare", "--eval-risks", bad, "--out", str(tmp_path / "c")])
         assert err.value.code == 2 and "--eval-risks" in capsys.readouterr().err

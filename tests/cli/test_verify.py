@@ -7,11 +7,13 @@ import zipfile
 
 import gymnasium as gym
 import pytest
+import torch
 from stable_baselines3 import PPO, SAC
 
 import gdc_envs  # noqa: F401 - registers the GDC/... ids
 from gdc_theory.report import verify
 from gdc_wrappers.cli.main import main
+from gdc_wrappers.cli.verify import failed_checks
 
 
 def _one_line_exit_2(argv, capsys):
@@ -74,7 +76,8 @@ def test_verify_refuses_a_model_of_another_environment_or_algorithm(tmp_path, ca
     SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, seed=0).save(pend)
     argv = ["verify", "--quick", "--model", str(pend), "--trust-model"]  # made here
     line = _one_line_exit_2(argv, capsys)
-    assert str(pend) in line and "takes 6 inputs" in line  # the Optimal Trap gives 2 + 2
+    # the loader names both observation spaces: the model's 4-D, the Optimal Trap's 2-D
+    assert str(pend) in line and "(4,)" in line and "(2,)" in line, line
 
 
 def test_verify_table_names_reading_hypotheses_and_critic_of_each_row(sac_zip, capsys):
@@ -105,3 +108,36 @@ def test_verify_table_wraps_to_the_width(sac_zip):
         assert body and max(len(ln) for ln in body) <= width
     fresh = report.to_table(width=100)
     assert "The model given" not in fresh  # no model given: nothing to report
+
+
+class _Broken(torch.nn.Module):
+    """A critic whose every call fails (the checks that call it report an error)."""
+
+    def __init__(self):
+        super().__init__()
+        self.layer = torch.nn.Linear(4, 1)
+
+    def forward(self, obs, actions):
+        raise RuntimeError("broken critic")
+
+
+class _NaNCritic(torch.nn.Module):
+    """A critic of finite weights whose values are NaN."""
+
+    def __init__(self):
+        super().__init__()
+        self.layer = torch.nn.Linear(4, 1)
+
+    def forward(self, obs, actions):
+        return self.layer(torch.cat([obs, actions], -1)).squeeze(-1) * float("nan")
+
+
+def test_a_check_that_raises_is_named_as_failed():
+    report = verify(_Broken(), quick=True, seed=0, checks=("lemma32",))
+    assert failed_checks(report) == ["Lemma 3.2"]
+    assert failed_checks(verify(quick=True, seed=0, checks=("lemma32",))) == []
+
+
+def test_a_critic_with_non_finite_values_is_refused_not_judged():
+    with pytest.raises(ValueError, match="non-finite values"):
+        verify(_NaNCritic(), quick=True, seed=0, checks=("lemma32",))
