@@ -123,13 +123,26 @@ def source_settings_verdict(hypothesis_met: bool, ratio: float, rounding: float)
 def algorithm1_verdict(
     hypothesis_met: bool, sup_norms: Sequence[float], deltas: Sequence[float], max_ratio: float
 ) -> Verdict:
-    """``Theorem 3.3 (Algorithm 1)``: ``"false"`` when (3.2) is met, each pair's measured sup
-    norm equals its ``delta`` (to ``1e-15`` relative) and some ratio exceeds 1; ``"vacuous"``
-    when (3.2) is not met."""
+    """``Theorem 3.3 (Algorithm 1)``: ``"false"`` when (3.2) is met and some ratio exceeds 1,
+    ``"holds"`` when none does, ``"vacuous"`` when (3.2) is not met.
+
+    The witness pairs must be what they claim: each pair's measured sup norm equals its
+    ``delta`` (to ``1e-15`` relative). A pair that is not is a broken witness, which says
+    nothing either way: a ``ValueError`` (the report's ``"error"``), never ``"holds"``.
+
+    Example:
+        >>> algorithm1_verdict(True, [1e-3], [1e-3], 5.0)
+        'false'
+    """
     norms_ok = all(
         abs(a - b) <= 1e-15 * max(1.0, b) for a, b in zip(sup_norms, deltas, strict=True)
     )
-    return decide(hypothesis_met, not (hypothesis_met and norms_ok and max_ratio > 1.0))
+    if hypothesis_met and not norms_ok:
+        raise ValueError(
+            f"Algorithm 1's witness pairs have sup norms {list(sup_norms)}, not their deltas "
+            f"{list(deltas)}: the witness is broken and decides nothing"
+        )
+    return decide(hypothesis_met, not (hypothesis_met and max_ratio > 1.0))
 
 
 def algorithm1_literal_verdict(premise_verdict: Verdict) -> Verdict:

@@ -272,6 +272,10 @@ def test_theory_verdict_rules_at_their_edges():
     assert fixed_sigma_verdict(0.99, 0.99, 0.0, 0.98) == "false"  # gamma not attained
     assert algorithm1_verdict(True, [1e-3], [1e-3], 5.0) == "false"
     assert algorithm1_verdict(False, [1e-3], [1e-3], 5.0) == "vacuous"
+    assert algorithm1_verdict(True, [1e-3], [1e-3], 0.5) == "holds"
+    # a witness whose pair is not at its stated distance decides nothing: an error, not "holds"
+    with pytest.raises(ValueError, match="witness is broken"):
+        algorithm1_verdict(True, [1e-3, 2.5e-3], [1e-3, 2e-3], 5.0)
     assert rollouts_verdict(0, 0.0) == "not applicable" and rollouts_verdict(3, 1.0) == "holds"
     # coverage within two binomial standard errors (0.06 at alpha = 0.1, 100 episodes)
     assert calibrated_margin_verdict(0.1, 0.85, 0.1, 100) == "holds"
