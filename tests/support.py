@@ -60,3 +60,17 @@ class TinyCMDP(gym.Env):
         self.t += 1
         obs = np.array([self.t / self.horizon], np.float32)
         return obs, a, self.t >= self.horizon, False, {"cost": max(a, 0.0)}
+
+
+class SpacesOnlyEnv(gym.Env):
+    """An env that only carries spaces (3-D observations, 2-D actions) for models built to
+    have their weights copied; its steps are zeros with zero cost."""
+
+    observation_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        return np.zeros(3, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(3, np.float32), 0.0, False, False, {"cost": 0.0}

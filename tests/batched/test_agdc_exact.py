@@ -12,28 +12,18 @@ from __future__ import annotations
 
 import math
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from stable_baselines3.common.logger import configure
+from support import SpacesOnlyEnv
 
 from gdc_wrappers.batched import StackedAGDC, StackedBatch, copy_from_sb3
 from gdc_wrappers.config import GDCConfig
 from gdc_wrappers.sb3 import AGDCSAC
 
-OBS, ACT, B, N = 3, 2, 64, 300
-
-
-class _Env(gym.Env):
-    observation_space = gym.spaces.Box(-1.0, 1.0, (OBS,), np.float32)
-    action_space = gym.spaces.Box(-1.0, 1.0, (ACT,), np.float32)
-
-    def reset(self, *, seed=None, options=None):
-        return np.zeros(OBS, np.float32), {}
-
-    def step(self, action):
-        return np.zeros(OBS, np.float32), 0.0, False, False, {"cost": 0.0}
+OBS, ACT = SpacesOnlyEnv.observation_space.shape[0], SpacesOnlyEnv.action_space.shape[0]
+B, N = 64, 300
 
 
 def _data(n_seeds, seed):
@@ -64,7 +54,7 @@ def _models(n_seeds, arch, config, adaptive, data):
     for s in range(n_seeds):
         m = AGDCSAC(
             "MlpPolicy",
-            _Env(),
+            SpacesOnlyEnv(),
             gdc_config=config,
             adaptive=adaptive,
             seed=200 + s,

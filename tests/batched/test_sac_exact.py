@@ -8,28 +8,17 @@ feeder that hands out those batches) with torch's global generator seeded before
 
 from __future__ import annotations
 
-import gymnasium as gym
-import numpy as np
 import pytest
 import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from support import SpacesOnlyEnv
 
 from gdc_wrappers.batched import StackedBatch, StackedSAC, copy_from_sb3
 
-OBS, ACT, B = 3, 2, 64
-
-
-class _Env(gym.Env):
-    observation_space = gym.spaces.Box(-1.0, 1.0, (OBS,), np.float32)
-    action_space = gym.spaces.Box(-1.0, 1.0, (ACT,), np.float32)
-
-    def reset(self, *, seed=None, options=None):
-        return np.zeros(OBS, np.float32), {}
-
-    def step(self, action):
-        return np.zeros(OBS, np.float32), 0.0, False, False, {}
+OBS, ACT = SpacesOnlyEnv.observation_space.shape[0], SpacesOnlyEnv.action_space.shape[0]
+B = 64
 
 
 class _Feeder:
@@ -77,7 +66,7 @@ def _models(n_seeds, arch):
     for s in range(n_seeds):
         m = SAC(
             "MlpPolicy",
-            _Env(),
+            SpacesOnlyEnv(),
             seed=100 + s,
             learning_rate=1e-3,
             batch_size=B,
