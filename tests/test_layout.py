@@ -20,24 +20,32 @@ def _module_name(path: Path, base: Path, package: str) -> str:
     return ".".join([package, *parts])
 
 
-def _imports(path: Path, module: str) -> set[str]:
-    """Every module a file imports, at any depth (function-level imports included)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
+def _import_statements(path: Path, module: str) -> list[tuple[str, list[str]]]:
+    """``(source module, imported names)`` of every import in a file, at any depth
+    (function-level imports included; ``import a.b`` gives ``("a.b", [])``)."""
     package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
-    out: set[str] = set()
-    for node in ast.walk(tree):
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
-            out.update(alias.name for alias in node.names)
+            out += [(alias.name, []) for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")
                 base = base[: len(base) - node.level + 1]
-                target = ".".join([*base, *([node.module] if node.module else [])])
+                source = ".".join([*base, *([node.module] if node.module else [])])
             else:
-                target = node.module or ""
-            out.add(target)
-            out.update(f"{target}.{alias.name}" for alias in node.names)
+                source = node.module or ""
+            out.append((source, [alias.name for alias in node.names]))
     return out
+
+
+def _imports(path: Path, module: str) -> set[str]:
+    """Every module (or module attribute) a file imports, at any depth."""
+    return {
+        target
+        for source, names in _import_statements(path, module)
+        for target in (source, *(f"{source}.{n}" for n in names))
+    }
 
 
 def _room(name: str) -> str | None:
@@ -128,32 +136,12 @@ MODULE_FILES = {
 }
 
 
-def _import_statements(module: str) -> list[tuple[str, list[str]]]:
-    """``(source module, imported names)`` of every import in ``module``, at any depth
-    (``import a.b`` gives ``("a.b", [])``)."""
-    path = MODULE_FILES[module]
-    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
-    out = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            out += [(alias.name, []) for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")
-                base = base[: len(base) - node.level + 1]
-                source = ".".join([*base, *([node.module] if node.module else [])])
-            else:
-                source = node.module or ""
-            out.append((source, [alias.name for alias in node.names]))
-    return out
-
-
 def _depends_on(module: str) -> set[str]:
     """The project modules ``module`` imports: ``from pkg import mod`` names the submodule,
     ``from mod import name`` the module (a package's ``__init__`` is not an edge of its own
     submodules' ``from . import x``)."""
     out: set[str] = set()
-    for source, names in _import_statements(module):
+    for source, names in _import_statements(MODULE_FILES[module], module):
         subs = [f"{source}.{n}" for n in names if f"{source}.{n}" in MODULE_FILES]
         if subs:
             out.update(subs)
@@ -217,7 +205,7 @@ def test_no_module_imports_a_private_name_of_another():
     private = sorted(
         (module, f"{source}.{name}")
         for module in MODULE_FILES
-        for source, names in _import_statements(module)
+        for source, names in _import_statements(MODULE_FILES[module], module)
         for name in names
         if name.startswith("_")
         and not name.startswith("__")
