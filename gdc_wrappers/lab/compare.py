@@ -70,6 +70,16 @@ class CompareOptions:
 
         return float(NOMINAL_RISK if self.env_risk is None else self.env_risk)
 
+    @property
+    def env_kwargs(self) -> dict[str, float]:
+        """The training environment's arguments: its risk on an Optimal Trap, else none."""
+        return {} if self.nominal is None else {"risk": self.nominal}
+
+    @property
+    def field_variant(self) -> str | None:
+        """The first GDC variant: the one whose first-seed critic the risk field is read from."""
+        return next((v for v in self.variants if _uses_gdc(v)), None)
+
 
 @dataclass
 class CompareOutcome:
@@ -99,9 +109,6 @@ def compare_jobs(opts: CompareOptions) -> list[Job]:
     end on one long straggler."""
     from gdc_envs import TRAP_CALIBRATION
 
-    nominal = opts.nominal
-    env_kwargs = {} if nominal is None else {"risk": nominal}
-    field_variant = next((v for v in opts.variants if _uses_gdc(v)), None)
     first = opts.seeds[0]
     jobs = [
         Job(
@@ -111,7 +118,7 @@ def compare_jobs(opts: CompareOptions) -> list[Job]:
             CompareSetting(
                 steps=opts.steps,
                 env_id=opts.env_id,
-                env_kwargs=env_kwargs,
+                env_kwargs=opts.env_kwargs,
                 eval_risks=list(opts.eval_risks),
                 net=opts.net,
                 device=opts.device,
@@ -119,7 +126,7 @@ def compare_jobs(opts: CompareOptions) -> list[Job]:
                 config=DEFAULT_CONFIG.to_dict() if _uses_gdc(v) else None,
                 keep_paths=min(5, opts.eval_episodes) if s == first else 0,
                 field_size=64
-                if (v == field_variant and s == first and opts.plot and opts.is_trap)
+                if (v == opts.field_variant and s == first and opts.plot and opts.is_trap)
                 else 0,
                 model_dir=str(opts.out / "models"),
                 calibration=TRAP_CALIBRATION if opts.is_trap else None,
@@ -138,7 +145,7 @@ def _draw(opts: CompareOptions, outcome: CompareOutcome) -> list[str]:
     from .reports.plotting import plot_trajectories
 
     runs, summary, nominal, first = outcome.runs, outcome.summary, opts.nominal, opts.seeds[0]
-    field_variant = next((v for v in opts.variants if _uses_gdc(v)), None)
+    field_variant = opts.field_variant
     field_run = next((r for r in runs if "field" in r), None)
     field = None
     if field_run is not None:
@@ -251,7 +258,7 @@ def run_compare(
             "eval_risks": list(opts.eval_risks),
             "net": opts.net,
             "env": opts.env_id,
-            "env_kwargs": {} if nominal is None else {"risk": nominal},
+            "env_kwargs": opts.env_kwargs,
             "device": opts.device,
             "jobs": opts.jobs,
             "gdc_config": DEFAULT_CONFIG.to_dict(),

@@ -183,10 +183,6 @@ class JobSetting:
             out[self._key(f.name)] = _plain(value)
         return out
 
-    def given(self, **defaults: Any) -> dict[str, Any]:
-        """``defaults`` with every field that was given put over it (for reading with defaults)."""
-        return {**defaults, **{k: v for k, v in self.__dict__.items() if v is not None}}
-
 
 @dataclass(frozen=True, kw_only=True)
 class TrapSetting(JobSetting):
