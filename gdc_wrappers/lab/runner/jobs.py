@@ -247,7 +247,6 @@ def compare_job(job: Job) -> dict[str, Any]:
     paths, ``by_risk`` without), the GDC callback's last statistics and config, the risk
     field of a GDC variant where ``field_size`` asks for it, and the model's path.
     """
-    from .agents import VARIANTS
     from .probes import risk_field
 
     s = CompareSetting.from_dict(job.setting)
@@ -270,7 +269,7 @@ def compare_job(job: Job) -> dict[str, Any]:
         if (final := _gdc_final(run)) is not None:
             result["gdc_final"] = final
             result["gdc_config"] = agent.replay_buffer.gdc_state.config.to_dict()
-        if s.field_size and VARIANTS[job.variant].uses_gdc:
+        if s.field_size and run.trained.gdc is not None:  # a GDC variant
             X, Y, kappa = risk_field(
                 agent,
                 agent.replay_buffer.gdc_state.config,
