@@ -7,6 +7,7 @@ Functions:
       float array with NaN there.
     * :func:`load_results` - every stored record of one job kind under a cache folder.
     * :func:`bad_result` - why a stored result breaks the results' schema, or ``None``.
+    * :func:`risk_key` - the key of a risk level in a result's ``by_risk``.
 
 A record is what :func:`~gdc_wrappers.lab.runner.sweep.run_sweep` writes: the job, its
 key, the job function's result, the versions and the wall time. It is the only thing the
@@ -26,7 +27,25 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RESULT_FIELDS", "bad_result", "json_float", "jsonable", "load_results", "nan_grid"]
+__all__ = [
+    "RESULT_FIELDS",
+    "bad_result",
+    "json_float",
+    "jsonable",
+    "load_results",
+    "nan_grid",
+    "risk_key",
+]
+
+
+def risk_key(risk: float) -> str:
+    """The key of a risk level in a result's ``by_risk``: ``f"{risk:g}"``.
+
+    Example:
+        >>> risk_key(0.25), risk_key(2)
+        ('0.25', '2')
+    """
+    return f"{float(risk):g}"
 
 
 def json_float(value: float) -> float | None:

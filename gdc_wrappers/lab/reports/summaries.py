@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from ..records import risk_key
 from ..settings import row_label
 from .draws import finishes, reached_goal_in_training
 from .stats import (
@@ -114,7 +115,8 @@ def _train_risk(records: Sequence[dict[str, Any]]) -> float | None:
 
 
 def _by_risk(record: dict[str, Any], risk: float | None, key: str) -> float | None:
-    cell = (record["result"].get("by_risk") or {}).get(f"{risk:g}") if risk is not None else None
+    by_risk = record["result"].get("by_risk") or {}
+    cell = by_risk.get(risk_key(risk)) if risk is not None else None
     return None if cell is None or cell.get(key) is None else float(cell[key])
 
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ...config import GDCConfig
+from ..records import risk_key
 from ..settings import SAC_BASED_VARIANTS, SettingError
 
 __all__ = [
@@ -149,7 +150,7 @@ class Trained:
 @dataclass
 class Run:
     """A :class:`Trained` agent with its evaluations: ``at_training`` (the training
-    environment, with the kept paths) and ``by_risk`` (risk key ``f"{risk:g}"`` -> the
+    environment, with the kept paths) and ``by_risk`` (:func:`~gdc_wrappers.lab.records.risk_key` -> the
     evaluation there); each evaluation is :func:`~gdc_wrappers.lab.runner.evaluation.evaluate`'s
     dict."""
 
@@ -273,20 +274,16 @@ def train(spec: RunSpec) -> Trained:
     return Trained(agent, gdc, sync, outcomes, train_seconds, peak_rss_mb(), extra)
 
 
-def _risk_key(risk: float) -> str:
-    return f"{float(risk):g}"
-
-
 def evaluate_on_grid(agent: Any, spec: RunSpec) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     """``(at_training, by_risk)``: deterministic evaluation on every risk of
     ``spec.eval_risks`` (the training risk's keeps ``spec.keep_paths`` paths) and at the
     training environment (the grid's entry where the grid holds the training risk)."""
     from .evaluation import evaluate
 
-    train_key = None if spec.train_risk is None else _risk_key(spec.train_risk)
+    train_key = None if spec.train_risk is None else risk_key(spec.train_risk)
     by_risk: dict[str, dict[str, Any]] = {}
     for risk in spec.eval_risks:
-        key = _risk_key(risk)
+        key = risk_key(risk)
         by_risk[key] = evaluate(
             agent,
             spec.env_id,
