@@ -18,8 +18,10 @@ Seed groups: the jobs of a kind in :data:`GROUP_JOBS` whose setting has
 kind's group function (``jobs -> results``, one per job) in one process, on one Ray
 worker or serially: the batched engine trains their seeds together. Each job of a
 group is still its own record; a group is claimed, run and cached as a whole, so a
-resumed sweep keeps every finished group and regroups the seeds that are left. Each result records the job, its config, the seed,
-the package version, library versions, the wall time and the command line.
+resumed sweep keeps every finished group and regroups the seeds that are left. Each
+result records the job, its config, the seed, the package version, library versions,
+the wall time and the command line. Two sweeps on one cache directory split the jobs
+through claim files (:mod:`~gdc_wrappers.lab.runner.claims`).
 
 Job functions take a :class:`Job` and return a JSON-serialisable dict. They are
 found by name in :data:`JOB_FUNCTIONS` (filled by :func:`register_job`), by the
@@ -52,6 +54,7 @@ from pathlib import Path
 from typing import Any
 
 from ..records import bad_result, load_results
+from . import claims
 
 __all__ = [
     "BUILTIN_JOBS",
@@ -493,111 +496,6 @@ def _nonfinite(name: str) -> float:
     return float(name)
 
 
-# --- claims: two sweeps on one cache directory split the jobs -----------------------------
-
-
-def _claim_path(job: Job, cache_dir: str) -> Path:
-    return Path(cache_dir) / job.experiment / f"{job.key}.claim"
-
-
-def _pid_alive(pid: int) -> bool:
-    if pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True  # exists, owned by someone else
-    return True
-
-
-def _claim_owner(path: Path) -> int | None:
-    try:
-        return int(path.read_text(encoding="utf-8").split()[0])
-    except (OSError, ValueError, IndexError, UnicodeDecodeError):
-        return None
-
-
-def _claim(job: Job, cache_dir: str | None) -> bool:
-    """Claim ``job`` for this process (``True``), or ``False`` while a live process holds it.
-
-    The claim file is created with ``O_CREAT | O_EXCL`` and holds the owner's pid; a claim
-    whose pid is dead (a killed sweep) is taken over.
-    """
-    if cache_dir is None:
-        return True
-    path = _claim_path(job, cache_dir)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    for _ in range(3):
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            owner = _claim_owner(path)
-            if owner == os.getpid():
-                return True
-            if owner is not None and _pid_alive(owner):
-                return False
-            if owner is None:
-                # Being written right now, or torn: give a writer a moment before taking over.
-                try:
-                    age = time.time() - path.stat().st_mtime
-                except FileNotFoundError:
-                    continue
-                if age < 5.0:
-                    return False
-            try:
-                path.unlink()  # stale: its owner is dead
-            except FileNotFoundError:
-                pass
-            continue
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(f"{os.getpid()}\n")
-        return True
-    return False
-
-
-def _clear_stale_claim(job: Job, cache_dir: str | None, *, finished: bool) -> None:
-    """Remove ``job``'s claim left by a killed sweep: its owner is dead, or the job is done.
-
-    A claim of a finished job whose owner still lives is that sweep's to release.
-    """
-    if cache_dir is None:
-        return
-    path = _claim_path(job, cache_dir)
-    if not path.exists():
-        return
-    owner = _claim_owner(path)
-    if owner is None:
-        try:
-            stale = time.time() - path.stat().st_mtime >= 5.0  # not one being written now
-        except FileNotFoundError:
-            return
-    else:
-        stale = owner != os.getpid() and not _pid_alive(owner)
-    if stale or (finished and owner is None):
-        try:
-            path.unlink()
-        except FileNotFoundError:
-            pass
-
-
-def _release(job: Job, cache_dir: str | None) -> None:
-    if cache_dir is None:
-        return
-    path = _claim_path(job, cache_dir)
-    if _claim_owner(path) == os.getpid():
-        try:
-            path.unlink()
-        except FileNotFoundError:
-            pass
-
-
-def _claimed_by_other(job: Job, cache_dir: str) -> bool:
-    owner = _claim_owner(_claim_path(job, cache_dir))
-    return owner is not None and owner != os.getpid() and _pid_alive(owner)
-
-
 def run_sweep(
     jobs: Sequence[Job],
     cache_dir: str | os.PathLike[str] | None = None,
@@ -648,7 +546,7 @@ def run_sweep(
         else:
             todo.append(i)
         records.append(found)
-        _clear_stale_claim(job, cache, finished=found is not None)
+        claims.clear_stale_claim(job, cache, finished=found is not None)
     # Resolve every experiment name here (fails fast on an unknown one); workers get the
     # "module:function" reference, so they need no registry of their own.
     targets = {name: job_reference(name) for name in {jobs[i].experiment for i in todo}}
@@ -675,7 +573,7 @@ def run_sweep(
                         found["cached"] = True
                         records[i] = found
                         bar.update()
-                    elif _claim(jobs[i], cache):
+                    elif claims.claim(jobs[i], cache):
                         mine.append(i)
                         ready.append(i)
                     else:
@@ -688,14 +586,14 @@ def run_sweep(
                     theirs.append(i)
                     continue
                 seen.add(jobs[i].key)
-                (mine if _claim(jobs[i], cache) else theirs).append(i)
+                (mine if claims.claim(jobs[i], cache) else theirs).append(i)
             _run_jobs(jobs, mine, records, cache, cmd, backend, max_workers, bar, targets)
         _wait_for_others(
             jobs, theirs, records, cache, cmd, bar, targets, wait_timeout, poll_interval
         )
     finally:
         for i in mine:
-            _release(jobs[i], cache)
+            claims.release(jobs[i], cache)
         bar.close()
     for record in records:
         if record is not None:
@@ -722,7 +620,7 @@ def _finish(jobs, unit, done, records, cache, bar) -> None:
     """Enter a finished unit's records (in the unit's order) and release its claims."""
     for i, record in zip(unit, done, strict=True):
         records[i] = record
-        _release(jobs[i], cache)
+        claims.release(jobs[i], cache)
         bar.update()
 
 
@@ -849,11 +747,11 @@ def _wait_for_others(jobs, waiting, records, cache, cmd, bar, targets, timeout, 
                 found["cached"] = True
                 records[i] = found
                 bar.update()
-            elif not _claimed_by_other(job, cache) and _claim(job, cache):
+            elif not claims.claimed_by_other(job, cache) and claims.claim(job, cache):
                 try:  # its owner died or gave up: run it here
                     records[i] = _execute(job, cache, cmd, targets[job.experiment])
                 finally:
-                    _release(job, cache)
+                    claims.release(job, cache)
                 bar.update()
             else:
                 left.append(i)
