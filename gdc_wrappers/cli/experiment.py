@@ -75,6 +75,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "on sb3)",
     )
     p.add_argument(
+        "--group-size",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="with --engine batched: at most N seeds train together in one group (default: "
+        "every seed of a row); a killed run keeps every finished group, so smaller groups "
+        "lose less",
+    )
+    p.add_argument(
         "--seeds",
         type=parse_seeds,
         default=None,
@@ -109,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
                 cached_only=args.cached_only,
                 engine=args.engine,
                 seeds=args.seeds,
+                group_size=args.group_size,
             )
         except ValueError as err:
             if not args.cached_only:

@@ -559,6 +559,7 @@ def run_experiment(
     cached_only: bool = False,
     engine: str = "sb3",
     seeds: Sequence[int] | None = None,
+    group_size: int | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) one experiment and write ``<results_dir>/<name>.json`` and its figures.
 
@@ -570,7 +571,8 @@ def run_experiment(
     ``engine="batched"`` trains the trap jobs it can on the seed-batched engine
     (:func:`on_engine`; the summary lists the rows left on SB3 as ``sb3_rows``) and writes
     the summary and figures under ``<results_dir>/batched/`` (the cache is shared: the
-    batched jobs' records are their own).
+    batched jobs' records are their own); ``group_size`` caps the seeds one engine group
+    trains at once (:func:`~gdc_wrappers.lab.runner.sweep.run_sweep`).
     """
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; known: {sorted(EXPERIMENTS)}")
@@ -607,6 +609,7 @@ def run_experiment(
             max_workers=max_workers,
             progress=progress,
             command=command,
+            group_size=group_size,
         )
     done = {r["key"] for r in records}
     missing: dict[str, int] = {}

@@ -252,3 +252,24 @@ def test_sweep_unknown_variant_of_a_built_in_kind(tmp_path, capsys):
         "edge",
     )
     assert not list((tmp_path / "c").glob("*/*.json"))
+
+
+def test_a_group_size_that_is_not_a_positive_integer(tmp_path, capsys):
+    results = tmp_path / "r"
+    for bad in ("0", "-2", "1.5"):
+        _fails(
+            [
+                "experiment",
+                "scale",
+                "--engine",
+                "batched",
+                "--group-size",
+                bad,
+                "--results",
+                str(results),
+            ],
+            capsys,
+            "--group-size",
+            bad,
+        )
+    assert not results.exists()

@@ -66,6 +66,18 @@ def test_an_sb3_setting_is_not_grouped_and_its_record_is_unchanged_by_the_option
     assert batched[0].key != jobs[0].key  # cached beside, never instead of, the SB3 record
 
 
+def test_group_size_cuts_a_seed_group_into_consecutive_groups(tmp_path):
+    jobs = [Job("trap", "sac", s, _setting()) for s in range(5)]
+    assert sweep._units(jobs, range(5)) == [[0, 1, 2, 3, 4]]
+    assert sweep._units(jobs, range(5), group_size=2) == [[0, 1], [2, 3], [4]]
+    assert sweep._units(jobs, [4, 1, 3], group_size=2) == [[4, 1], [3]]
+    records = run_sweep(jobs[:2], tmp_path, backend="serial", progress=False, group_size=1)
+    assert [r["result"]["engine_group"]["seeds"] for r in records] == [[0], [1]]
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="group_size must be a positive integer"):
+            run_sweep(jobs, tmp_path, backend="serial", progress=False, group_size=bad)
+
+
 def test_a_seed_runs_the_same_whatever_seeds_share_its_group():
     config = GDCConfig.preset("softplus", warmup_steps=20)
     kw = {

@@ -325,9 +325,12 @@ def _grouped(job: Job) -> bool:
     return job.experiment in GROUP_JOBS and job.setting.get("engine") == "batched"
 
 
-def _units(jobs: Sequence[Job], todo: Sequence[int]) -> list[list[int]]:
+def _units(
+    jobs: Sequence[Job], todo: Sequence[int], group_size: int | None = None
+) -> list[list[int]]:
     """``todo`` as units of work: one job each, except the seed groups (module docstring),
-    in order of first appearance."""
+    in order of first appearance; a group of more than ``group_size`` seeds is cut into
+    consecutive groups of at most ``group_size`` (``None``: no limit)."""
     units: list[list[int]] = []
     groups: dict[tuple[str, str, str], list[int]] = {}
     for i in todo:
@@ -340,7 +343,9 @@ def _units(jobs: Sequence[Job], todo: Sequence[int]) -> list[list[int]]:
             groups[key] = []
             units.append(groups[key])
         groups[key].append(i)
-    return units
+    if group_size is None:
+        return units
+    return [unit[k : k + group_size] for unit in units for k in range(0, len(unit), group_size)]
 
 
 def _unit_target(jobs: Sequence[Job], unit: Sequence[int], targets: dict[str, str]) -> str:
@@ -506,6 +511,7 @@ def run_sweep(
     command: str | None = None,
     wait_timeout: float | None = None,
     poll_interval: float = 0.5,
+    group_size: int | None = None,
 ) -> list[dict[str, Any]]:
     """Run ``jobs`` (skipping those already cached) and return their records in job order.
 
@@ -521,6 +527,9 @@ def run_sweep(
         wait_timeout: seconds to wait for jobs another live sweep has claimed
             (default: no limit); :class:`TimeoutError` after that.
         poll_interval: seconds between looks at jobs another sweep runs.
+        group_size: the most seeds one seed group trains at once (``None``: every seed of
+            a setting in one group); smaller groups lose less to a kill (a group is kept
+            whole or not at all) and spread over more workers, larger ones share more.
 
     Each record has ``cached: True`` when it was read from disk rather than run.
 
@@ -535,6 +544,10 @@ def run_sweep(
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, received {backend!r}")
+    if group_size is not None and (
+        isinstance(group_size, bool) or not isinstance(group_size, int) or group_size < 1
+    ):
+        raise ValueError(f"group_size must be a positive integer or None, received {group_size!r}")
     cache = None if cache_dir is None else os.fspath(cache_dir)
     cmd = command if command is not None else " ".join(sys.argv)
     records: list[dict[str, Any] | None] = []
@@ -561,7 +574,7 @@ def run_sweep(
         if backend == "serial":
             # Claimed one unit at a time, just before it runs: a second sweep started
             # meanwhile takes the jobs not yet claimed.
-            for unit in _units(jobs, todo):
+            for unit in _units(jobs, todo, group_size):
                 ready = []
                 for i in unit:
                     if cache is not None and jobs[i].key in seen:  # listed twice: run it once
@@ -578,7 +591,9 @@ def run_sweep(
                         ready.append(i)
                     else:
                         theirs.append(i)
-                _run_jobs(jobs, ready, records, cache, cmd, backend, max_workers, bar, targets)
+                _run_jobs(
+                    jobs, ready, records, cache, cmd, backend, max_workers, bar, targets, group_size
+                )
         else:
             # A pool takes every job at once, so every job is claimed up front.
             for i in todo:
@@ -587,7 +602,9 @@ def run_sweep(
                     continue
                 seen.add(jobs[i].key)
                 (mine if claims.claim(jobs[i], cache) else theirs).append(i)
-            _run_jobs(jobs, mine, records, cache, cmd, backend, max_workers, bar, targets)
+            _run_jobs(
+                jobs, mine, records, cache, cmd, backend, max_workers, bar, targets, group_size
+            )
         _wait_for_others(
             jobs, theirs, records, cache, cmd, bar, targets, wait_timeout, poll_interval
         )
@@ -601,19 +618,21 @@ def run_sweep(
     return [r for r in records if r is not None]
 
 
-def _run_jobs(jobs, todo, records, cache, cmd, backend, max_workers, bar, targets) -> None:
+def _run_jobs(
+    jobs, todo, records, cache, cmd, backend, max_workers, bar, targets, group_size
+) -> None:
     """Run the jobs ``todo`` (indices into ``jobs``) on ``backend``, filling ``records``."""
     if not todo:
         return
     if backend == "serial":
-        for unit in _units(jobs, todo):
+        for unit in _units(jobs, todo, group_size):
             target = _unit_target(jobs, unit, targets)
             done = _execute_unit([jobs[i] for i in unit], cache, cmd, target)
             _finish(jobs, unit, done, records, cache, bar)
     elif backend == "process":
-        _run_processes(jobs, todo, records, cache, cmd, max_workers, bar, targets)
+        _run_processes(jobs, todo, records, cache, cmd, max_workers, bar, targets, group_size)
     else:
-        _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets)
+        _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets, group_size)
 
 
 def _finish(jobs, unit, done, records, cache, bar) -> None:
@@ -650,7 +669,9 @@ def _exit_on_sigterm(signum: int, frame: Any) -> None:
     raise SystemExit(128 + signum)
 
 
-def _run_processes(jobs, todo, records, cache, cmd, max_workers, bar, targets) -> None:
+def _run_processes(
+    jobs, todo, records, cache, cmd, max_workers, bar, targets, group_size=None
+) -> None:
     """Run each job of ``todo`` in a fresh spawned process, at most ``max_workers`` at once.
 
     A fresh process per job: no state leaks between jobs, and each job's peak resident
@@ -663,7 +684,7 @@ def _run_processes(jobs, todo, records, cache, cmd, max_workers, bar, targets) -
     ctx = mp.get_context("spawn")
     if max_workers is None:  # as ProcessPoolExecutor: one worker per core
         max_workers = os.cpu_count() or 1
-    queue = _units(jobs, todo)
+    queue = _units(jobs, todo, group_size)
     running: dict[Any, tuple[list[int], Any]] = {}  # result pipe -> (job indices, process)
     failure: BaseException | None = None
     try:
@@ -768,7 +789,7 @@ def _wait_for_others(jobs, waiting, records, cache, cmd, bar, targets, timeout, 
         time.sleep(interval)
 
 
-def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets):
+def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets, group_size=None):
     try:
         import ray
     except ImportError as err:
@@ -783,7 +804,7 @@ def _run_ray(jobs, todo, records, cache, cmd, max_workers, bar, targets):
             remote.remote(
                 [jobs[i] for i in unit], cache, cmd, _unit_target(jobs, unit, targets)
             ): unit
-            for unit in _units(jobs, todo)
+            for unit in _units(jobs, todo, group_size)
         }
         pending = list(refs)
         while pending:
