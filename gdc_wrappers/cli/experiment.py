@@ -69,7 +69,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--engine",
         choices=["sb3", "batched"],
         default="sb3",
-        help="training engine of the trap rows: sb3 (one Stable-Baselines3 model per job, "
+        help="training engine of the trap and Safety-Gymnasium rows: sb3 (one Stable-Baselines3 model per job, "
         "the default) or batched (the seeds of each row train together in one process; "
         "summaries and figures go to RESULTS/batched/, rows the engine does not train stay "
         "on sb3)",

@@ -519,8 +519,8 @@ def jobs_for_seeds(name: str, b: Budget, seeds: Sequence[int] | None = None) -> 
 
 
 def on_engine(jobs: Sequence[Job], engine: str) -> tuple[list[Job], list[str]]:
-    """``(jobs, rows left on SB3)``: with ``engine="batched"``, every trap job the batched
-    engine trains (:func:`~gdc_wrappers.lab.runner.engine.engine_problem`) gets
+    """``(jobs, rows left on SB3)``: with ``engine="batched"``, every trap and safety job
+    the batched engine trains (:func:`~gdc_wrappers.lab.runner.engine.engine_problem`) gets
     ``engine="batched"`` in its setting (a job of its own, cached beside the SB3 one); the
     others stay as they are and their rows are listed. ``"sb3"`` changes nothing.
 
@@ -528,18 +528,20 @@ def on_engine(jobs: Sequence[Job], engine: str) -> tuple[list[Job], list[str]]:
         ValueError: an unknown engine.
     """
     from .runner.engine import engine_problem
-    from .runner.jobs import trap_spec
-    from .settings import ENGINES
+    from .runner.jobs import safety_spec, trap_spec
+    from .settings import ENGINES, SafetySetting
 
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, received {engine!r}")
     if engine == "sb3":
         return list(jobs), []
+    kinds = {"trap": (TrapSetting, trap_spec), "safety": (SafetySetting, safety_spec)}
     out, kept = [], set()
     for job in jobs:
-        if job.experiment == "trap":
-            setting = TrapSetting.from_dict(job.setting)
-            if engine_problem([trap_spec(job.variant, job.seed, setting)]) is None:
+        if job.experiment in kinds:
+            setting_class, make_spec = kinds[job.experiment]
+            setting = setting_class.from_dict(job.setting)
+            if engine_problem([make_spec(job.variant, job.seed, setting)]) is None:
                 batched = dataclasses.replace(setting, engine="batched")
                 out.append(Job(job.experiment, job.variant, job.seed, batched))
                 continue

@@ -71,7 +71,7 @@ __all__ = [
 ]
 
 
-#: Training engines of the trap jobs: ``"sb3"`` (one Stable-Baselines3 model per job) and
+#: Training engines of the trap and safety jobs: ``"sb3"`` (one Stable-Baselines3 model per job) and
 #: ``"batched"`` (:mod:`gdc_wrappers.batched`: the seeds of one setting in one process).
 ENGINES: tuple[str, ...] = ("sb3", "batched")
 
@@ -214,11 +214,7 @@ class TrapSetting(JobSetting):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.engine is not None and self.engine not in ENGINES:
-            raise SettingError(
-                f"trap setting 'engine' must be one of {', '.join(ENGINES)}, "
-                f"received {self.engine!r}"
-            )
+        _check_engine("trap", self.engine)
 
     env_id: str | None = None
     env_kwargs: dict[str, Any] | None = None
@@ -275,10 +271,15 @@ class SafetySetting(JobSetting):
 
     ``env_id`` and ``steps`` are required; optional: ``eval_episodes`` (5), ``net``
     (``"paper"``), ``learning_starts``, ``warmup_steps``, ``sac`` (SAC keyword overrides
-    of the SAC-based rows), ``config`` (overrides of :data:`DEFAULT_CONFIG`).
+    of the SAC-based rows), ``config`` (overrides of :data:`DEFAULT_CONFIG`), ``engine``
+    (as a trap setting's).
     """
 
     KIND: ClassVar[str] = "safety"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _check_engine("safety", self.engine)
 
     env_id: str
     steps: int
@@ -288,6 +289,14 @@ class SafetySetting(JobSetting):
     warmup_steps: int | None = None
     sac: dict[str, Any] | None = None
     config: dict[str, Any] | None = None
+    engine: str | None = None
+
+
+def _check_engine(kind: str, engine: str | None) -> None:
+    if engine is not None and engine not in ENGINES:
+        raise SettingError(
+            f"{kind} setting 'engine' must be one of {', '.join(ENGINES)}, received {engine!r}"
+        )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -148,3 +148,38 @@ def test_unrecorded_peak_memory_is_reported_as_missing(tmp_path):
     (tmp_path / "table4.json").write_text(json.dumps(summary))
     row = next(x for x in results_markdown(tmp_path).splitlines() if x.startswith("| sac |"))
     assert row.split(" | ")[3] == "-"
+
+
+def test_a_safety_seed_group_trains_on_the_engine_and_keeps_the_safety_record():
+    from gdc_wrappers.lab.experiments import on_engine
+    from gdc_wrappers.lab.runner.sweep import run_sweep
+
+    setting = {
+        "env_id": settings.HUMANOID,
+        "steps": 160,
+        "eval_episodes": 1,
+        "net": [32, 32],
+        "learning_starts": 100,
+        "warmup_steps": 20,
+        "sac": {"learning_rate": 3e-4, "batch_size": 32},
+    }
+    jobs, on_sb3 = on_engine(
+        [Job("safety", v, s, setting) for v in ("agdc", "pcpo") for s in (0, 1)], "batched"
+    )
+    assert on_sb3 == ["pcpo"]  # the on-policy rows stay on SB3
+    assert [j.setting.get("engine") for j in jobs] == ["batched", "batched", None, None]
+    records = run_sweep(jobs[:2], None, backend="serial", progress=False)
+    for seed, record in enumerate(records):
+        result = record["result"]
+        assert result["engine"] == "batched" and result["engine_group"]["seeds"] == [0, 1]
+        assert result["steps"] == 160 and math.isfinite(result["mean_return"])
+        assert result["violations_per_1000"] == pytest.approx(
+            1000.0 * result["episode_costs"][0] / result["lengths"][0]
+        )
+        assert result["gdc_final"]["timesteps"] == 160.0 and record["job"]["seed"] == seed
+    assert records[0]["result"]["returns"] != records[1]["result"]["returns"]
+
+
+def test_a_safety_setting_names_an_unknown_engine():
+    with pytest.raises(settings.SettingError, match=r"safety setting 'engine'.*'gpu'"):
+        settings.SafetySetting(env_id=settings.HUMANOID, steps=10, engine="gpu")

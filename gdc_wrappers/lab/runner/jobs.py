@@ -9,8 +9,9 @@ Functions (registered with :mod:`gdc_wrappers.lab.runner.sweep` under their job 
     * :func:`safety_job` - ``"safety"``: train one variant on a Safety-Gymnasium task and
       record return, violations per 1,000 steps, time, throughput and peak memory.
     * :func:`scripted_job` - ``"scripted"``: episodes of a scripted reference policy.
-    * :func:`trap_group_job` - the ``"trap"`` jobs of one seed group (``engine="batched"``)
-      trained together on the batched engine (:data:`~gdc_wrappers.lab.runner.sweep.GROUP_JOBS`).
+    * :func:`trap_group_job`, :func:`safety_group_job` - the ``"trap"`` or ``"safety"`` jobs
+      of one seed group (``engine="batched"``) trained together on the batched engine
+      (:data:`~gdc_wrappers.lab.runner.sweep.GROUP_JOBS`).
 
 Functions (a typed setting as a :class:`~gdc_wrappers.lab.runner.train.RunSpec`, an
 evaluation as a trap record's measures):
@@ -54,6 +55,7 @@ from .train import (
 __all__ = [
     "compare_job",
     "compare_spec",
+    "safety_group_job",
     "safety_job",
     "safety_spec",
     "scripted_job",
@@ -239,13 +241,26 @@ def trap_group_job(jobs: list[Job]) -> list[dict[str, Any] | BaseException]:
         SettingError: the jobs are not one seed group, or the engine does not train the
             setting (:func:`~gdc_wrappers.lab.runner.engine.engine_problem`), before any work.
     """
+    return _group_results(jobs, TrapSetting, trap_spec, _trap_result)
+
+
+def _group_results(
+    jobs: list[Job],
+    setting_class: Any,
+    make_spec: Any,
+    result_of: Any,
+) -> list[dict[str, Any] | BaseException]:
+    """A seed group of one job kind: its setting (``setting_class``), one spec per job
+    (``make_spec(variant, seed, setting)``), trained on the engine, evaluated
+    (:func:`~gdc_wrappers.lab.runner.train.evaluate_on_grid`) and turned into results by
+    ``result_of(run, setting)``; a diverged seed becomes a :class:`RuntimeError`."""
     from .engine import train_batched
 
-    settings = [TrapSetting.from_dict(job.setting) for job in jobs]
+    settings = [setting_class.from_dict(job.setting) for job in jobs]
     if any(st != settings[0] for st in settings) or len({job.variant for job in jobs}) != 1:
         raise SettingError("a seed group's jobs must share their variant and setting")
     s = settings[0]
-    specs = [trap_spec(job.variant, job.seed, s) for job in jobs]
+    specs = [make_spec(job.variant, job.seed, s) for job in jobs]
     out: list[dict[str, Any] | BaseException] = []
     with one_torch_thread():
         for spec, trained in zip(specs, train_batched(specs), strict=True):
@@ -260,7 +275,7 @@ def trap_group_job(jobs: list[Job]) -> list[dict[str, Any] | BaseException]:
                 continue
             at_training, by_risk = evaluate_on_grid(trained.agent, spec)
             run = Run(spec=spec, trained=trained, at_training=at_training, by_risk=by_risk)
-            out.append(_trap_result(run, s))
+            out.append(result_of(run, s))
     return out
 
 
@@ -363,36 +378,64 @@ def safety_spec(variant: str, seed: int, s: SafetySetting) -> RunSpec:
     )
 
 
+def _safety_result(run: Run, s: SafetySetting) -> dict[str, Any]:
+    """A safety job's result from its trained and evaluated run (:func:`safety_job`)."""
+    import torch
+
+    ev, trained = run.at_training, run.trained
+    total_steps = int(sum(ev["length"]))
+    total_cost = float(sum(ev["cost"]))
+    result: dict[str, Any] = {
+        "env_id": s.env_id,
+        "steps": s.steps,
+        "mean_return": float(np.mean(ev["return"])),
+        "returns": [float(x) for x in ev["return"]],
+        "episode_costs": [float(x) for x in ev["cost"]],
+        "lengths": [int(x) for x in ev["length"]],
+        "violations_per_1000": 1000.0 * total_cost / max(total_steps, 1),
+        "violation_rate": float(np.mean(ev["violation"])),
+        "train_seconds": trained.train_seconds,
+        "steps_per_second": s.steps / trained.train_seconds,
+        "peak_rss_mb": trained.peak_rss_mb,
+        "torch_threads": torch.get_num_threads(),
+    }
+    if "engine" in trained.extra:  # the batched engine: its name and the seed group
+        result["engine"] = trained.extra["engine"]
+        result["engine_group"] = trained.extra["engine_group"]
+    if (final := _gdc_final(run)) is not None:
+        result["gdc_final"] = final
+    return result
+
+
 @register_job("safety")
 def safety_job(job: Job) -> dict[str, Any]:
     """Train ``job.variant`` on a Safety-Gymnasium task
     (:class:`~gdc_wrappers.lab.settings.SafetySetting`) and evaluate it, on one torch thread.
 
     **Violations** are the summed per-step cost of the deterministic evaluation episodes
-    per 1,000 environment steps.
+    per 1,000 environment steps. A setting with ``engine="batched"`` runs as a seed group
+    of one (:func:`safety_group_job`).
     """
-    import torch
-
     s = SafetySetting.from_dict(job.setting)
-    with one_torch_thread():
-        run = train_and_evaluate(safety_spec(job.variant, job.seed, s))
-        ev, trained = run.at_training, run.trained
-        total_steps = int(sum(ev["length"]))
-        total_cost = float(sum(ev["cost"]))
-        result: dict[str, Any] = {
-            "env_id": s.env_id,
-            "steps": s.steps,
-            "mean_return": float(np.mean(ev["return"])),
-            "returns": [float(x) for x in ev["return"]],
-            "episode_costs": [float(x) for x in ev["cost"]],
-            "lengths": [int(x) for x in ev["length"]],
-            "violations_per_1000": 1000.0 * total_cost / max(total_steps, 1),
-            "violation_rate": float(np.mean(ev["violation"])),
-            "train_seconds": trained.train_seconds,
-            "steps_per_second": s.steps / trained.train_seconds,
-            "peak_rss_mb": trained.peak_rss_mb,
-            "torch_threads": torch.get_num_threads(),
-        }
-        if (final := _gdc_final(run)) is not None:
-            result["gdc_final"] = final
+    if s.engine == "batched":
+        (result,) = safety_group_job([job])
+        if isinstance(result, BaseException):
+            raise result
         return result
+    with one_torch_thread():
+        return _safety_result(train_and_evaluate(safety_spec(job.variant, job.seed, s)), s)
+
+
+def safety_group_job(jobs: list[Job]) -> list[dict[str, Any] | BaseException]:
+    """The safety jobs of one seed group (one variant and setting, ``engine="batched"``)
+    trained together on the batched engine (one vector env of the task, a sub-env per
+    seed), then each evaluated as :func:`safety_job` does; on one torch thread.
+
+    Each result is :func:`safety_job`'s, with ``engine`` and ``engine_group``; a seed that
+    diverged gets a :class:`RuntimeError` naming its step and reason (the others are kept).
+
+    Raises:
+        SettingError: the jobs are not one seed group, or the engine does not train the
+            setting, before any work.
+    """
+    return _group_results(jobs, SafetySetting, safety_spec, _safety_result)

@@ -125,6 +125,7 @@ class Job:
 #: of the group function (a list of :class:`Job` in, one result or exception per job out).
 GROUP_JOBS: dict[str, str] = {
     "trap": "gdc_wrappers.lab.runner.jobs:trap_group_job",
+    "safety": "gdc_wrappers.lab.runner.jobs:safety_group_job",
 }
 
 #: Job names of the experiments -> ``"module:function"``, resolved when a job runs.
