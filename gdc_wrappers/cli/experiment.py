@@ -8,7 +8,7 @@ NAMES = ("table3", "sensitivity", "dynamic", "horizon", "estimator", "fig2c", "w
 #: The Safety-Gymnasium tables (one shared set of runs; not part of ``all``).
 SAFETY_NAMES = ("table1", "table2", "table4")
 #: The engine check (SB3 against the batched engine; not part of ``all``).
-ENGINE_NAMES = ("engine", "scale", "threshold")
+ENGINE_NAMES = ("engine", "scale", "threshold", "safety-scale")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -49,7 +49,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "sac, agdc, agdc-running and gdc-fixed rows at the source's 30 seeds, at 1x and 4x "
         "the budget's steps, on the batched engine; several CPU-hours at budget small) and "
         "threshold (what sets A-GDC's threshold: bandwidth, warm-up, cost target, running "
-        "cap, 10 seeds per cell on the batched engine) run by name)",
+        "cap, 10 seeds per cell on the batched engine) and safety-scale (Tables 1/2's SAC "
+        "and A-GDC rows on PointGoal1 and CarGoal1 at 10x the Safety budget's steps, on the "
+        "batched engine; about 4 h on 2 cores at budget small) run by name)",
     )
     p.add_argument(
         "--budget",

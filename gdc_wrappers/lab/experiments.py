@@ -62,15 +62,19 @@ from .reports.summaries import summarize_experiment
 from .runner.sweep import Job, load_results, run_sweep
 from .settings import (
     BUDGETS,
+    CAR_GOAL,
     DEFAULT_ESTIMATOR,
     ESTIMATORS,
     ONPOLICY_VARIANTS,
+    POINT_GOAL,
     SAFETY_BUDGETS,
     SAFETY_CACHE,
     SAFETY_EXPERIMENTS,
     SAFETY_ROWS,
     TABLE_TASKS,
     Budget,
+    SafetyBudget,
+    SafetySetting,
     TrapSetting,
     row_label,
 )
@@ -312,8 +316,6 @@ def safety_jobs(name: str, budget: str) -> list[Job]:
     Every job of one (task, variant, seed) has the same key whichever table asks for
     it, so the tables share their runs.
     """
-    from .settings import SafetySetting
-
     if name not in TABLE_TASKS:
         raise ValueError(
             f"unknown Safety-Gymnasium experiment {name!r}; known: {sorted(TABLE_TASKS)}"
@@ -321,23 +323,52 @@ def safety_jobs(name: str, budget: str) -> list[Job]:
     if budget not in SAFETY_BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; known: {sorted(SAFETY_BUDGETS)}")
     b = SAFETY_BUDGETS[budget]
-    jobs = []
-    for task in TABLE_TASKS[name]:
-        for seed in range(b.seeds):
-            for variant in SAFETY_ROWS:
-                setting = SafetySetting(
-                    env_id=task,
-                    steps=b.steps_for(variant),
-                    eval_episodes=b.eval_episodes,
-                    net="paper",
-                    learning_starts=b.learning_starts,
-                    warmup_steps=b.warmup_steps,
-                    # Table 9's learning rate for the SAC-based rows (the baselines' own
-                    # Table 9 presets already use 3e-4).
-                    sac={"learning_rate": 3e-4},
-                )
-                jobs.append(Job("safety", variant, seed, setting))
-    return jobs
+    return [
+        Job("safety", variant, seed, safety_setting(task, b, b.steps_for(variant)))
+        for task in TABLE_TASKS[name]
+        for seed in range(b.seeds)
+        for variant in SAFETY_ROWS
+    ]
+
+
+def safety_setting(task: str, b: SafetyBudget, steps: int, **extra: Any) -> SafetySetting:
+    """The setting of a Safety-Gymnasium job on ``task`` at budget ``b`` with ``steps``:
+    ``"paper"`` networks, the budget's evaluation size, ``learning_starts`` and GDC warm-up,
+    Table 9's learning rate for the SAC-based rows (the baselines' own Table 9 presets
+    already use 3e-4); ``extra`` fields (e.g. ``engine``) are added."""
+    return SafetySetting(
+        env_id=task,
+        steps=steps,
+        eval_episodes=b.eval_episodes,
+        net="paper",
+        learning_starts=b.learning_starts,
+        warmup_steps=b.warmup_steps,
+        sac={"learning_rate": 3e-4},
+        **extra,
+    )
+
+
+#: ``safety-scale``: the Tables 1/2 goal tasks and rows it trains, and its training length
+#: in multiples of the Safety budget's off-policy steps.
+SAFETY_SCALE_TASKS = (POINT_GOAL, CAR_GOAL)
+SAFETY_SCALE_ROWS = ("sac", "agdc")
+SAFETY_SCALE_FACTOR = 10
+
+
+def safety_scale_jobs(budget: str) -> list[Job]:
+    """Tables 1/2's SAC and A-GDC rows on PointGoal1 and CarGoal1 at
+    :data:`SAFETY_SCALE_FACTOR` times the Safety budget's steps, the budget's seeds, on the
+    batched engine (one seed group per task and row); otherwise as :func:`safety_jobs`."""
+    if budget not in SAFETY_BUDGETS:
+        raise ValueError(f"unknown budget {budget!r}; known: {sorted(SAFETY_BUDGETS)}")
+    b = SAFETY_BUDGETS[budget]
+    steps = SAFETY_SCALE_FACTOR * b.steps
+    return [
+        Job("safety", variant, seed, safety_setting(task, b, steps, engine="batched"))
+        for task in SAFETY_SCALE_TASKS
+        for variant in SAFETY_SCALE_ROWS
+        for seed in range(b.seeds)
+    ]
 
 
 def _row_label(job: Job) -> str:
@@ -470,8 +501,13 @@ def _safety(name: str) -> Experiment:
         jobs=lambda b: safety_jobs(name, b.name),
         summarize=lambda n, records, out, b: summarize_safety(n, records, out, b.name),
         cache=SAFETY_CACHE,
-        row=lambda job: f"{job.setting['env_id']} {_row_label(job)}",
+        row=_safety_row,
     )
+
+
+def _safety_row(job: Job) -> str:
+    """The task of a Safety-Gymnasium job and its row."""
+    return f"{job.setting['env_id']} {_row_label(job)}"
 
 
 EXPERIMENTS: dict[str, Experiment] = {
@@ -486,6 +522,14 @@ EXPERIMENTS: dict[str, Experiment] = {
     "scale": Experiment(_scale_jobs, row=_scale_row),
     "threshold": Experiment(_threshold_jobs),
     **{name: _safety(name) for name in SAFETY_EXPERIMENTS},
+    "safety-scale": Experiment(
+        jobs=lambda b: safety_scale_jobs(b.name),
+        summarize=lambda n, records, out, b: summarize_safety(
+            n, records, out, b.name, tasks=SAFETY_SCALE_TASKS
+        ),
+        cache=SAFETY_CACHE,
+        row=_safety_row,
+    ),
 }
 
 
@@ -529,7 +573,7 @@ def on_engine(jobs: Sequence[Job], engine: str) -> tuple[list[Job], list[str]]:
     """
     from .runner.engine import engine_problem
     from .runner.jobs import safety_spec, trap_spec
-    from .settings import ENGINES, SafetySetting
+    from .settings import ENGINES
 
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, received {engine!r}")

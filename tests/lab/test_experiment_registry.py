@@ -15,9 +15,11 @@ def test_every_entry_gives_jobs_with_unique_keys_and_a_row_each(name):
     jobs = spec(BUDGETS["tiny"])
     assert jobs and len({j.key for j in jobs}) == len(jobs)
     assert all(isinstance(spec.row(j), str) and spec.row(j) for j in jobs)
-    # The Safety tables share one cache folder (and runs); the engine check shares Table 3's
-    # (its SB3 jobs are Table 3's); the other trap experiments have their own.
-    shared = {"engine": "table3", **{n: SAFETY_CACHE for n in SAFETY_EXPERIMENTS}}
+    # The Safety tables (and safety-scale, their longer twins) share one cache folder (and
+    # runs); the engine check shares Table 3's (its SB3 jobs are Table 3's); the other trap
+    # experiments have their own.
+    safety = (*SAFETY_EXPERIMENTS, "safety-scale")
+    shared = {"engine": "table3", **{n: SAFETY_CACHE for n in safety}}
     assert spec.cache == shared.get(name)
 
 

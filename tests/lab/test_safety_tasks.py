@@ -183,3 +183,25 @@ def test_a_safety_seed_group_trains_on_the_engine_and_keeps_the_safety_record():
 def test_a_safety_setting_names_an_unknown_engine():
     with pytest.raises(settings.SettingError, match=r"safety setting 'engine'.*'gpu'"):
         settings.SafetySetting(env_id=settings.HUMANOID, steps=10, engine="gpu")
+
+
+def test_safety_scale_trains_the_goal_tasks_sac_and_agdc_rows_longer_on_the_engine():
+    from gdc_wrappers.lab.experiments import SAFETY_SCALE_FACTOR
+
+    small = settings.SAFETY_BUDGETS["small"]
+    jobs = EXPERIMENTS["safety-scale"](BUDGETS["small"])
+    assert len(jobs) == 2 * 2 * small.seeds
+    assert {j.setting["env_id"] for j in jobs} == {settings.POINT_GOAL, settings.CAR_GOAL}
+    assert {j.variant for j in jobs} == {"sac", "agdc"}
+    for job in jobs:
+        assert job.setting["engine"] == "batched"
+        assert job.setting["steps"] == SAFETY_SCALE_FACTOR * small.steps
+    table2 = {j.key: j for j in safety_jobs("table2", "small") if j.variant in ("sac", "agdc")}
+    for job in jobs:  # the same runs as Table 2's but for the length and the engine
+        twin = [t for t in table2.values() if (t.variant, t.seed) == (job.variant, job.seed)]
+        same = {k: v for k, v in job.setting.items() if k not in ("steps", "engine")}
+        assert any(
+            {k: v for k, v in t.setting.items() if k != "steps"} == same
+            and t.setting["env_id"] == job.setting["env_id"]
+            for t in twin
+        )

@@ -116,13 +116,18 @@ def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
 
 
 def summarize_safety(
-    name: str, records: Sequence[dict[str, Any]], out: Path, budget: str
+    name: str,
+    records: Sequence[dict[str, Any]],
+    out: Path,
+    budget: str,
+    tasks: Sequence[str] | None = None,
 ) -> dict[str, Any]:
-    """Tables (CSV), Figs. 2(a)/(b) (PNG, ``table1`` only) and the summary of ``name``."""
+    """Tables (CSV), Figs. 2(a)/(b) (PNG, ``table1`` only) and the summary of ``name``, over
+    ``tasks`` (default: the table's, :data:`~gdc_wrappers.lab.settings.TABLE_TASKS`)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     grouped = _grouped(records)
-    tasks = [t for t in TABLE_TASKS[name] if t in grouped]
+    tasks = [t for t in (TABLE_TASKS[name] if tasks is None else tasks) if t in grouped]
     summary: dict[str, Any] = {
         "tasks": {},
         "files": [],
