@@ -13,7 +13,8 @@ torch thread:
 * the engine's A-GDC: one :meth:`~gdc_wrappers.batched.agdc.StackedAGDC.update_gdc` at
   the lab's GDC settings (the softplus surrogate's closed form, adaptive controller), with
   the risk on the stacked path (one core call for all seeds, the default) and on the
-  per-seed path (one core call per seed).
+  per-seed path (one core call per seed), and on the stacked path with the closed form
+  through ``torch.compile`` (``compile_risk=True``; its one-time compile is printed apart).
 
 It prints per-seed updates per second, the engine/SB3 ratio per seed and the engine's
 A-GDC/SAC ratio (both risk paths), each a median over the rounds (each round a block of updates). The
@@ -121,6 +122,9 @@ def _rows(arch: list[int], n_seeds: int, rounds: int, device: torch.device) -> d
     agdc = StackedAGDC(n_seeds, 2, 2, arch, gdc_config=config, risk_path="stacked").to(device)
     per_seed = StackedAGDC(n_seeds, 2, 2, arch, gdc_config=config, risk_path="per_seed")
     per_seed = per_seed.to(device)
+    compiled = StackedAGDC(
+        n_seeds, 2, 2, arch, gdc_config=config, risk_path="stacked", compile_risk=True
+    ).to(device)
     buffers = _Buffers(n_seeds, device)
 
     def sac_step() -> None:
@@ -135,23 +139,38 @@ def _rows(arch: list[int], n_seeds: int, rounds: int, device: torch.device) -> d
         batch, noise, next_noise, costs = buffers.sample()
         per_seed.update_gdc(batch, noise, next_noise, costs)
 
+    def compiled_step() -> None:
+        batch, noise, next_noise, costs = buffers.sample()
+        compiled.update_gdc(batch, noise, next_noise, costs)
+
     def sb3_step() -> None:
         model.train(gradient_steps=1, batch_size=BATCH)
 
-    for fn in (sb3_step, sac_step, agdc_step, per_seed_step):  # warm-up
+    start = time.perf_counter()
+    compiled_step()  # the first call compiles the closed form for this shape
+    compile_s = time.perf_counter() - start
+    for fn in (sb3_step, sac_step, agdc_step, per_seed_step, compiled_step):  # warm-up
         _timer(fn, 2)
-    times: dict[str, list[float]] = {"sb3": [], "sac": [], "agdc": [], "per_seed": []}
+    times: dict[str, list[float]] = {
+        "sb3": [],
+        "sac": [],
+        "agdc": [],
+        "per_seed": [],
+        "compiled": [],
+    }
     block = max(2, 20 // n_seeds)
     for _ in range(rounds):
         times["sb3"].append(_timer(sb3_step, 10))
         times["sac"].append(_timer(sac_step, block))
         times["agdc"].append(_timer(agdc_step, block))
         times["per_seed"].append(_timer(per_seed_step, block))
+        times["compiled"].append(_timer(compiled_step, block))
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     sync()
     speedups = [b * n_seeds / e for b, e in zip(times["sb3"], times["sac"], strict=True)]
     gdc_ratio = [a / e for a, e in zip(times["agdc"], times["sac"], strict=True)]
     per_seed_ratio = [a / e for a, e in zip(times["per_seed"], times["sac"], strict=True)]
+    compiled_ratio = [a / e for a, e in zip(times["compiled"], times["sac"], strict=True)]
     med = {k: statistics.median(v) for k, v in times.items()}
     return {
         "sb3_per_s": 1.0 / med["sb3"],
@@ -160,6 +179,8 @@ def _rows(arch: list[int], n_seeds: int, rounds: int, device: torch.device) -> d
         "speedup": statistics.median(speedups),
         "agdc_over_sac": statistics.median(gdc_ratio),
         "per_seed_over_sac": statistics.median(per_seed_ratio),
+        "compiled_over_sac": statistics.median(compiled_ratio),
+        "compile_s": compile_s,
     }
 
 
@@ -215,7 +236,7 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"{'device':6} {'net':>10} {'S':>3} {'SB3 upd/s':>10} {'engine SAC upd/s/seed':>22} "
         f"{'x SB3':>6} {'engine A-GDC upd/s/seed':>24} {'A-GDC/SAC':>9} "
-        f"{'per-seed risk A-GDC/SAC':>23}"
+        f"{'per-seed risk A-GDC/SAC':>23} {'compiled risk A-GDC/SAC':>23} {'compile s':>9}"
     )
     for device in devices if not args.skip_updates else []:
         for arch in ([64, 64], [256, 256]):
@@ -224,7 +245,8 @@ def main(argv: list[str] | None = None) -> None:
                 print(
                     f"{device.type:6} {arch!s:>10} {n_seeds:>3} {r['sb3_per_s']:>10.1f} "
                     f"{r['sac_per_s']:>22.1f} {r['speedup']:>6.2f} {r['agdc_per_s']:>24.1f} "
-                    f"{r['agdc_over_sac']:>9.2f} {r['per_seed_over_sac']:>23.2f}",
+                    f"{r['agdc_over_sac']:>9.2f} {r['per_seed_over_sac']:>23.2f} "
+                    f"{r['compiled_over_sac']:>23.2f} {r['compile_s']:>9.1f}",
                     flush=True,
                 )
     if train_steps > 0:

@@ -146,6 +146,12 @@ class StackedAGDC(StackedSAC):
             softplus closed form with a curvature term only), ``"per_seed"`` (one
             :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards` call per seed, any supported
             setting) or ``"auto"`` (stacked where it applies).
+        compile_risk: on the stacked path, run the softplus closed form through
+            ``torch.compile`` (:func:`~gdc_wrappers.core.surrogate.compiled_chain_from_parsed`:
+            fused kernels, the same values to float rounding; a one-time compile of tens of
+            seconds, then about half the shaping time on the CPU;
+            ``benchmarks/bench_engine.py`` measures it). Where torch cannot compile, it
+            warns once and runs uncompiled.
 
     Attributes:
         controllers: ``S`` controllers, or ``None`` entries for a fixed threshold.
@@ -167,6 +173,7 @@ class StackedAGDC(StackedSAC):
         adaptive: bool = True,
         risk_generators: Sequence[torch.Generator] | None = None,
         risk_path: str = "auto",
+        compile_risk: bool = False,
         **sac_kwargs: Any,
     ) -> None:
         config = GDCConfig.coerce(gdc_config)
@@ -182,6 +189,8 @@ class StackedAGDC(StackedSAC):
             )
         if not isinstance(adaptive, bool):
             raise TypeError(f"adaptive must be True or False, received {adaptive!r}")
+        if not isinstance(compile_risk, bool):
+            raise TypeError(f"compile_risk must be True or False, received {compile_risk!r}")
         if risk_path not in ("auto", "stacked", "per_seed"):
             raise ValueError(
                 f"risk_path must be 'auto', 'stacked' or 'per_seed', received {risk_path!r}"
@@ -195,6 +204,7 @@ class StackedAGDC(StackedSAC):
         super().__init__(n_seeds, obs_dim, action_dim, net_arch, **sac_kwargs)
         self.gdc_config = config
         self.adaptive = adaptive
+        self.compile_risk = compile_risk
         self.controllers: list[AdaptiveThreshold | None] = [
             AdaptiveThreshold(config) if adaptive else None for _ in range(n_seeds)
         ]
@@ -324,7 +334,7 @@ class StackedAGDC(StackedSAC):
                 (w, b[:, 0], None if i == last else 0.0)
                 for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True))
             ]
-            chain = ParsedChain(values, x0, o_n, d, layers)
+            chain = ParsedChain(values, x0, o_n, d, layers, compiled=self.compile_risk)
 
             def rows_critic(o: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
                 x = torch.cat([o, a], dim=-1).reshape(2 * s_n, -1, o_n + d)

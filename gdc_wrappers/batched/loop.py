@@ -177,6 +177,8 @@ class BatchedTrainer:
         algorithm: ``"sac"`` or ``"gdc"``.
         gdc_config: the GDC settings for ``"gdc"`` (a config or its dict).
         adaptive: A-GDC's controller (``True``) or the fixed ``gdc_config.kappa0``.
+        compile_risk: for ``"gdc"``, run the risk's closed form through ``torch.compile``
+            (:class:`~gdc_wrappers.batched.agdc.StackedAGDC`).
         net_arch, learning_rate, gamma, tau, ent_coef: as for
             :class:`~gdc_wrappers.batched.sac.StackedSAC` (defaults: the lab's SAC settings).
         batch_size: minibatch size per seed.
@@ -200,6 +202,7 @@ class BatchedTrainer:
         algorithm: str = "sac",
         gdc_config: GDCConfig | dict[str, Any] | None = None,
         adaptive: bool = True,
+        compile_risk: bool = False,
         net_arch: Sequence[int] = (64, 64),
         learning_rate: float = 1e-3,
         batch_size: int = 256,
@@ -224,6 +227,8 @@ class BatchedTrainer:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, received {algorithm!r}")
         if algorithm == "sac" and gdc_config is not None:
             raise ValueError("gdc_config is for algorithm='gdc'; plain SAC takes none")
+        if algorithm == "sac" and compile_risk:
+            raise ValueError("compile_risk is for algorithm='gdc'; plain SAC computes no risk")
         obs_space, act_space = envs.single_observation_space, envs.single_action_space
         if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
             raise ValueError(f"the engine needs flat Box observations, received {obs_space}")
@@ -265,6 +270,7 @@ class BatchedTrainer:
                 gdc_config=config,
                 adaptive=adaptive,
                 risk_generators=risk,
+                compile_risk=compile_risk,
                 **kwargs,
             )
         else:

@@ -72,7 +72,14 @@ from .mollifier import (
     first_order_stein,
     zero_order_stein,
 )
-from .surrogate import ParsedChain, chain_from_parsed, parse_chain, relu_sites, softplus_surrogate
+from .surrogate import (
+    ParsedChain,
+    chain_from_parsed,
+    compiled_chain_from_parsed,
+    parse_chain,
+    relu_sites,
+    softplus_surrogate,
+)
 
 __all__ = [
     "ActionDerivatives",
@@ -325,7 +332,8 @@ class SoftplusClosedForm(DerivativeEstimator):
                 "SoftplusClosedForm needs a critic whose evaluation is a plain MLP chain on "
                 "cat([features, actions]); use SoftplusAutodiff for this one"
             )
-        values, gradient, hessian = chain_from_parsed(parsed, self.sigma)
+        closed_form = compiled_chain_from_parsed() if parsed.compiled else chain_from_parsed
+        values, gradient, hessian = closed_form(parsed, self.sigma)
         if values.ndim == 2:  # a stacked chain: its rows are its members' rows, in order
             d = gradient.shape[-1]
             values, gradient = values.reshape(-1), gradient.reshape(-1, d)

@@ -6,6 +6,9 @@ Functions:
     * :func:`chain_derivatives` - value, action-gradient and action-Hessian of the surrogate
       in closed form, for critics that are an MLP chain on ``cat([features, actions])``.
     * :func:`relu_sites` - how many ReLU calls one evaluation of a critic makes (0: smooth).
+    * :func:`compiled_chain_from_parsed`, :func:`compiled_fallbacks` - the closed form through
+      ``torch.compile`` (a chain with ``compiled=True`` runs it), and why it does not compile
+      where it does not.
 
 Classes:
     * :class:`UnsupportedCritic` - the critic uses a non-smooth operation the surrogate cannot smooth.
@@ -62,6 +65,7 @@ critic falls back to autodiff of the surrogate (HVPs through ``torch.func``).
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -77,6 +81,8 @@ __all__ = [
     "UnsupportedCritic",
     "chain_derivatives",
     "chain_from_parsed",
+    "compiled_chain_from_parsed",
+    "compiled_fallbacks",
     "parse_chain",
     "relu_sites",
     "softplus_surrogate",
@@ -379,6 +385,9 @@ class ParsedChain:
     A stacked chain (``S`` critics of one shape, built by its caller rather than parsed)
     holds ``(S, out, in)`` weights, ``(S, out)`` biases, ``x0`` ``(S, B, n_in)`` and
     ``values`` ``(S, B)``; :func:`chain_from_parsed` computes each member on its own rows.
+
+    ``compiled``: the closed form of this chain runs as :func:`compiled_chain_from_parsed`
+    (the same function through ``torch.compile``; the same values to float rounding).
     """
 
     values: torch.Tensor
@@ -386,10 +395,13 @@ class ParsedChain:
     offset: int
     d: int
     layers: list[tuple[torch.Tensor, torch.Tensor | None, float | None]]
+    compiled: bool = False
 
     def take(self, rows: torch.Tensor) -> ParsedChain:
         """The same chain on the rows ``rows`` of the batch (rows are independent)."""
-        return ParsedChain(self.values[rows], self.x0[rows], self.offset, self.d, self.layers)
+        return ParsedChain(
+            self.values[rows], self.x0[rows], self.offset, self.d, self.layers, self.compiled
+        )
 
 
 def parse_chain(critic: Critic, obs: torch.Tensor, actions: torch.Tensor) -> ParsedChain | None:
@@ -518,6 +530,48 @@ def chain_from_parsed(
                     hess = hess + torch.bmm(left, right).reshape(*lead, d, d)
                 delta = g @ weight
     return value, grad, 0.5 * (hess + hess.transpose(-1, -2))
+
+
+_COMPILED: dict[str, Any] = {}
+
+
+def compiled_chain_from_parsed() -> Callable[..., tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """:func:`chain_from_parsed` through ``torch.compile`` (built once per process, compiled
+    on first call for each input shape; fused elementwise kernels on the CPU), or the
+    plain function where this torch cannot compile (no C++ compiler, an unsupported
+    platform): then a :class:`RuntimeWarning` names why, once, and
+    :func:`compiled_fallbacks` counts it."""
+    if "fn" not in _COMPILED:
+        plain = chain_from_parsed
+
+        def run(parsed: ParsedChain, sigma: torch.Tensor, *, match: float = PEAK_MATCH):
+            if _COMPILED.get("broken"):
+                return plain(parsed, sigma, match=match)
+            try:
+                with warnings.catch_warnings():  # torch's own deprecations while compiling
+                    warnings.filterwarnings("ignore", category=DeprecationWarning, module="torch")
+                    if "compiled" not in _COMPILED:
+                        _COMPILED["compiled"] = torch.compile(plain, dynamic=False)
+                    return _COMPILED["compiled"](parsed, sigma, match=match)
+            except Exception as err:  # the compiler is missing or fails: run it plainly
+                _COMPILED["broken"] = f"{type(err).__name__}: {str(err).splitlines()[0][:200]}"
+                _COMPILED["fallbacks"] = _COMPILED.get("fallbacks", 0) + 1
+                warnings.warn(
+                    "torch.compile could not build the softplus closed form "
+                    f"({_COMPILED['broken']}); it runs uncompiled",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+                return plain(parsed, sigma, match=match)
+
+        _COMPILED["fn"] = run
+    return _COMPILED["fn"]
+
+
+def compiled_fallbacks() -> str | None:
+    """Why :func:`compiled_chain_from_parsed` runs uncompiled in this process (``None``: it
+    compiles, or was not asked to yet)."""
+    return _COMPILED.get("broken")
 
 
 def _betas(scales: list[torch.Tensor], match: float) -> list[torch.Tensor]:

@@ -11,6 +11,7 @@ pass-through recorder (it returns what the buffer returns).
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from support import SpacesOnlyEnv
 
 from gdc_wrappers.batched import StackedAGDC, StackedBatch, copy_from_sb3
 from gdc_wrappers.config import GDCConfig
+from gdc_wrappers.core.surrogate import compiled_fallbacks
 from gdc_wrappers.sb3 import AGDCSAC
 
 OBS, ACT = SpacesOnlyEnv.observation_space.shape[0], SpacesOnlyEnv.action_space.shape[0]
@@ -123,27 +125,38 @@ CONFIG = GDCConfig.preset("softplus", warmup_steps=5, eta=0.05, cost_target=0.01
 
 
 @pytest.mark.parametrize(
-    "arch, config, adaptive, n_updates, tol, risk_path",
+    "arch, config, adaptive, n_updates, tol, risk_path, compile_risk",
     [
-        ([64, 64], CONFIG, True, 1, 1e-5, "stacked"),
-        ([64, 64], CONFIG, True, 1, 1e-5, "per_seed"),
-        ([16], CONFIG, True, 50, 1e-4, "stacked"),
-        ([64, 64], CONFIG, True, 50, 1e-4, "stacked"),
-        ([64, 64], CONFIG, True, 50, 1e-4, "per_seed"),
-        ([16], CONFIG.replace(kappa0=1.0), False, 20, 1e-4, "auto"),  # fixed threshold
-        ([16], CONFIG.replace(c=0.0), True, 20, 1e-4, "auto"),  # gradient only: per seed
-        ([16], CONFIG.replace(use_gradient=False), True, 20, 1e-4, "auto"),  # curvature only
-        ([16], CONFIG.replace(controller_direction="paper"), True, 20, 1e-4, "auto"),
-        ([16], CONFIG.replace(kappa_max_mode="running"), True, 20, 1e-4, "auto"),
-        ([16], CONFIG.replace(evaluate_at="current"), True, 20, 1e-4, "auto"),
+        ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False),
+        ([64, 64], CONFIG, True, 1, 1e-5, "per_seed", False),
+        ([16], CONFIG, True, 50, 1e-4, "stacked", False),
+        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", False),
+        ([64, 64], CONFIG, True, 50, 1e-4, "per_seed", False),
+        ([16], CONFIG.replace(kappa0=1.0), False, 20, 1e-4, "auto", False),  # fixed threshold
+        ([16], CONFIG.replace(c=0.0), True, 20, 1e-4, "auto", False),  # gradient only: per seed
+        ([16], CONFIG.replace(use_gradient=False), True, 20, 1e-4, "auto", False),  # curvature only
+        ([16], CONFIG.replace(controller_direction="paper"), True, 20, 1e-4, "auto", False),
+        ([16], CONFIG.replace(kappa_max_mode="running"), True, 20, 1e-4, "auto", False),
+        ([16], CONFIG.replace(evaluate_at="current"), True, 20, 1e-4, "auto", False),
+        # the closed form through torch.compile: the same updates to float rounding
+        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", True),
     ],
 )
-def test_stacked_agdc_matches_agdcsac(arch, config, adaptive, n_updates, tol, risk_path):
+def test_stacked_agdc_matches_agdcsac(
+    arch, config, adaptive, n_updates, tol, risk_path, compile_risk
+):
     n_seeds = 2
     data = _data(n_seeds, seed=1)
     models = _models(n_seeds, arch, config, adaptive, data)
     engine = StackedAGDC(
-        n_seeds, OBS, ACT, arch, gdc_config=config, adaptive=adaptive, risk_path=risk_path
+        n_seeds,
+        OBS,
+        ACT,
+        arch,
+        gdc_config=config,
+        adaptive=adaptive,
+        risk_path=risk_path,
+        compile_risk=compile_risk,
     )
     copy_from_sb3(engine, models)
     worst = {"kappa": 0.0, "sigma": 0.0, "rewards": 0.0, "params": 0.0}
@@ -182,6 +195,8 @@ def test_stacked_agdc_matches_agdcsac(arch, config, adaptive, n_updates, tol, ri
     assert max(worst.values()) <= tol, worst
     # the shaping did something: some positive reward was reduced
     assert bool((shaped.rewards < batch.rewards).any())
+    if compile_risk:  # it compiled here (a machine without a compiler says why instead)
+        assert compiled_fallbacks() is None
 
 
 def test_unsupported_settings_are_refused_before_any_work():
@@ -201,3 +216,29 @@ def test_unsupported_settings_are_refused_before_any_work():
     )
     with pytest.raises(ValueError, match=r"costs must have shape \(2, 64\)"):
         engine.update_gdc(batch, torch.zeros(2, B, ACT), torch.zeros(2, B, ACT), torch.zeros(3, B))
+
+
+def test_a_torch_that_cannot_compile_warns_once_and_shapes_as_uncompiled(monkeypatch):
+    from gdc_wrappers.core import surrogate
+
+    def no_compiler(*args, **kwargs):
+        raise RuntimeError("no C++ compiler found\nmore lines")
+
+    monkeypatch.setattr(surrogate, "_COMPILED", {})
+    monkeypatch.setattr(torch, "compile", no_compiler)
+    data = _data(2, seed=3)
+    batch, noise, next_noise, costs = _engine_inputs(_models(2, [16], CONFIG, True, data), data, 0)
+    shaped = {}
+    for flag in (False, True):
+        torch.manual_seed(0)
+        engine = StackedAGDC(2, OBS, ACT, [16], gdc_config=CONFIG, compile_risk=flag)
+        if flag:
+            with pytest.warns(RuntimeWarning, match="no C\\+\\+ compiler found"):
+                shaped[flag] = engine.shape(batch, next_noise, costs)
+        else:
+            shaped[flag] = engine.shape(batch, next_noise, costs)
+    assert torch.equal(shaped[True].kappa, shaped[False].kappa)
+    assert surrogate.compiled_fallbacks() == "RuntimeError: no C++ compiler found"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once: the next update says nothing more
+        engine.shape(batch, next_noise, costs)
