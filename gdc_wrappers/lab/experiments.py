@@ -358,13 +358,19 @@ SAFETY_SCALE_FACTOR = 10
 def safety_scale_jobs(budget: str) -> list[Job]:
     """Tables 1/2's SAC and A-GDC rows on PointGoal1 and CarGoal1 at
     :data:`SAFETY_SCALE_FACTOR` times the Safety budget's steps, the budget's seeds, on the
-    batched engine (one seed group per task and row); otherwise as :func:`safety_jobs`."""
+    batched engine with the risk's closed form compiled (one seed group per task and row);
+    otherwise as :func:`safety_jobs`."""
     if budget not in SAFETY_BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; known: {sorted(SAFETY_BUDGETS)}")
     b = SAFETY_BUDGETS[budget]
     steps = SAFETY_SCALE_FACTOR * b.steps
     return [
-        Job("safety", variant, seed, safety_setting(task, b, steps, engine="batched"))
+        Job(
+            "safety",
+            variant,
+            seed,
+            safety_setting(task, b, steps, engine="batched", compile_risk=True),
+        )
         for task in SAFETY_SCALE_TASKS
         for variant in SAFETY_SCALE_ROWS
         for seed in range(b.seeds)
@@ -387,11 +393,16 @@ SCALE_FACTORS = (1, 4)
 def _scale_jobs(b: Budget) -> list[Job]:
     """Table 3's SAC, A-GDC, running-cap and fixed-threshold rows at :data:`SOURCE_SEEDS`
     seeds, at each of :data:`SCALE_FACTORS` times the budget's steps, evaluated on the risk
-    grid, on the batched engine (one seed group per row and length; the shortest first)."""
+    grid, on the batched engine with the risk's closed form compiled (one seed group per
+    row and length; the shortest first)."""
     jobs = []
     for factor in SCALE_FACTORS:
         setting = trap_setting(
-            b, eval_risks=list(EVAL_RISKS), steps=factor * b.steps, engine="batched"
+            b,
+            eval_risks=list(EVAL_RISKS),
+            steps=factor * b.steps,
+            engine="batched",
+            compile_risk=True,
         )
         for variant in SCALE_ROWS:
             jobs.extend(Job("trap", variant, seed, setting) for seed in range(SOURCE_SEEDS))

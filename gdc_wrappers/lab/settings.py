@@ -207,14 +207,17 @@ class TrapSetting(JobSetting):
     (GDC-Dynamic's predictor: ``episodes``, ``epochs``), ``label`` (the table row),
     ``calibration`` (the trap calibration the job was defined for; only part of the key)
     and ``engine`` (a name of :data:`ENGINES`; ``None``: ``"sb3"``, one SB3 model per job;
-    ``"batched"``: the seeds of one setting train together in the seed-batched engine).
+    ``"batched"``: the seeds of one setting train together in the seed-batched engine)
+    with ``compile_risk`` (``True``: the engine's risk closed form through
+    ``torch.compile``, :class:`~gdc_wrappers.batched.agdc.StackedAGDC`; only with
+    ``engine="batched"``).
     """
 
     KIND: ClassVar[str] = "trap"
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _check_engine("trap", self.engine)
+        _check_engine("trap", self.engine, self.compile_risk)
 
     env_id: str | None = None
     env_kwargs: dict[str, Any] | None = None
@@ -237,6 +240,7 @@ class TrapSetting(JobSetting):
     label: str | None = None
     calibration: str | None = None
     engine: str | None = None
+    compile_risk: bool | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -272,14 +276,14 @@ class SafetySetting(JobSetting):
     ``env_id`` and ``steps`` are required; optional: ``eval_episodes`` (5), ``net``
     (``"paper"``), ``learning_starts``, ``warmup_steps``, ``sac`` (SAC keyword overrides
     of the SAC-based rows), ``config`` (overrides of :data:`DEFAULT_CONFIG`), ``engine``
-    (as a trap setting's).
+    and ``compile_risk`` (as a trap setting's).
     """
 
     KIND: ClassVar[str] = "safety"
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _check_engine("safety", self.engine)
+        _check_engine("safety", self.engine, self.compile_risk)
 
     env_id: str
     steps: int
@@ -290,12 +294,18 @@ class SafetySetting(JobSetting):
     sac: dict[str, Any] | None = None
     config: dict[str, Any] | None = None
     engine: str | None = None
+    compile_risk: bool | None = None
 
 
-def _check_engine(kind: str, engine: str | None) -> None:
+def _check_engine(kind: str, engine: str | None, compile_risk: bool | None) -> None:
     if engine is not None and engine not in ENGINES:
         raise SettingError(
             f"{kind} setting 'engine' must be one of {', '.join(ENGINES)}, received {engine!r}"
+        )
+    if compile_risk and engine != "batched":
+        raise SettingError(
+            f"{kind} setting 'compile_risk' is an option of engine 'batched', received "
+            f"engine {engine!r}"
         )
 
 

@@ -194,12 +194,14 @@ def test_safety_scale_trains_the_goal_tasks_sac_and_agdc_rows_longer_on_the_engi
     assert {j.setting["env_id"] for j in jobs} == {settings.POINT_GOAL, settings.CAR_GOAL}
     assert {j.variant for j in jobs} == {"sac", "agdc"}
     for job in jobs:
-        assert job.setting["engine"] == "batched"
+        assert job.setting["engine"] == "batched" and job.setting["compile_risk"] is True
         assert job.setting["steps"] == SAFETY_SCALE_FACTOR * small.steps
     table2 = {j.key: j for j in safety_jobs("table2", "small") if j.variant in ("sac", "agdc")}
     for job in jobs:  # the same runs as Table 2's but for the length and the engine
         twin = [t for t in table2.values() if (t.variant, t.seed) == (job.variant, job.seed)]
-        same = {k: v for k, v in job.setting.items() if k not in ("steps", "engine")}
+        same = {
+            k: v for k, v in job.setting.items() if k not in ("steps", "engine", "compile_risk")
+        }
         assert any(
             {k: v for k, v in t.setting.items() if k != "steps"} == same
             and t.setting["env_id"] == job.setting["env_id"]

@@ -166,3 +166,17 @@ def test_a_group_runs_as_one_unit_on_ray(tmp_path):
     assert not ray.is_initialized()
     assert [r["result"]["engine_group"]["seeds"] for r in records] == [[0, 1], [0, 1]]
     assert [r["job"]["seed"] for r in records] == [0, 1]
+
+
+def test_a_group_with_compile_risk_compiles_the_risk_and_says_so(tmp_path):
+    setting = _setting(compile_risk=True)
+    jobs = [Job("trap", "agdc", s, setting) for s in (0, 1)]
+    assert jobs[0].key != Job("trap", "agdc", 0, _setting()).key  # a record of its own
+    records = run_sweep(jobs, tmp_path, backend="serial", progress=False)
+    for r in records:
+        group = r["result"]["engine_group"]
+        assert group["seeds"] == [0, 1] and group["risk_compiled"] is True
+        assert "compile_fallback" not in group
+        assert r["result"]["gdc_final"]["timesteps"] == 150.0
+    with pytest.raises(SettingError, match="'compile_risk' is an option of engine 'batched'"):
+        trap_setting(TINY, compile_risk=True)

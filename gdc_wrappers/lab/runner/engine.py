@@ -108,11 +108,14 @@ def engine_problem(specs: Sequence[RunSpec]) -> str | None:
     return None
 
 
-def train_batched(specs: Sequence[RunSpec]) -> list[Trained]:
+def train_batched(specs: Sequence[RunSpec], *, compile_risk: bool = False) -> list[Trained]:
     """Train ``specs`` (one seed group) together and return one :class:`Trained` per spec.
 
     A seed that diverged is named in its ``Trained.extra["engine_failure"]`` (step and
-    reason); the caller decides what its record is.
+    reason); the caller decides what its record is. ``compile_risk`` runs a GDC variant's
+    risk closed form through ``torch.compile``
+    (:class:`~gdc_wrappers.batched.agdc.StackedAGDC`); the group's record says whether it
+    did (``risk_compiled``, and ``compile_fallback``: why not, where torch could not).
 
     Raises:
         SettingError: :func:`engine_problem` found a reason, before any work.
@@ -134,6 +137,8 @@ def train_batched(specs: Sequence[RunSpec]) -> list[Trained]:
     if first.variant != "sac":
         config, adaptive = gdc_setup(first.variant, first.config)
         gdc = {"algorithm": "gdc", "gdc_config": config, "adaptive": adaptive}
+        if compile_risk:
+            gdc["compile_risk"] = True
     start = time.perf_counter()
     envs = gym.make_vec(first.env_id, num_envs=len(specs), **first.env_kwargs)
     try:
@@ -143,7 +148,14 @@ def train_batched(specs: Sequence[RunSpec]) -> list[Trained]:
         envs.close()
     wall = time.perf_counter() - start
     failures = {f.seed_index: f for f in result.failures}
-    group = {"seeds": [s.seed for s in specs], "group_seconds": wall}
+    group: dict[str, Any] = {"seeds": [s.seed for s in specs], "group_seconds": wall}
+    if "compile_risk" in gdc:
+        from ...core.surrogate import compiled_fallbacks
+
+        why = compiled_fallbacks()
+        group["risk_compiled"] = why is None
+        if why is not None:
+            group["compile_fallback"] = why
     out = []
     for i, spec in enumerate(specs):
         agent = build_spec_agent(spec)

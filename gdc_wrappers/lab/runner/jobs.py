@@ -263,7 +263,8 @@ def _group_results(
     specs = [make_spec(job.variant, job.seed, s) for job in jobs]
     out: list[dict[str, Any] | BaseException] = []
     with one_torch_thread():
-        for spec, trained in zip(specs, train_batched(specs), strict=True):
+        trained_group = train_batched(specs, compile_risk=bool(s.compile_risk))
+        for spec, trained in zip(specs, trained_group, strict=True):
             failure = trained.extra.get("engine_failure")
             if failure is not None:
                 out.append(
