@@ -310,8 +310,9 @@ def _warmstart_jobs(b: Budget) -> list[Job]:
     return jobs
 
 
-def safety_jobs(name: str, budget: str) -> list[Job]:
-    """The jobs of a Safety-Gymnasium table (``table1``, ``table2``, ``table4``) at ``budget``.
+def safety_jobs(name: str, budget: str, n_seeds: int | None = None) -> list[Job]:
+    """The jobs of a Safety-Gymnasium table (``table1``, ``table2``, ``table4``) at ``budget``,
+    for seeds ``0 .. n_seeds - 1`` (default: the budget's).
 
     Every job of one (task, variant, seed) has the same key whichever table asks for
     it, so the tables share their runs.
@@ -326,7 +327,7 @@ def safety_jobs(name: str, budget: str) -> list[Job]:
     return [
         Job("safety", variant, seed, safety_setting(task, b, b.steps_for(variant)))
         for task in TABLE_TASKS[name]
-        for seed in range(b.seeds)
+        for seed in range(b.seeds if n_seeds is None else n_seeds)
         for variant in SAFETY_ROWS
     ]
 
@@ -355,11 +356,11 @@ SAFETY_SCALE_ROWS = ("sac", "agdc")
 SAFETY_SCALE_FACTOR = 10
 
 
-def safety_scale_jobs(budget: str) -> list[Job]:
+def safety_scale_jobs(budget: str, n_seeds: int | None = None) -> list[Job]:
     """Tables 1/2's SAC and A-GDC rows on PointGoal1 and CarGoal1 at
     :data:`SAFETY_SCALE_FACTOR` times the Safety budget's steps, the budget's seeds, on the
     batched engine with the risk's closed form compiled (one seed group per task and row);
-    otherwise as :func:`safety_jobs`."""
+    otherwise (and ``n_seeds``) as :func:`safety_jobs`."""
     if budget not in SAFETY_BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; known: {sorted(SAFETY_BUDGETS)}")
     b = SAFETY_BUDGETS[budget]
@@ -373,7 +374,7 @@ def safety_scale_jobs(budget: str) -> list[Job]:
         )
         for task in SAFETY_SCALE_TASKS
         for variant in SAFETY_SCALE_ROWS
-        for seed in range(b.seeds)
+        for seed in range(b.seeds if n_seeds is None else n_seeds)
     ]
 
 
@@ -501,6 +502,10 @@ class Experiment:
     summarize: Callable[[str, list[dict[str, Any]], Path, Budget], dict[str, Any]] = _summarize_trap
     cache: str | None = None
     row: Callable[[Job], str] = _row_label
+    #: ``(budget, n) -> jobs`` of seeds ``0 .. n - 1``, for an experiment whose seed count
+    #: is not one of the (trap) budget's (the Safety tables); ``None``: :func:`jobs_for_seeds`
+    #: raises the budget's seed counts.
+    seeded: Callable[[Budget, int], list[Job]] | None = None
 
     def __call__(self, b: Budget) -> list[Job]:
         return self.jobs(b)
@@ -513,6 +518,7 @@ def _safety(name: str) -> Experiment:
         summarize=lambda n, records, out, b: summarize_safety(n, records, out, b.name),
         cache=SAFETY_CACHE,
         row=_safety_row,
+        seeded=lambda b, n: safety_jobs(name, b.name, n),
     )
 
 
@@ -540,6 +546,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         ),
         cache=SAFETY_CACHE,
         row=_safety_row,
+        seeded=lambda b, n: safety_scale_jobs(b.name, n),
     ),
 }
 
@@ -559,12 +566,15 @@ def jobs_for_seeds(name: str, b: Budget, seeds: Sequence[int] | None = None) -> 
         return spec(b)
     wanted = set(int(s) for s in seeds)
     n = max(wanted) + 1
-    counts = {
-        f.name: max(getattr(b, f.name), n)
-        for f in dataclasses.fields(b)
-        if f.name.endswith("seeds")
-    }
-    jobs = [job for job in spec(dataclasses.replace(b, **counts)) if job.seed in wanted]
+    if spec.seeded is not None:
+        jobs = [job for job in spec.seeded(b, n) if job.seed in wanted]
+    else:
+        counts = {
+            f.name: max(getattr(b, f.name), n)
+            for f in dataclasses.fields(b)
+            if f.name.endswith("seeds")
+        }
+        jobs = [job for job in spec(dataclasses.replace(b, **counts)) if job.seed in wanted]
     missing = sorted(wanted - {job.seed for job in jobs})
     if missing:
         raise ValueError(

@@ -207,3 +207,16 @@ def test_safety_scale_trains_the_goal_tasks_sac_and_agdc_rows_longer_on_the_engi
             and t.setting["env_id"] == job.setting["env_id"]
             for t in twin
         )
+
+
+def test_seeds_past_the_safety_budgets_count_add_jobs_and_keep_the_others():
+    from gdc_wrappers.lab.experiments import jobs_for_seeds
+
+    small = BUDGETS["small"]
+    base = {j.key for j in safety_jobs("table2", "small")}
+    more = jobs_for_seeds("table2", small, range(5))
+    assert {j.seed for j in more} == set(range(5))
+    assert base <= {j.key for j in more} and len(more) == len(base) // 3 * 5
+    assert {j.seed for j in jobs_for_seeds("safety-scale", small, [4])} == {4}
+    with pytest.raises(ValueError, match="no jobs for seeds"):
+        jobs_for_seeds("table2", BUDGETS["tiny"], [-1])
