@@ -92,7 +92,10 @@ def test_summary_has_ci_over_seeds_hours_per_million_and_the_figures(tmp_path):
     (tmp_path / "table1.json").write_text(json.dumps(summary, sort_keys=True))
     md = results_markdown(tmp_path)
     rows = [line.split(" | ")[0].strip("| ") for line in md.splitlines() if line.startswith("| ")]
-    assert rows[2:6] == list(settings.SAFETY_ROWS)  # the source's order, not JSON's sorted one
+    # the source's order, not JSON's sorted one; each baseline names its preset
+    assert rows[2:6] == ["sac", "pcpo (`table9` preset)", "focops (`table9` preset)", "agdc"]
+    assert agdc["preset"] is None
+    assert summary["tasks"][settings.CAR_GOAL]["focops"]["preset"] == "table9"
     assert "6200 +- 200" in md  # the source's SAC return on Humanoid beside ours
 
 

@@ -33,7 +33,16 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..settings import CAR_GOAL, HUMANOID, POINT_GOAL, SAFETY_BUDGETS, SAFETY_ROWS, TABLE_TASKS
+from ...baselines.presets import default_preset
+from ..settings import (
+    CAR_GOAL,
+    HUMANOID,
+    ONPOLICY_VARIANTS,
+    POINT_GOAL,
+    SAFETY_BUDGETS,
+    SAFETY_ROWS,
+    TABLE_TASKS,
+)
 from .stats import ci, pyplot, write_csv
 
 __all__ = ["SOURCE_TABLES", "pareto_front", "results_markdown", "summarize_safety"]
@@ -146,12 +155,16 @@ def summarize_safety(
                 "steps_per_second": ci([r["steps_per_second"] for r in results]),
                 # None where the platform has no resource module (peak RSS unrecorded)
                 "peak_rss_gb": ci(rss) if (rss := _rss_gb(results)) else None,
+                # the hyperparameter preset a baseline trained with (the lab builds it
+                # with the task's default preset); None for the SAC-based rows
+                "preset": default_preset(task) if variant in ONPOLICY_VARIANTS else None,
             }
             e = entry[variant]
             rows.append(
                 {
                     "task": task,
                     "variant": variant,
+                    "preset": e["preset"] or "",
                     "seeds": e["return"]["n"],
                     "steps": e["steps"],
                     "return": e["return"]["mean"],
@@ -240,8 +253,9 @@ def results_markdown(summaries: dict[str, dict[str, Any]]) -> list[str]:
             ]
             for v, e in _in_row_order(entry):
                 r = src.get(v)
+                label = f"{v} (`{e['preset']}` preset)" if e.get("preset") else v
                 lines.append(
-                    f"| {v} | {e['return']['n']} | {e['steps']:,} | {cell(e['return'])} | "
+                    f"| {label} | {e['return']['n']} | {e['steps']:,} | {cell(e['return'])} | "
                     f"{cell(e['violations_per_1000'])} | "
                     + (f"{r[0]} +- {r[1]} | {r[2]} +- {r[3]} |" if r else "- | - |")
                 )
