@@ -106,16 +106,20 @@ def test_one_seed_has_no_interval():
     assert s == {"mean": 3.0, "low": 3.0, "high": 3.0, "n": 1}
 
 
+#: A Humanoid velocity job small enough for a test: 160 steps of [32, 32] networks.
+HUMANOID_TINY = {
+    "env_id": settings.HUMANOID,
+    "steps": 160,
+    "eval_episodes": 1,
+    "net": [32, 32],
+    "learning_starts": 100,
+    "warmup_steps": 20,
+    "sac": {"learning_rate": 3e-4, "batch_size": 32},
+}
+
+
 def test_agdc_trains_on_humanoid_velocity_and_reports_cost_time_memory():
-    setting = {
-        "env_id": settings.HUMANOID,
-        "steps": 160,
-        "eval_episodes": 1,
-        "net": [32, 32],
-        "learning_starts": 100,
-        "warmup_steps": 20,
-        "sac": {"learning_rate": 3e-4, "batch_size": 32},
-    }
+    setting = dict(HUMANOID_TINY)
     result = safety_job(Job("safety", "agdc", 0, setting))
     assert result["steps"] == 160 and result["torch_threads"] == 1
     assert math.isfinite(result["mean_return"]) and result["steps_per_second"] > 0
@@ -157,15 +161,7 @@ def test_a_safety_seed_group_trains_on_the_engine_and_keeps_the_safety_record():
     from gdc_wrappers.lab.experiments import on_engine
     from gdc_wrappers.lab.runner.sweep import run_sweep
 
-    setting = {
-        "env_id": settings.HUMANOID,
-        "steps": 160,
-        "eval_episodes": 1,
-        "net": [32, 32],
-        "learning_starts": 100,
-        "warmup_steps": 20,
-        "sac": {"learning_rate": 3e-4, "batch_size": 32},
-    }
+    setting = dict(HUMANOID_TINY)
     jobs, on_sb3 = on_engine(
         [Job("safety", v, s, setting) for v in ("agdc", "pcpo") for s in (0, 1)], "batched"
     )
