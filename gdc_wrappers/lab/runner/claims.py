@@ -8,26 +8,44 @@ Functions:
     * :func:`claimed_by_other` - whether a live process other than this one holds a job.
     * :func:`claim_path`, :func:`claim_owner`, :func:`pid_alive` - the claim file, the pid
       in it, whether that process lives.
+    * :func:`claim_holder`, :func:`holder_alive` - who holds a claim (:class:`Holder`) and
+      whether that process still runs.
 
 A job is anything with an ``experiment`` (its folder) and a ``key`` (its file name), as
 :class:`~gdc_wrappers.lab.runner.sweep.Job`.
+
+A claim names its holder by more than its pid: pids are reused, and a cache directory
+outlives the machine's boot (a sweep killed with its machine leaves claims whose pids, on
+the next boot, belong to unrelated processes). The claim file holds ``pid host boot
+started``: the host name, the kernel's boot id (``/proc/sys/kernel/random/boot_id``) and
+the process's start time in clock ticks since boot (``/proc/<pid>/stat``), ``-`` where the
+platform has none. A claim of this host is dead when the boot id differs, the pid is gone,
+or the pid now belongs to a process started at another time. A claim of another host
+cannot be checked from here and counts as live (delete its ``.claim`` file to take the job
+over). A claim holding only a pid (an older format) is judged by the pid alone.
 """
 
 from __future__ import annotations
 
 import os
+import socket
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
 __all__ = [
+    "Holder",
     "claim",
+    "claim_holder",
     "claim_owner",
     "claim_path",
     "claimed_by_other",
     "clear_stale_claim",
+    "holder_alive",
     "pid_alive",
     "release",
+    "this_holder",
 ]
 
 
@@ -59,19 +77,97 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def claim_owner(path: Path) -> int | None:
-    """The pid a claim file holds (``None``: missing, empty, torn or unreadable)."""
+@dataclass(frozen=True)
+class Holder:
+    """The process a claim names: its pid, and where known its host, the boot it ran in
+    and its start time (clock ticks after boot)."""
+
+    pid: int
+    host: str | None = None
+    boot: str | None = None
+    started: int | None = None
+
+    def line(self) -> str:
+        """The claim file's text."""
+        fields = (self.pid, self.host, self.boot, self.started)
+        return " ".join("-" if f is None else str(f) for f in fields) + "\n"
+
+
+def _boot_id() -> str | None:
     try:
-        return int(path.read_text(encoding="utf-8").split()[0])
+        return Path("/proc/sys/kernel/random/boot_id").read_text(encoding="ascii").strip() or None
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
+def _started(pid: int) -> int | None:
+    """Process ``pid``'s start time in clock ticks after boot (``/proc/<pid>/stat`` field 22)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii", errors="replace")
+        # The command name (field 2) is in parentheses and may hold spaces: split after it.
+        return int(stat[stat.rindex(")") + 2 :].split()[19])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def this_holder() -> Holder:
+    """This process, as its claims name it."""
+    pid = os.getpid()
+    return Holder(pid, socket.gethostname() or None, _boot_id(), _started(pid))
+
+
+def claim_holder(path: Path) -> Holder | None:
+    """Who a claim file names (``None``: missing, empty, torn or unreadable)."""
+    try:
+        fields = path.read_text(encoding="utf-8").split()
+        pid = int(fields[0])
+        rest = [None if f == "-" else f for f in fields[1:4]]
+        rest += [None] * (3 - len(rest))
+        host, boot, started = rest
+        return Holder(pid, host, boot, None if started is None else int(started))
     except (OSError, ValueError, IndexError, UnicodeDecodeError):
         return None
+
+
+def holder_alive(holder: Holder) -> bool:
+    """Whether the process ``holder`` names still runs (a claim of another host: ``True``)."""
+    if holder.host is not None and holder.host != socket.gethostname():
+        return True  # cannot be checked from here
+    if holder.boot is not None:
+        boot = _boot_id()
+        if boot is not None and boot != holder.boot:
+            return False  # the machine was restarted since
+    if not pid_alive(holder.pid):
+        return False
+    if holder.started is not None:
+        started = _started(holder.pid)
+        if started is not None and started != holder.started:
+            return False  # the pid was reused by a later process
+    return True
+
+
+def _is_mine(holder: Holder | None) -> bool:
+    if holder is None or holder.pid != os.getpid():
+        return False
+    me = this_holder()
+    return all(
+        theirs is None or ours is None or theirs == ours
+        for theirs, ours in ((holder.boot, me.boot), (holder.started, me.started))
+    )
+
+
+def claim_owner(path: Path) -> int | None:
+    """The pid a claim file holds (``None``: missing, empty, torn or unreadable)."""
+    holder = claim_holder(path)
+    return None if holder is None else holder.pid
 
 
 def claim(job: Job, cache_dir: str | None) -> bool:
     """Claim ``job`` for this process (``True``), or ``False`` while a live process holds it.
 
-    The claim file is created with ``O_CREAT | O_EXCL`` and holds the owner's pid; a claim
-    whose pid is dead (a killed sweep) is taken over.
+    The claim file is created with ``O_CREAT | O_EXCL`` and names this process
+    (:class:`Holder`); a claim whose holder is dead (a killed sweep, a restarted machine)
+    is taken over.
     """
     if cache_dir is None:
         return True
@@ -81,10 +177,10 @@ def claim(job: Job, cache_dir: str | None) -> bool:
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
-            owner = claim_owner(path)
-            if owner == os.getpid():
+            owner = claim_holder(path)
+            if _is_mine(owner):
                 return True
-            if owner is not None and pid_alive(owner):
+            if owner is not None and holder_alive(owner):
                 return False
             if owner is None:
                 # Being written right now, or torn: give a writer a moment before taking over.
@@ -100,7 +196,7 @@ def claim(job: Job, cache_dir: str | None) -> bool:
                 pass
             continue
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(f"{os.getpid()}\n")
+            fh.write(this_holder().line())
         return True
     return False
 
@@ -115,14 +211,14 @@ def clear_stale_claim(job: Job, cache_dir: str | None, *, finished: bool) -> Non
     path = claim_path(job, cache_dir)
     if not path.exists():
         return
-    owner = claim_owner(path)
+    owner = claim_holder(path)
     if owner is None:
         try:
             stale = time.time() - path.stat().st_mtime >= 5.0  # not one being written now
         except FileNotFoundError:
             return
     else:
-        stale = owner != os.getpid() and not pid_alive(owner)
+        stale = not _is_mine(owner) and not holder_alive(owner)
     if stale or (finished and owner is None):
         try:
             path.unlink()
@@ -135,7 +231,7 @@ def release(job: Job, cache_dir: str | None) -> None:
     if cache_dir is None:
         return
     path = claim_path(job, cache_dir)
-    if claim_owner(path) == os.getpid():
+    if _is_mine(claim_holder(path)):
         try:
             path.unlink()
         except FileNotFoundError:
@@ -144,5 +240,5 @@ def release(job: Job, cache_dir: str | None) -> None:
 
 def claimed_by_other(job: Job, cache_dir: str) -> bool:
     """Whether a live process other than this one holds ``job``'s claim."""
-    owner = claim_owner(claim_path(job, cache_dir))
-    return owner is not None and owner != os.getpid() and pid_alive(owner)
+    owner = claim_holder(claim_path(job, cache_dir))
+    return owner is not None and not _is_mine(owner) and holder_alive(owner)

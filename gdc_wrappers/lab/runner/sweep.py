@@ -537,7 +537,8 @@ def run_sweep(
     A cache file that cannot be used (not UTF-8, not JSON, not an object, another job,
     no ``result`` object, a NaN or infinite number in ``result``) is renamed to
     ``<name>.bad-<timestamp>`` with a warning, and the job runs again. Before running a
-    job the sweep claims it (``<key>.claim``, created exclusively, holding the pid), so
+    job the sweep claims it (``<key>.claim``, created exclusively, naming its process: pid, host,
+    boot and start time; :mod:`~gdc_wrappers.lab.runner.claims`), so
     that two sweeps on one cache directory split the jobs (claims a killed sweep left,
     of finished jobs or dead owners, are removed at the start): a job claimed by a live
     process is not run again here, its result is read when it lands; the claim of a dead

@@ -1,0 +1,105 @@
+"""Claims name their process so that a reused pid or a restarted machine frees them."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+from dataclasses import dataclass, replace
+
+import pytest
+
+from gdc_wrappers.lab.runner import claims
+from gdc_wrappers.lab.runner.claims import Holder, claim, claim_holder, holder_alive
+
+linux_proc = pytest.mark.skipif(
+    not os.path.exists("/proc/self/stat"), reason="needs Linux's /proc for start times"
+)
+
+
+@dataclass(frozen=True)
+class _Job:
+    experiment: str = "exp"
+    key: str = "job-s0-abc"
+
+
+@pytest.fixture
+def live():
+    """Another live process and the holder its own claim would write."""
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        me = claims.this_holder()
+        yield replace(me, pid=proc.pid, started=claims._started(proc.pid))
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def _write(tmp_path, holder_text: str):
+    path = claims.claim_path(_Job(), str(tmp_path))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(holder_text)
+    return path
+
+
+def test_a_claim_names_pid_host_boot_and_start_time(tmp_path):
+    assert claim(_Job(), str(tmp_path))
+    held = claim_holder(claims.claim_path(_Job(), str(tmp_path)))
+    assert held == claims.this_holder()
+    assert held.pid == os.getpid() and held.host == socket.gethostname()
+
+
+@linux_proc
+def test_claim_of_a_live_process_is_kept(tmp_path, live):
+    assert holder_alive(live)
+    path = _write(tmp_path, live.line())
+    assert not claim(_Job(), str(tmp_path))
+    assert claim_holder(path) == live
+
+
+@linux_proc
+def test_claim_whose_pid_now_belongs_to_a_later_process_is_taken_over(tmp_path, live):
+    reused = replace(live, started=live.started - 1)  # same pid, another process's start
+    assert not holder_alive(reused)
+    _write(tmp_path, reused.line())
+    assert claim(_Job(), str(tmp_path))
+    assert claim_holder(claims.claim_path(_Job(), str(tmp_path))) == claims.this_holder()
+
+
+@linux_proc
+def test_claim_from_an_earlier_boot_is_taken_over_although_its_pid_lives(tmp_path, live):
+    earlier = replace(live, boot="00000000-0000-0000-0000-000000000000")
+    assert not holder_alive(earlier)
+    _write(tmp_path, earlier.line())
+    assert claim(_Job(), str(tmp_path))
+
+
+def test_claim_of_another_host_counts_as_live(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    elsewhere = Holder(dead.pid, socket.gethostname() + "-other", "x", 1)
+    assert holder_alive(elsewhere)
+    _write(tmp_path, elsewhere.line())
+    assert not claim(_Job(), str(tmp_path))
+
+
+def test_claim_with_only_a_pid_is_judged_by_the_pid(tmp_path, live):
+    _write(tmp_path, f"{live.pid}\n")
+    assert claim_holder(claims.claim_path(_Job(), str(tmp_path))) == Holder(live.pid)
+    assert not claim(_Job(), str(tmp_path))
+
+
+@pytest.mark.parametrize("text", ["", "abc", "12 host boot notanint"])
+def test_unreadable_claim_has_no_holder(tmp_path, text):
+    assert claim_holder(_write(tmp_path, text)) is None
+
+
+def test_release_removes_only_this_processs_claim(tmp_path, live):
+    path = _write(tmp_path, live.line())
+    claims.release(_Job(), str(tmp_path))
+    assert path.exists()
+    path.unlink()
+    assert claim(_Job(), str(tmp_path))
+    claims.release(_Job(), str(tmp_path))
+    assert not path.exists()
