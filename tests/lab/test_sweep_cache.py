@@ -227,3 +227,44 @@ def test_process_backend_releases_its_claims(tmp_path):
     records = run_sweep(jobs, cache, backend="process", max_workers=2, progress=False)
     assert [r["result"]["value"] for r in records] == [0.0, 1.0]
     assert not list((cache / JOB).glob("*.claim"))
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie left for an init that does not reap: not running)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads Linux's /proc")
+def test_worker_of_a_killed_sweep_stops_instead_of_training_on(tmp_path):
+    import signal
+
+    cache, log = tmp_path / "cache", tmp_path / "log"
+    code = (
+        f"import sys; sys.path.insert(0, {str(HERE)!r});"
+        "from gdc_wrappers.lab.runner.sweep import make_grid, run_sweep;"
+        f"jobs = make_grid({JOB!r}, ['a'], range(1), fixed={{'log': {str(log)!r}, 'sleep': 120}});"
+        f"run_sweep(jobs, {str(cache)!r}, backend='process', max_workers=1, progress=False)"
+    )
+    sweep = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        deadline = time.monotonic() + 120
+        while not list(log.glob("*.runs")):  # the worker has started its job
+            assert sweep.poll() is None and time.monotonic() < deadline
+            time.sleep(0.1)
+        (runs,) = log.glob("*.runs")
+        worker = int(runs.read_text().split()[0])
+        assert worker != sweep.pid and _running(worker)
+        sweep.send_signal(signal.SIGKILL)  # the sweep cannot stop its worker itself
+        sweep.wait(timeout=10)
+        deadline = time.monotonic() + 15
+        while _running(worker):
+            assert time.monotonic() < deadline, "the orphaned worker trains on"
+            time.sleep(0.1)
+        assert not list((cache / JOB).glob("*.json"))  # the unit was not finished
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()

@@ -45,6 +45,7 @@ import os
 import platform
 import signal
 import sys
+import threading
 import time
 import traceback
 import warnings
@@ -650,6 +651,7 @@ def _job_child(conn, unit: list[Job], cache_dir: str | None, command: str, targe
     # SIGTERM (the runner stopping its workers on Ctrl-C) unwinds the job like an
     # exception, so that an atomic write in progress removes its temporary file.
     signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    _stop_when_orphaned()
     _worker_init()
     try:
         record = _execute_unit(unit, cache_dir, command, target)
@@ -671,6 +673,24 @@ def _exit_on_sigterm(signum: int, frame: Any) -> None:
     raise SystemExit(128 + signum)
 
 
+def _stop_when_orphaned(interval: float = 0.5) -> None:
+    """Stop this worker (SIGTERM to itself) once its parent sweep is gone.
+
+    A sweep killed outright (SIGKILL, SIGTERM, its machine's OOM killer) cannot stop its
+    workers, and an orphaned worker would go on training a unit whose claim died with
+    the sweep, beside the resumed sweep that takes it over. Its finished units are on
+    disk already; the one in progress is the resumed sweep's.
+    """
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(interval)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="gdc-orphan-watch", daemon=True).start()
+
+
 def _run_processes(
     jobs, todo, records, cache, cmd, max_workers, bar, targets, group_size=None
 ) -> None:
@@ -681,7 +701,9 @@ def _run_processes(
     running ones finish (and are cached), then its error is raised. Ctrl-C stops the
     running ones at once; every finished job is already on disk, so the same sweep
     resumes from there. The processes are this function's own (no executor threads
-    to join at exit), so an interrupted sweep returns within seconds.
+    to join at exit), so an interrupted sweep returns within seconds. A sweep killed
+    outright (SIGKILL, a plain SIGTERM) cannot stop them: each worker watches its parent
+    and stops itself within a second of it going.
     """
     ctx = mp.get_context("spawn")
     if max_workers is None:  # as ProcessPoolExecutor: one worker per core
