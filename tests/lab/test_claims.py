@@ -6,6 +6,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from dataclasses import dataclass, replace
 
 import pytest
@@ -103,3 +104,18 @@ def test_release_removes_only_this_processs_claim(tmp_path, live):
     assert claim(_Job(), str(tmp_path))
     claims.release(_Job(), str(tmp_path))
     assert not path.exists()
+
+
+@linux_proc
+def test_claim_of_an_exited_process_not_yet_reaped_is_taken_over(tmp_path):
+    zombie = subprocess.Popen([sys.executable, "-c", "pass"])
+    try:
+        deadline = time.monotonic() + 30
+        while claims.pid_alive(zombie.pid):  # exited, left unreaped: a zombie
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        assert os.path.exists(f"/proc/{zombie.pid}")
+        _write(tmp_path, f"{zombie.pid}\n")
+        assert claim(_Job(), str(tmp_path))
+    finally:
+        zombie.wait()

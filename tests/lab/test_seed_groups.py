@@ -180,3 +180,27 @@ def test_a_group_with_compile_risk_compiles_the_risk_and_says_so(tmp_path):
         assert r["result"]["gdc_final"]["timesteps"] == 150.0
     with pytest.raises(SettingError, match="'compile_risk' is an option of engine 'batched'"):
         trap_setting(TINY, compile_risk=True)
+
+
+def test_a_group_left_by_a_sweep_that_died_trains_together_in_the_waiting_sweep(tmp_path):
+    import subprocess
+    import sys
+
+    from gdc_wrappers.lab.runner import claims
+
+    jobs = [Job("trap", "agdc", s, _setting()) for s in (0, 1)]
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(2)"])
+    try:
+        for job in jobs:  # another sweep holds both seeds, then dies without running them
+            path = claims.claim_path(job, str(tmp_path))
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(f"{holder.pid}\n")
+        records = run_sweep(
+            jobs, tmp_path, backend="serial", progress=False, wait_timeout=120, poll_interval=0.1
+        )
+    finally:
+        holder.kill()
+        holder.wait()
+    assert [r["result"]["engine_group"]["seeds"] for r in records] == [[0, 1], [0, 1]]
+    assert [r["cached"] for r in records] == [False, False]
+    assert not list((tmp_path / "trap").glob("*.claim"))

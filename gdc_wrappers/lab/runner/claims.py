@@ -65,7 +65,8 @@ def claim_path(job: Job, cache_dir: str) -> Path:
 
 
 def pid_alive(pid: int) -> bool:
-    """Whether process ``pid`` exists (``False`` for a pid <= 0)."""
+    """Whether process ``pid`` runs (``False`` for a pid <= 0, and for a zombie: a process
+    that exited and that its parent has not reaped yet)."""
     if pid <= 0:
         return False
     try:
@@ -73,8 +74,12 @@ def pid_alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True  # exists, owned by someone else
-    return True
+        pass  # exists, owned by someone else
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii", errors="replace")
+        return stat[stat.rindex(")") + 2 :].split()[0] not in ("Z", "X")
+    except (OSError, ValueError, IndexError):
+        return True  # no /proc: existence is all that can be told
 
 
 @dataclass(frozen=True)

@@ -609,7 +609,7 @@ def run_sweep(
                 jobs, mine, records, cache, cmd, backend, max_workers, bar, targets, group_size
             )
         _wait_for_others(
-            jobs, theirs, records, cache, cmd, bar, targets, wait_timeout, poll_interval
+            jobs, theirs, records, cache, cmd, bar, targets, wait_timeout, poll_interval, group_size
         )
     finally:
         for i in mine:
@@ -779,12 +779,16 @@ def _stop_processes(processes: list[Any], grace: float = 5.0) -> None:
             process.join(timeout=grace)
 
 
-def _wait_for_others(jobs, waiting, records, cache, cmd, bar, targets, timeout, interval) -> None:
-    """Read the results of jobs another sweep claimed as they land; run those it left."""
+def _wait_for_others(
+    jobs, waiting, records, cache, cmd, bar, targets, timeout, interval, group_size=None
+) -> None:
+    """Read the results of jobs another sweep claimed as they land; run those it left
+    (its owner died or gave up), here, as units: the seeds of a group it left train
+    together, not one by one."""
     deadline = None if timeout is None else time.monotonic() + timeout
     waiting = list(waiting)
     while waiting:
-        left = []
+        left, freed = [], []
         for i in waiting:
             job = jobs[i]
             found = _cached(job, cache)
@@ -793,13 +797,14 @@ def _wait_for_others(jobs, waiting, records, cache, cmd, bar, targets, timeout, 
                 records[i] = found
                 bar.update()
             elif not claims.claimed_by_other(job, cache) and claims.claim(job, cache):
-                try:  # its owner died or gave up: run it here
-                    records[i] = _execute(job, cache, cmd, targets[job.experiment])
-                finally:
-                    claims.release(job, cache)
-                bar.update()
+                freed.append(i)
             else:
                 left.append(i)
+        try:
+            _run_jobs(jobs, freed, records, cache, cmd, "serial", None, bar, targets, group_size)
+        finally:
+            for i in freed:
+                claims.release(jobs[i], cache)
         waiting = left
         if not waiting:
             break
