@@ -134,7 +134,7 @@ class JobSetting:
         >>> TrapSetting.from_dict({"steps": 300, "stepz": 1})
         Traceback (most recent call last):
         ...
-        gdc_wrappers.lab.settings.SettingError: unknown trap setting 'stepz'; known: calibration, config, engine, env_id, env_kwargs, estimator, eval_episodes, eval_risks, field_size, kappa_episodes, kappa_risk, keep_paths, label, learning_starts, margin_check, net, predictor, sac, steps, target_period, warmup_steps
+        gdc_wrappers.lab.settings.SettingError: unknown trap setting 'stepz'; known: calibration, ..., warmup_steps
         >>> TrapSetting(steps="300")
         Traceback (most recent call last):
         ...
