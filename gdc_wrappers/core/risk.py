@@ -2,6 +2,7 @@
 
 Functions:
     * :func:`geometric_risk` - ``kappa = g + c * max(0, -(lambda_min(H) - delta))`` for a batch.
+    * :func:`min_eigenvalue` - the smallest eigenvalue of a batch of symmetric matrices.
 
 Classes:
     * :class:`RiskEstimate` - ``kappa`` and its parts, per sample, plus fallback bookkeeping.
@@ -69,7 +70,7 @@ from .horizontal import find_mlp, horizontal_basis
 from .lanczos import lanczos_min_eig
 from .surrogate import ParsedChain
 
-__all__ = ["RiskEstimate", "geometric_risk"]
+__all__ = ["RiskEstimate", "geometric_risk", "min_eigenvalue"]
 
 logger = logging.getLogger(__name__)
 
@@ -205,8 +206,29 @@ def _min_eig_dense(
         padded = torch.arange(d, device=hess.device)[None, :] >= dim[:, None]
         shift = torch.linalg.matrix_norm(hess) + 1.0  # Frobenius norm >= spectral norm
         hess = hess + torch.diag_embed(padded * shift[:, None])
-    lam = torch.linalg.eigvalsh(hess)[:, 0]
+    lam = min_eigenvalue(hess)
     return torch.where(ok, lam, torch.nan), ok
+
+
+def min_eigenvalue(sym: torch.Tensor) -> torch.Tensor:
+    """Smallest eigenvalue of each symmetric matrix of a ``(B, d, d)`` batch.
+
+    ``d <= 2`` in closed form, ``(a + c) / 2 - hypot((a - c) / 2, b)`` for
+    ``[[a, b], [b, c]]`` (no LAPACK call per matrix: the common case of the Optimal Trap's
+    2-D actions); larger ``d`` by ``torch.linalg.eigvalsh``. Only the lower triangle is
+    read, as ``eigvalsh`` does.
+
+    Example:
+        >>> min_eigenvalue(torch.tensor([[[2.0, 1.0], [1.0, 2.0]]]))
+        tensor([1.])
+    """
+    d = sym.shape[-1]
+    if d == 1:
+        return sym[:, 0, 0]
+    if d == 2:
+        a, b, c = sym[:, 0, 0], sym[:, 1, 0], sym[:, 1, 1]
+        return 0.5 * (a + c) - torch.hypot(0.5 * (a - c), b)
+    return torch.linalg.eigvalsh(sym)[:, 0]
 
 
 def _lambda_min(

@@ -7,7 +7,7 @@ import warnings
 
 import pytest
 import torch
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import nn
 
@@ -343,3 +343,20 @@ def test_integer_critic_output_is_refused():
 
     with pytest.raises(TypeError, match="floating-point values"):
         geometric_risk(rounded, torch.zeros(3, 1), torch.zeros(3, 2), GDCConfig(mollifier="none"))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.integers(1, 3),
+    st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=9, max_size=9),
+    st.floats(1e-6, 1e6),
+)
+def test_min_eigenvalue_matches_eigvalsh_in_every_dimension(d, entries, scale):
+    from gdc_wrappers.core.risk import min_eigenvalue
+
+    m = torch.tensor(entries, dtype=torch.float64)[: d * d].reshape(1, d, d) * (scale / 1e6)
+    sym = 0.5 * (m + m.transpose(-1, -2))
+    want = torch.linalg.eigvalsh(sym)[:, 0]
+    got = min_eigenvalue(sym)
+    tol = 1e-12 * (1.0 + float(torch.linalg.matrix_norm(sym)))
+    assert abs(float(got - want)) <= tol, (sym, got, want)
