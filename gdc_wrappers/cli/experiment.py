@@ -134,11 +134,18 @@ def run(args: argparse.Namespace) -> int:
         if missing:
             left = summary.get("missing_job_seconds_estimate") or 0.0
             unknown = summary.get("missing_rows_without_estimate") or []
+            borrowed = summary.get("missing_rows_estimated_per_step") or []
             print(
                 f"  left: about {left / 3600:.1f} job-hours"
                 + (f" plus rows with no finished job yet ({', '.join(unknown)})" if unknown else "")
                 + f"; about {left / 3600 / args.jobs:.1f} h at --jobs {args.jobs}"
-                " (medians of each row's finished jobs)"
+                " (medians of each row's finished jobs"
+                + (
+                    f"; rows with none from their variant's seconds per step: {', '.join(borrowed)}"
+                    if borrowed
+                    else ""
+                )
+                + ")"
             )
         headline = {
             k: v

@@ -684,7 +684,7 @@ def run_experiment(
         if job.key not in done:
             row = spec.row(job)
             missing[row] = missing.get(row, 0) + 1
-    left_seconds, unknown_rows = job_time_left(spec, jobs, records, missing)
+    left_seconds, unknown_rows, borrowed_rows = job_time_left(spec, jobs, records, missing)
     out.mkdir(parents=True, exist_ok=True)
     summary = spec.summarize(name, records, out, b)
     if engine != "sb3":
@@ -701,6 +701,7 @@ def run_experiment(
             "missing_by_row": missing,
             "missing_job_seconds_estimate": left_seconds,
             "missing_rows_without_estimate": unknown_rows,
+            "missing_rows_estimated_per_step": borrowed_rows,
             "n_cached": sum(bool(r.get("cached")) for r in records),
             "wall_seconds_this_call": time.perf_counter() - start,
             "job_seconds_total": float(sum(r["wall_time_s"] for r in records)),
@@ -717,22 +718,45 @@ def job_time_left(
     jobs: Sequence[Job],
     records: Sequence[dict[str, Any]],
     missing: dict[str, int],
-) -> tuple[float, list[str]]:
-    """Job seconds the missing jobs will take, from the median finished job of each row
-    (one worker; divide by the workers for wall time), and the rows with no finished job."""
+) -> tuple[float, list[str], list[str]]:
+    """Job seconds the missing jobs will take (one worker; divide by the workers for wall
+    time), the rows with no estimate, and the rows estimated from other rows.
+
+    A row with finished jobs: its median finished job per missing job. A row with none:
+    its training steps times the median seconds per step of the finished jobs of its
+    variant (at other lengths), else of every finished job (``steps`` from the row's
+    setting; a row without one gets no estimate).
+    """
     by_key = {job.key: job for job in jobs}
     times: dict[str, list[float]] = {}
+    per_step: dict[str, list[float]] = {}
     for r in records:
         job = by_key.get(r["key"])
-        if job is not None:
-            times.setdefault(spec.row(job), []).append(float(r["wall_time_s"]))
-    left, unknown = 0.0, []
+        if job is None:
+            continue
+        wall = float(r["wall_time_s"])
+        times.setdefault(spec.row(job), []).append(wall)
+        steps = job.setting.get("steps")
+        if isinstance(steps, int) and steps > 0:
+            per_step.setdefault(job.variant, []).append(wall / steps)
+    every = [t for ts in per_step.values() for t in ts]
+    first = {}
+    for job in jobs:
+        first.setdefault(spec.row(job), job)
+    left, unknown, borrowed = 0.0, [], []
     for row, count in missing.items():
         if row in times:
             left += count * float(np.median(times[row]))
+            continue
+        job = first.get(row)
+        steps = None if job is None else job.setting.get("steps")
+        rates = [] if job is None else per_step.get(job.variant) or every
+        if isinstance(steps, int) and steps > 0 and rates:
+            left += count * steps * float(np.median(rates))
+            borrowed.append(row)
         else:
             unknown.append(row)
-    return left, sorted(unknown)
+    return left, sorted(unknown), sorted(borrowed)
 
 
 def budget_from_env(default: str = "small") -> str:

@@ -55,6 +55,25 @@ def test_time_left_is_each_rows_median_finished_job_times_its_missing_count():
         {"key": j.key, "wall_time_s": t} for j, t in zip(agdc[:2], (30.0, 50.0), strict=True)
     ]
     missing = {"sac": 7, "agdc": 8, "pcpo": 10}
-    left, unknown = job_time_left(spec, jobs, records, missing)
-    assert left == pytest.approx(7 * 20.0 + 8 * 40.0)
-    assert unknown == ["pcpo"]
+    left, unknown, borrowed = job_time_left(spec, jobs, records, missing)
+    # PCPO has no finished job: its steps times the median seconds per step of all
+    # finished jobs (no PCPO job finished at any length).
+    steps = {spec.row(j): j.setting["steps"] for j in jobs}
+    rates = sorted(
+        [t / steps["sac"] for t in (10.0, 20.0, 90.0)] + [t / steps["agdc"] for t in (30.0, 50.0)]
+    )
+    assert left == pytest.approx(7 * 20.0 + 8 * 40.0 + 10 * steps["pcpo"] * rates[2])
+    assert unknown == [] and borrowed == ["pcpo"]
+
+
+def test_a_row_with_no_finished_job_is_estimated_from_its_variant_at_another_length():
+    spec = EXPERIMENTS["scale"]
+    jobs = spec(BUDGETS["small"])
+    short = [j for j in jobs if spec.row(j) == "agdc@12000"]
+    records = [{"key": j.key, "wall_time_s": 40.0} for j in short[:10]]
+    missing = {"agdc@12000": 20, "agdc@48000": 30}
+    left, unknown, borrowed = job_time_left(spec, jobs, records, missing)
+    assert left == pytest.approx(20 * 40.0 + 30 * 48_000 * 40.0 / 12_000)
+    assert unknown == [] and borrowed == ["agdc@48000"]
+    # nothing finished anywhere: no estimate, and the row is named
+    assert job_time_left(spec, jobs, [], {"sac@12000": 30}) == (0.0, ["sac@12000"], [])
