@@ -439,6 +439,8 @@ def _scale_section(s: dict[str, Any], out: Path) -> list[str]:
             of(*c["finishing_risk2"]),
             p(c["p_vs_sac_risk2"]),
             fmt(c["violation_risk2_pct"]),
+            "-" if c.get("reached") is None else of(*c["reached"]),
+            p(c.get("p_reached_vs_sac")),
         ]
         for v, by_steps in s["scale"].items()
         for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
@@ -447,7 +449,8 @@ def _scale_section(s: dict[str, Any], out: Path) -> list[str]:
         f"Table 3 at the source's seed count (budget `{b['name']}`, batched engine, trained at "
         "the nominal risk; success % over seeds with 95% bootstrap CI; finishing: seeds with "
         "success >= 50%; p: Fisher's exact test of finishing seeds against SAC's at the same "
-        "length, two-sided)",
+        "length, two-sided; reached: seeds with a successful training episode, and its Fisher "
+        "test)",
         [
             "variant",
             "steps",
@@ -458,6 +461,8 @@ def _scale_section(s: dict[str, Any], out: Path) -> list[str]:
             "finishing at risk 2",
             "p vs SAC at risk 2",
             "violation % at risk 2",
+            "reached the goal in training",
+            "p vs SAC (reached)",
         ],
         rows,
     )

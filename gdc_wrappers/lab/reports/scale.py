@@ -3,8 +3,9 @@
 Functions:
     * :func:`summarize_scale` - per row and training length: success at the training risk
       and at risk 2 (mean over seeds, 95% bootstrap CI, in %), violations at risk 2, the
-      seeds that finish (success >= 50%) at each, Fisher's exact test of finishing seeds
-      against SAC's at the same length; Fig. 2(d) per length; a CSV, a figure.
+      seeds that finish (success >= 50%) at each, the seeds that reached the goal while
+      training, Fisher's exact test of each count against SAC's at the same length;
+      Fig. 2(d) per length; a CSV, a figure.
 
 A seed's success on the Optimal Trap is nearly all-or-nothing, so the seeds that finish
 are the natural count for a two-sample test; Fisher's exact test compares a row's count
@@ -50,16 +51,28 @@ def _cell(records: Sequence[dict[str, Any]], risks: Sequence[str]) -> dict[str, 
         "violation_risk2_pct": _pct([float(x["violation_rate"]) for x in at2]),
         "finishing": (sum(v >= FINISH_SHARE for v in nominal), len(nominal)),
         "finishing_risk2": (sum(v >= FINISH_SHARE for v in hard), len(hard)),
+        "reached": _reached(res),
         "by_risk_success_pct": {
             k: _pct([float(x["by_risk"][k]["success_rate"]) for x in res]) for k in risks
         },
     }
 
 
+def _reached(results: Sequence[dict[str, Any]]) -> tuple[int, int] | None:
+    """``(k, n)``: of the ``n`` runs that count their training episodes, the ``k`` with a
+    successful one (``None`` when no run counts them)."""
+    counts = [x["training_episodes"] for x in results if x.get("training_episodes")]
+    if not counts:
+        return None
+    return sum(c.get("first_success_step") is not None for c in counts), len(counts)
+
+
 def summarize_scale(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
-    """``scale`` maps variant -> training steps -> :func:`_cell` with ``p_vs_sac`` and
-    ``p_vs_sac_risk2`` (Fisher, finishing seeds at the training risk and at risk 2;
-    ``None`` for SAC or without SAC at that length); files ``scale.csv``, ``scale.png``."""
+    """``scale`` maps variant -> training steps -> :func:`_cell` with ``p_vs_sac``,
+    ``p_vs_sac_risk2`` and ``p_reached_vs_sac`` (Fisher: finishing seeds at the training
+    risk and at risk 2, seeds reaching the goal while training; ``None`` for SAC, without
+    SAC at that length, or without training-episode counts); files ``scale.csv``,
+    ``scale.png``."""
     groups: dict[str, dict[int, list[dict[str, Any]]]] = {}
     for r in records:
         steps = int(r["job"]["setting"]["steps"])
@@ -81,6 +94,11 @@ def summarize_scale(records: Sequence[dict[str, Any]], out: Path, budget: Any) -
                 if sac is None or v == "sac"
                 else _fisher(c["finishing_risk2"], sac["finishing_risk2"])
             )
+            c["p_reached_vs_sac"] = (
+                None
+                if sac is None or v == "sac" or c["reached"] is None or sac["reached"] is None
+                else _fisher(c["reached"], sac["reached"])
+            )
             rows.append(
                 {
                     "variant": v,
@@ -96,6 +114,12 @@ def summarize_scale(records: Sequence[dict[str, Any]], out: Path, budget: Any) -
                     if c["p_vs_sac_risk2"] is None
                     else round(c["p_vs_sac_risk2"], 4),
                     "violation_risk2_pct": round(c["violation_risk2_pct"]["mean"], 2),
+                    "reached_goal_in_training": ""
+                    if c["reached"] is None
+                    else f"{c['reached'][0]}/{c['reached'][1]}",
+                    "p_reached_vs_sac": ""
+                    if c["p_reached_vs_sac"] is None
+                    else round(c["p_reached_vs_sac"], 4),
                 }
             )
     write_csv(out / "scale.csv", rows)
