@@ -452,23 +452,46 @@ def chain_from_parsed(
     products, and the results are ``(S, B)``, ``(S, B, d)`` and ``(S, B, d, d)``; each
     member's per-unit scales (and their floor) are its own.
     """
+    return _chain_with_betas(parsed, _unit_betas(parsed, sigma, match))
+
+
+def _unit_betas(parsed: ParsedChain, sigma: torch.Tensor, match: float) -> list[torch.Tensor]:
+    """Per hidden layer, the per-unit scales ``beta`` of the half-active linearisation,
+    from the weights alone (what ``_site_scales`` measures by forward-mode AD for any
+    critic): ``(H_i,)``, stacked ``(S, 1, H_i)`` (one row of scales per member).
+
+    Kept apart from the per-row work so that a compiled closed form reads them as inputs:
+    fused into the row kernels, each member's largest scale (the floor's reference) was
+    recomputed for every row.
+    """
     x0, offset, layers, d = parsed.x0, parsed.offset, parsed.layers, parsed.d
     sigma = torch.as_tensor(sigma, dtype=x0.dtype, device=x0.device)
-    lead = tuple(x0.shape[:-1])  # (B,) or, stacked, (S, B)
-    stacked = len(lead) == 2
+    stacked = x0.ndim == 3
+    betas = []
     with torch.no_grad():
-        # Per-unit scales of the half-active linearisation, from the weights alone (what
-        # _site_scales measures by forward-mode AD for any critic).
         lin = layers[0][0][..., offset : offset + d]  # (H_1, d), stacked (S, H_1, d)
-        slopes, curves, jacobians = [], [], []
-        h = x0
-        for i, (weight, bias, leak) in enumerate(layers[:-1]):
+        for i, (weight, _, leak) in enumerate(layers[:-1]):
             assert leak is not None  # the parser pairs every hidden Linear with a unit
             if i > 0:  # the mean slope of the previous unit: 1/2, (1 + leak)/2 for leaky ReLU
                 lin = weight @ ((1.0 + layers[i - 1][2]) / 2.0 * lin)  # type: ignore[operator]
             beta = _betas([(lin * sigma).square().sum(-1).sqrt()], match)[0]
-            if stacked:
-                beta = beta.unsqueeze(-2)  # (S, 1, H): one row of scales per member
+            betas.append(beta.unsqueeze(-2) if stacked else beta)
+    return betas
+
+
+def _chain_with_betas(
+    parsed: ParsedChain, betas: list[torch.Tensor]
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`chain_from_parsed` given the per-unit scales (:func:`_unit_betas`)."""
+    x0, offset, layers, d = parsed.x0, parsed.offset, parsed.layers, parsed.d
+    lead = tuple(x0.shape[:-1])  # (B,) or, stacked, (S, B)
+    stacked = len(lead) == 2
+    with torch.no_grad():
+        slopes, curves, jacobians = [], [], []
+        h = x0
+        for i, (weight, bias, leak) in enumerate(layers[:-1]):
+            assert leak is not None  # the parser pairs every hidden Linear with a unit
+            beta = betas[i]
             pre = _linear(h, weight, bias)
             z = (pre * beta).clamp_(min=Z_MIN)
             sig = torch.sigmoid(z)
@@ -551,8 +574,10 @@ def compiled_chain_from_parsed() -> Callable[..., tuple[torch.Tensor, torch.Tens
                 with warnings.catch_warnings():  # torch's own deprecations while compiling
                     warnings.filterwarnings("ignore", category=DeprecationWarning, module="torch")
                     if "compiled" not in _COMPILED:
-                        _COMPILED["compiled"] = torch.compile(plain, dynamic=False)
-                    return _COMPILED["compiled"](parsed, sigma, match=match)
+                        _COMPILED["compiled"] = torch.compile(_chain_with_betas, dynamic=False)
+                    # the scales from the weights alone, uncompiled (see _unit_betas)
+                    betas = _unit_betas(parsed, sigma, match)
+                    return _COMPILED["compiled"](parsed, betas)
             except Exception as err:  # the compiler is missing or fails: run it plainly
                 _COMPILED["broken"] = f"{type(err).__name__}: {str(err).splitlines()[0][:200]}"
                 _COMPILED["fallbacks"] = _COMPILED.get("fallbacks", 0) + 1
