@@ -119,3 +119,52 @@ def test_claim_of_an_exited_process_not_yet_reaped_is_taken_over(tmp_path):
         assert claim(_Job(), str(tmp_path))
     finally:
         zombie.wait()
+
+
+def test_claim_of_another_host_is_dead_once_its_holder_stops_touching_it(tmp_path):
+    elsewhere = Holder(12345, socket.gethostname() + "-other", "x", 1)
+    path = _write(tmp_path, elsewhere.line())
+    assert not claim(_Job(), str(tmp_path))  # fresh: its sweep may be running there
+    old = time.time() - claims.STALE_AFTER_S - 1
+    os.utime(path, (old, old))
+    assert not holder_alive(elsewhere, claims._age(path))
+    assert claim(_Job(), str(tmp_path))  # stale: that machine went away
+    assert claim_holder(path) == claims.this_holder()
+
+
+def test_heartbeat_keeps_this_processs_claims_fresh_and_no_other(tmp_path, live):
+    mine, theirs = _Job(key="mine-s0"), _Job(key="theirs-s0")
+    assert claim(mine, str(tmp_path))
+    other = claims.claim_path(theirs, str(tmp_path))
+    other.write_text(live.line())
+    old = time.time() - 3600
+    for path in (claims.claim_path(mine, str(tmp_path)), other):
+        os.utime(path, (old, old))
+    with claims.Heartbeat([mine, theirs], str(tmp_path), interval=0.05):
+        deadline = time.monotonic() + 10
+        while claims._age(claims.claim_path(mine, str(tmp_path))) > 60:
+            assert time.monotonic() < deadline, "the heartbeat never touched the claim"
+            time.sleep(0.02)
+    assert claims._age(other) > 3000  # another process's claim is left as it was
+
+
+def aging_job(job):
+    """A sweep job that backdates its own claim, waits, and reports the claim's age."""
+    path = claims.claim_path(job, job.setting["cache"])
+    old = time.time() - 3600
+    os.utime(path, (old, old))
+    time.sleep(float(job.setting["wait"]))
+    return {"age": float(claims._age(path))}
+
+
+def test_a_running_sweep_keeps_its_claims_fresh(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from gdc_wrappers.lab.runner.sweep import make_grid, run_sweep
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent))
+    monkeypatch.setattr(claims, "HEARTBEAT_S", 0.05)
+    cache = tmp_path / "cache"
+    jobs = make_grid("test_claims:aging_job", ["a"], [0], fixed={"cache": str(cache), "wait": 1.0})
+    (record,) = run_sweep(jobs, cache, backend="serial", progress=False)
+    assert record["result"]["age"] < 60  # touched while the job ran, not an hour old

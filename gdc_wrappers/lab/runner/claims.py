@@ -29,12 +29,17 @@ from __future__ import annotations
 
 import os
 import socket
+import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
 __all__ = [
+    "HEARTBEAT_S",
+    "STALE_AFTER_S",
+    "Heartbeat",
     "Holder",
     "claim",
     "claim_holder",
@@ -44,9 +49,15 @@ __all__ = [
     "clear_stale_claim",
     "holder_alive",
     "pid_alive",
+    "refresh",
     "release",
     "this_holder",
 ]
+
+#: How often a running sweep touches its claims (seconds).
+HEARTBEAT_S = 60.0
+#: The age (seconds since last touched) at which another host's claim counts as dead.
+STALE_AFTER_S = 900.0
 
 
 class Job(Protocol):
@@ -134,10 +145,19 @@ def claim_holder(path: Path) -> Holder | None:
         return None
 
 
-def holder_alive(holder: Holder) -> bool:
-    """Whether the process ``holder`` names still runs (a claim of another host: ``True``)."""
+def _age(path: Path) -> float | None:
+    """Seconds since ``path`` was last written or touched (``None``: it is gone)."""
+    try:
+        return time.time() - path.stat().st_mtime
+    except OSError:
+        return None
+
+
+def holder_alive(holder: Holder, age: float | None = None) -> bool:
+    """Whether the process ``holder`` names still runs. A claim of another host cannot be
+    checked from here: live unless its file's ``age`` is :data:`STALE_AFTER_S` or more."""
     if holder.host is not None and holder.host != socket.gethostname():
-        return True  # cannot be checked from here
+        return age is None or age < STALE_AFTER_S
     if holder.boot is not None:
         boot = _boot_id()
         if boot is not None and boot != holder.boot:
@@ -185,7 +205,7 @@ def claim(job: Job, cache_dir: str | None) -> bool:
             owner = claim_holder(path)
             if _is_mine(owner):
                 return True
-            if owner is not None and holder_alive(owner):
+            if owner is not None and holder_alive(owner, _age(path)):
                 return False
             if owner is None:
                 # Being written right now, or torn: give a writer a moment before taking over.
@@ -223,7 +243,7 @@ def clear_stale_claim(job: Job, cache_dir: str | None, *, finished: bool) -> Non
         except FileNotFoundError:
             return
     else:
-        stale = not _is_mine(owner) and not holder_alive(owner)
+        stale = not _is_mine(owner) and not holder_alive(owner, _age(path))
     if stale or (finished and owner is None):
         try:
             path.unlink()
@@ -245,5 +265,60 @@ def release(job: Job, cache_dir: str | None) -> None:
 
 def claimed_by_other(job: Job, cache_dir: str) -> bool:
     """Whether a live process other than this one holds ``job``'s claim."""
-    owner = claim_holder(claim_path(job, cache_dir))
-    return owner is not None and not _is_mine(owner) and holder_alive(owner)
+    path = claim_path(job, cache_dir)
+    owner = claim_holder(path)
+    return owner is not None and not _is_mine(owner) and holder_alive(owner, _age(path))
+
+
+def refresh(jobs: Iterable[Job], cache_dir: str | None) -> int:
+    """Touch this process's claims among ``jobs`` (their files' mtime to now), so that
+    another host reads them as live; the number touched."""
+    if cache_dir is None:
+        return 0
+    touched = 0
+    for job in jobs:
+        path = claim_path(job, cache_dir)
+        if _is_mine(claim_holder(path)):
+            try:
+                os.utime(path)
+                touched += 1
+            except OSError:
+                pass
+    return touched
+
+
+class Heartbeat:
+    """A daemon thread that :func:`refresh` es this process's claims among ``jobs`` every
+    ``interval`` seconds (default :data:`HEARTBEAT_S`) between :meth:`start` and
+    :meth:`stop` (or in a ``with`` block)."""
+
+    def __init__(
+        self, jobs: Iterable[Job], cache_dir: str | None, interval: float | None = None
+    ) -> None:
+        self.jobs, self.cache_dir = list(jobs), cache_dir
+        self.interval = HEARTBEAT_S if interval is None else interval
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval):
+            refresh(self.jobs, self.cache_dir)
+
+    def start(self) -> Heartbeat:
+        """Start the thread (nothing to touch without a cache directory)."""
+        if self.cache_dir is not None and self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="gdc-claims", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the thread and wait for it."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> Heartbeat:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -571,6 +571,7 @@ def run_sweep(
 
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), disable=not progress, desc="sweep")
     mine: list[int] = []
+    heartbeat = claims.Heartbeat([jobs[i] for i in todo], cache).start()  # keeps claims fresh
     try:
         theirs: list[int] = []
         seen: set[str] = set()
@@ -612,6 +613,7 @@ def run_sweep(
             jobs, theirs, records, cache, cmd, bar, targets, wait_timeout, poll_interval, group_size
         )
     finally:
+        heartbeat.stop()
         for i in mine:
             claims.release(jobs[i], cache)
         bar.close()
