@@ -2,14 +2,16 @@
 
 Functions:
     * :func:`claim` - claim a job for this process (``<cache>/<experiment>/<key>.claim``,
-      created exclusively, holding the owner's pid).
+      created exclusively, naming this process: :class:`Holder`).
     * :func:`release` - remove this process's claim of a job.
     * :func:`clear_stale_claim` - remove a claim a killed sweep left.
     * :func:`claimed_by_other` - whether a live process other than this one holds a job.
     * :func:`claim_path`, :func:`claim_owner`, :func:`pid_alive` - the claim file, the pid
       in it, whether that process lives.
-    * :func:`claim_holder`, :func:`holder_alive` - who holds a claim (:class:`Holder`) and
-      whether that process still runs.
+    * :func:`claim_holder`, :func:`holder_alive`, :func:`this_holder` - who holds a claim
+      (:class:`Holder`), whether that process still runs, this process as a holder.
+    * :func:`refresh`, :class:`Heartbeat` - touch this process's claims, once or every
+      :data:`HEARTBEAT_S` seconds.
 
 A job is anything with an ``experiment`` (its folder) and a ``key`` (its file name), as
 :class:`~gdc_wrappers.lab.runner.sweep.Job`.
@@ -19,14 +21,18 @@ outlives the machine's boot (a sweep killed with its machine leaves claims whose
 the next boot, belong to unrelated processes). The claim file holds ``pid host boot
 started``: the host name, the kernel's boot id (``/proc/sys/kernel/random/boot_id``) and
 the process's start time in clock ticks since boot (``/proc/<pid>/stat``), ``-`` where the
-platform has none. A claim of this host is dead when the boot id differs, the pid is gone,
-or the pid now belongs to a process started at another time. A claim of another host
-cannot be checked from here and counts as live (delete its ``.claim`` file to take the job
-over). A claim holding only a pid (an older format) is judged by the pid alone.
+platform has none. A claim of this host is dead when the boot id differs, the pid is gone
+or a zombie, or the pid now belongs to a process started at another time. A claim of
+another host cannot be checked from here: it counts as live while its holder keeps it
+fresh (a running sweep touches its claims every :data:`HEARTBEAT_S` seconds) and as dead
+once it is :data:`STALE_AFTER_S` seconds old (a machine that went away, a host name that
+changed with a restart). A claim holding only a pid (an older format) is judged by the pid
+alone.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import socket
 import threading
@@ -86,11 +92,21 @@ def pid_alive(pid: int) -> bool:
         return False
     except PermissionError:
         pass  # exists, owned by someone else
+    fields = _stat_fields(pid)
+    if not fields:
+        return True  # no /proc: existence is all that can be told
+    return fields[0] not in ("Z", "X")
+
+
+def _stat_fields(pid: int) -> list[str] | None:
+    """The fields of ``/proc/<pid>/stat`` after the command name (state first; ``None``
+    where it cannot be read). The name (field 2) is in parentheses and may hold spaces,
+    so the split starts after its closing one."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii", errors="replace")
-        return stat[stat.rindex(")") + 2 :].split()[0] not in ("Z", "X")
-    except (OSError, ValueError, IndexError):
-        return True  # no /proc: existence is all that can be told
+        return stat[stat.rindex(")") + 2 :].split()
+    except (OSError, ValueError):
+        return None
 
 
 @dataclass(frozen=True)
@@ -118,17 +134,21 @@ def _boot_id() -> str | None:
 
 def _started(pid: int) -> int | None:
     """Process ``pid``'s start time in clock ticks after boot (``/proc/<pid>/stat`` field 22)."""
+    fields = _stat_fields(pid)
     try:
-        stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii", errors="replace")
-        # The command name (field 2) is in parentheses and may hold spaces: split after it.
-        return int(stat[stat.rindex(")") + 2 :].split()[19])
-    except (OSError, ValueError, IndexError):
+        return None if fields is None else int(fields[19])
+    except (ValueError, IndexError):
         return None
 
 
 def this_holder() -> Holder:
-    """This process, as its claims name it."""
-    pid = os.getpid()
+    """This process, as its claims name it (read once per process: a forked or spawned
+    child, with its own pid, reads its own)."""
+    return _holder_of(os.getpid())
+
+
+@functools.lru_cache(maxsize=4)
+def _holder_of(pid: int) -> Holder:
     return Holder(pid, socket.gethostname() or None, _boot_id(), _started(pid))
 
 
@@ -149,7 +169,7 @@ def _age(path: Path) -> float | None:
     """Seconds since ``path`` was last written or touched (``None``: it is gone)."""
     try:
         return time.time() - path.stat().st_mtime
-    except OSError:
+    except FileNotFoundError:
         return None
 
 
@@ -209,9 +229,8 @@ def claim(job: Job, cache_dir: str | None) -> bool:
                 return False
             if owner is None:
                 # Being written right now, or torn: give a writer a moment before taking over.
-                try:
-                    age = time.time() - path.stat().st_mtime
-                except FileNotFoundError:
+                age = _age(path)
+                if age is None:
                     continue
                 if age < 5.0:
                     return False
@@ -238,10 +257,10 @@ def clear_stale_claim(job: Job, cache_dir: str | None, *, finished: bool) -> Non
         return
     owner = claim_holder(path)
     if owner is None:
-        try:
-            stale = time.time() - path.stat().st_mtime >= 5.0  # not one being written now
-        except FileNotFoundError:
+        age = _age(path)
+        if age is None:
             return
+        stale = age >= 5.0  # not one being written now
     else:
         stale = not _is_mine(owner) and not holder_alive(owner, _age(path))
     if stale or (finished and owner is None):
