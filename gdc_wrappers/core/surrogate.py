@@ -563,7 +563,7 @@ def compiled_chain_from_parsed() -> Callable[..., tuple[torch.Tensor, torch.Tens
     on first call for each input shape; fused elementwise kernels on the CPU), or the
     plain function where this torch cannot compile (no C++ compiler, an unsupported
     platform): then a :class:`RuntimeWarning` names why, once, and
-    :func:`compiled_fallbacks` counts it."""
+    :func:`compiled_fallbacks` returns it."""
     if "fn" not in _COMPILED:
         plain = chain_from_parsed
 
@@ -580,7 +580,6 @@ def compiled_chain_from_parsed() -> Callable[..., tuple[torch.Tensor, torch.Tens
                     return _COMPILED["compiled"](parsed, betas)
             except Exception as err:  # the compiler is missing or fails: run it plainly
                 _COMPILED["broken"] = f"{type(err).__name__}: {str(err).splitlines()[0][:200]}"
-                _COMPILED["fallbacks"] = _COMPILED.get("fallbacks", 0) + 1
                 warnings.warn(
                     "torch.compile could not build the softplus closed form "
                     f"({_COMPILED['broken']}); it runs uncompiled",
