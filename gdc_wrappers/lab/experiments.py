@@ -593,18 +593,17 @@ def on_engine(jobs: Sequence[Job], engine: str) -> tuple[list[Job], list[str]]:
         ValueError: an unknown engine.
     """
     from .runner.engine import engine_problem
-    from .runner.jobs import safety_spec, trap_spec
+    from .runner.jobs import ENGINE_KINDS
     from .settings import ENGINES
 
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, received {engine!r}")
     if engine == "sb3":
         return list(jobs), []
-    kinds = {"trap": (TrapSetting, trap_spec), "safety": (SafetySetting, safety_spec)}
     out, kept = [], set()
     for job in jobs:
-        if job.experiment in kinds:
-            setting_class, make_spec = kinds[job.experiment]
+        if job.experiment in ENGINE_KINDS:
+            setting_class, make_spec = ENGINE_KINDS[job.experiment]
             setting = setting_class.from_dict(job.setting)
             if engine_problem([make_spec(job.variant, job.seed, setting)]) is None:
                 batched = dataclasses.replace(setting, engine="batched")

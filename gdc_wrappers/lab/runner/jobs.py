@@ -18,6 +18,10 @@ evaluation as a trap record's measures):
     * :func:`trap_spec`, :func:`compare_spec`, :func:`safety_spec`.
     * :func:`trap_measures` - success, violations, return and the lure measures of one evaluation.
 
+Values:
+    * :data:`ENGINE_KINDS` - the job kinds the batched engine trains, with their setting
+      class and spec builder.
+
 Every training job runs :func:`~gdc_wrappers.lab.runner.train.train_and_evaluate` on one
 torch thread; the job kinds differ only in how their setting resolves and in what their
 record keeps.
@@ -28,6 +32,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +58,7 @@ from .train import (
 )
 
 __all__ = [
+    "ENGINE_KINDS",
     "compare_job",
     "compare_spec",
     "safety_group_job",
@@ -241,21 +247,19 @@ def trap_group_job(jobs: list[Job]) -> list[dict[str, Any] | BaseException]:
         SettingError: the jobs are not one seed group, or the engine does not train the
             setting (:func:`~gdc_wrappers.lab.runner.engine.engine_problem`), before any work.
     """
-    return _group_results(jobs, TrapSetting, trap_spec, _trap_result)
+    return _group_results(jobs, "trap", _trap_result)
 
 
 def _group_results(
-    jobs: list[Job],
-    setting_class: Any,
-    make_spec: Any,
-    result_of: Any,
+    jobs: list[Job], kind: str, result_of: Any
 ) -> list[dict[str, Any] | BaseException]:
-    """A seed group of one job kind: its setting (``setting_class``), one spec per job
-    (``make_spec(variant, seed, setting)``), trained on the engine, evaluated
+    """A seed group of one job ``kind``: its setting and one spec per job
+    (:data:`ENGINE_KINDS`), trained on the engine, evaluated
     (:func:`~gdc_wrappers.lab.runner.train.evaluate_on_grid`) and turned into results by
     ``result_of(run, setting)``; a diverged seed becomes a :class:`RuntimeError`."""
     from .engine import train_batched
 
+    setting_class, make_spec = ENGINE_KINDS[kind]
     settings = [setting_class.from_dict(job.setting) for job in jobs]
     if any(st != settings[0] for st in settings) or len({job.variant for job in jobs}) != 1:
         raise SettingError("a seed group's jobs must share their variant and setting")
@@ -439,4 +443,12 @@ def safety_group_job(jobs: list[Job]) -> list[dict[str, Any] | BaseException]:
         SettingError: the jobs are not one seed group, or the engine does not train the
             setting, before any work.
     """
-    return _group_results(jobs, SafetySetting, safety_spec, _safety_result)
+    return _group_results(jobs, "safety", _safety_result)
+
+
+#: The job kinds the batched engine trains: each kind's setting class and its
+#: ``(variant, seed, setting) -> RunSpec`` (the group jobs and ``on_engine`` read it).
+ENGINE_KINDS: dict[str, tuple[Any, Callable[[str, int, Any], RunSpec]]] = {
+    "trap": (TrapSetting, trap_spec),
+    "safety": (SafetySetting, safety_spec),
+}
