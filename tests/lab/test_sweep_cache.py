@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from gdc_wrappers.lab.runner.claims import pid_alive
 from gdc_wrappers.lab.runner.sweep import Job, load_results, make_grid, run_sweep
 
 HERE = Path(__file__).resolve().parent
@@ -229,15 +230,6 @@ def test_process_backend_releases_its_claims(tmp_path):
     assert not list((cache / JOB).glob("*.claim"))
 
 
-def _running(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie left for an init that does not reap: not running)."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state not in ("Z", "X")
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads Linux's /proc")
 def test_worker_of_a_killed_sweep_stops_instead_of_training_on(tmp_path):
     import signal
@@ -257,11 +249,11 @@ def test_worker_of_a_killed_sweep_stops_instead_of_training_on(tmp_path):
             time.sleep(0.1)
         (runs,) = log.glob("*.runs")
         worker = int(runs.read_text().split()[0])
-        assert worker != sweep.pid and _running(worker)
+        assert worker != sweep.pid and pid_alive(worker)
         sweep.send_signal(signal.SIGKILL)  # the sweep cannot stop its worker itself
         sweep.wait(timeout=10)
         deadline = time.monotonic() + 15
-        while _running(worker):
+        while pid_alive(worker):  # a zombie left unreaped counts as gone
             assert time.monotonic() < deadline, "the orphaned worker trains on"
             time.sleep(0.1)
         assert not list((cache / JOB).glob("*.json"))  # the unit was not finished
