@@ -18,7 +18,11 @@ def _record(variant, seed, steps, success, at2, first=None):
         "result": {
             "success_rate": success,
             "by_risk": by_risk,
-            "training_episodes": {"episodes": 50, "first_success_step": first},
+            "training_episodes": {
+                "episodes": 50,
+                "successes": 0 if first is None else 5,
+                "first_success_step": first,
+            },
         },
     }
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..records import risk_key
-from .draws import FINISH_SHARE
+from .draws import FINISH_SHARE, reached_goal_in_training
 from .stats import ci, error_bars, pyplot, write_csv
 
 __all__ = ["summarize_scale"]
@@ -51,20 +51,19 @@ def _cell(records: Sequence[dict[str, Any]], risks: Sequence[str]) -> dict[str, 
         "violation_risk2_pct": _pct([float(x["violation_rate"]) for x in at2]),
         "finishing": (sum(v >= FINISH_SHARE for v in nominal), len(nominal)),
         "finishing_risk2": (sum(v >= FINISH_SHARE for v in hard), len(hard)),
-        "reached": _reached(res),
+        "reached": _reached(records),
         "by_risk_success_pct": {
             k: _pct([float(x["by_risk"][k]["success_rate"]) for x in res]) for k in risks
         },
     }
 
 
-def _reached(results: Sequence[dict[str, Any]]) -> tuple[int, int] | None:
+def _reached(records: Sequence[dict[str, Any]]) -> tuple[int, int] | None:
     """``(k, n)``: of the ``n`` runs that count their training episodes, the ``k`` with a
-    successful one (``None`` when no run counts them)."""
-    counts = [x["training_episodes"] for x in results if x.get("training_episodes")]
-    if not counts:
-        return None
-    return sum(c.get("first_success_step") is not None for c in counts), len(counts)
+    successful one (:func:`~gdc_wrappers.lab.reports.draws.reached_goal_in_training`;
+    ``None`` when no run counts them)."""
+    known = [x for x in map(reached_goal_in_training, records) if x is not None]
+    return (sum(known), len(known)) if known else None
 
 
 def summarize_scale(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
