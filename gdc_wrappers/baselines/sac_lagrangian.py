@@ -15,7 +15,7 @@ Budget conversion (a choice, documented): the limit ``cost_limit = d`` is a
 per-episode undiscounted cost, as for PCPO/FOCOPS. Spread evenly over an
 episode of ``T`` steps it is ``d / T`` per step, whose discounted cost-to-go
 over ``T`` steps is ``d_Q = (d / T) (1 - gamma_c^T) / (1 - gamma_c)``
-(:func:`episode_limit_to_q_budget`). ``Q_c`` is averaged over replay states,
+(:func:`~gdc_wrappers._lagrange.episode_limit_to_q_budget`, shared with the batched engine). ``Q_c`` is averaged over replay states,
 so this is a budget on the cost-to-go of a typical visited state. Where the
 cost is one terminal event (Optimal Trap), the even spread is a rough
 approximation.
@@ -26,7 +26,6 @@ Contents:
   and tracks finished episodes' costs.
 * :class:`CostReplayBufferSamples` - the replay samples with a ``costs`` column.
 * :class:`LagrangeMultiplier` - ``softplus``-parametrised multiplier with its optimiser.
-* :func:`episode_limit_to_q_budget` - the conversion above.
 * :class:`SACLagrangian` - ``stable_baselines3.SAC`` with the cost critic and multiplier.
 """
 
@@ -46,6 +45,7 @@ from stable_baselines3.common.utils import polyak_update
 from torch import nn
 
 from .._checks import costs_from_infos
+from .._lagrange import episode_limit_to_q_budget
 from ..sb3.safe_load import PlainSaveLoad
 
 __all__ = [
@@ -53,29 +53,7 @@ __all__ = [
     "CostReplayBufferSamples",
     "LagrangeMultiplier",
     "SACLagrangian",
-    "episode_limit_to_q_budget",
 ]
-
-
-def episode_limit_to_q_budget(cost_limit: float, episode_length: int, gamma: float) -> float:
-    """Per-episode cost limit ``d`` -> discounted cost-to-go budget ``(d/T)(1-gamma^T)/(1-gamma)``.
-
-    Example:
-        >>> round(episode_limit_to_q_budget(25.0, 1000, 0.99), 3)
-        2.5
-        >>> episode_limit_to_q_budget(2.0, 4, 1.0)
-        2.0
-    """
-    if not (math.isfinite(cost_limit) and cost_limit >= 0):
-        raise ValueError(f"cost_limit must be a finite number >= 0, received {cost_limit!r}")
-    if not isinstance(episode_length, int) or episode_length < 1:
-        raise ValueError(f"episode_length must be an int >= 1, received {episode_length!r}")
-    if not 0.0 <= gamma <= 1.0:
-        raise ValueError(f"gamma must lie in [0, 1], received {gamma!r}")
-    per_step = cost_limit / episode_length
-    if gamma == 1.0:
-        return per_step * episode_length
-    return per_step * (1.0 - gamma**episode_length) / (1.0 - gamma)
 
 
 class CostReplayBufferSamples(NamedTuple):

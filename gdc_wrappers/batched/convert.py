@@ -1,5 +1,9 @@
 """Move weights between S single-seed SB3 SAC models and a :class:`~gdc_wrappers.batched.sac.StackedSAC`.
 
+SAC-Lagrangian (:class:`~gdc_wrappers.batched.lagrangian.StackedSACLagrangian` and the SB3
+baseline :class:`~gdc_wrappers.baselines.sac_lagrangian.SACLagrangian`) also moves its cost
+critics, their targets and the multiplier's parameter.
+
 Functions:
     * :func:`copy_from_sb3` - copy the weights, and temperature of S untrained SB3 ``SAC``
       models (``MlpPolicy``, one model per seed) into the engine's stacked tensors.
@@ -8,7 +12,8 @@ Functions:
 
 The models are read through their attributes only (``actor.latent_pi``, ``actor.mu``,
 ``actor.log_std``, ``critic.q_networks``, ``critic_target.q_networks``, ``log_ent_coef``
-and the three optimisers), so this module imports nothing of SB3.
+and the three optimisers; SAC-Lagrangian's ``cost_critic``, ``cost_critic_target`` and
+``lagrange.raw``), so this module imports nothing of SB3.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from typing import Any
 
 import torch
 
+from .lagrangian import StackedSACLagrangian
 from .nets import StackedMLP
 from .sac import StackedSAC
 
@@ -95,6 +101,34 @@ def copy_from_sb3(engine: StackedSAC, models: Sequence[Any]) -> None:
         with torch.no_grad():
             for s, m in enumerate(models):
                 engine.log_ent_coef[s] = m.log_ent_coef.detach().reshape(())
+    _check_kind(engine, models)
+    if isinstance(engine, StackedSACLagrangian):
+        for name, net in (
+            ("cost_critic", engine.cost_critic),
+            ("cost_critic_target", engine.cost_critic_target),
+        ):
+            heads = [_linears(q) for m in models for q in getattr(m, name).q_networks]
+            if len(heads) != net.n_members:
+                raise ValueError(
+                    f"every model must have {engine.n_cost_critics} {name} networks "
+                    "(n_cost_critics must match)"
+                )
+            _copy_layers(net, heads, name)
+        for s, m in enumerate(models):
+            _fresh(m.cost_critic.optimizer, "cost critic", s)
+            _fresh(m.lagrange.optimizer, "multiplier", s)
+            engine.lagrange.raw[s] = m.lagrange.raw.detach().reshape(())
+
+
+def _check_kind(engine: StackedSAC, models: Sequence[Any]) -> None:
+    """Both sides SAC-Lagrangian (a cost critic) or neither."""
+    lagrangian = isinstance(engine, StackedSACLagrangian)
+    for s, m in enumerate(models):
+        if (getattr(m, "cost_critic", None) is not None) != lagrangian:
+            raise ValueError(
+                f"model {s} is {'a' if not lagrangian else 'not a'} SAC-Lagrangian model where "
+                f"the engine is {'' if lagrangian else 'not '}one (cost critics must match)"
+            )
 
 
 def _write_layers(net: StackedMLP, member: int, layers: list[torch.nn.Linear], what: str) -> None:
@@ -150,3 +184,17 @@ def copy_to_sb3(engine: StackedSAC, seed_index: int, model: Any) -> None:
         assert engine.log_ent_coef is not None
         with torch.no_grad():
             learned.copy_(engine.log_ent_coef[s].detach().reshape(learned.shape))
+    _check_kind(engine, [model])
+    if isinstance(engine, StackedSACLagrangian):
+        m = engine.n_cost_critics
+        for name, net in (
+            ("cost_critic", engine.cost_critic),
+            ("cost_critic_target", engine.cost_critic_target),
+        ):
+            heads = list(getattr(model, name).q_networks)
+            if len(heads) != m:
+                raise ValueError(f"the model must have {m} {name} networks (n_cost_critics={m})")
+            for j, q in enumerate(heads):
+                _write_layers(net, m * s + j, _linears(q), f"{name}[{j}]")
+        with torch.no_grad():
+            model.lagrange.raw.copy_(engine.lagrange.raw[s].reshape(model.lagrange.raw.shape))

@@ -1,8 +1,9 @@
 """The training loop of the engine: S seeds stepping one vector env of S sub-envs.
 
 Classes:
-    * :class:`BatchedTrainer` - SAC or A-GDC-SAC for S seeds on a Gymnasium vector env, one
-      sub-env per seed, per-seed replay buffers, one gradient step per env step.
+    * :class:`BatchedTrainer` - SAC, A-GDC-SAC or SAC-Lagrangian for S seeds on a Gymnasium
+      vector env, one sub-env per seed, per-seed replay buffers, one gradient step per env
+      step.
     * :class:`StackedReplay` - ``(S, N, ...)`` replay buffers with per-seed positions.
     * :class:`TrainResult` - what :meth:`BatchedTrainer.learn` returns.
     * :class:`SeedFailure` - a seed that diverged: its step and the reason.
@@ -27,7 +28,8 @@ What a run reports per seed, as the SB3 path's callbacks do: the training episod
 outcomes (:class:`~gdc_wrappers.sb3.EpisodeOutcomes`'s counts of ``info["success"]`` and
 ``info["crashed"]``) and, for GDC, the last update's statistics with the controller's state
 (:meth:`BatchedTrainer.gdc_stats`, the keys of
-:meth:`~gdc_wrappers.sb3.state.GDCState.pop_stats`).
+:meth:`~gdc_wrappers.sb3.state.GDCState.pop_stats`); for SAC-Lagrangian the multiplier and
+cost estimate (:meth:`BatchedTrainer.lagrangian_stats`).
 
 Failure: a seed whose losses, policy or actions turn non-finite is recorded as a
 :class:`SeedFailure` (step and reason); it acts randomly from then on, stores nothing and
@@ -48,13 +50,14 @@ import torch
 from .._checks import vector_costs
 from ..config import GDCConfig
 from .agdc import StackedAGDC
+from .lagrangian import StackedSACLagrangian
 from .sac import StackedBatch, StackedSAC
 
 __all__ = ["BatchedTrainer", "SeedFailure", "StackedReplay", "TrainResult"]
 
-#: Algorithms the trainer runs: plain SAC and GDC-shaped SAC (every GDC variant is a
-#: :class:`~gdc_wrappers.config.GDCConfig` plus ``adaptive``).
-ALGORITHMS = ("sac", "gdc")
+#: Algorithms the trainer runs: plain SAC, GDC-shaped SAC (every GDC variant is a
+#: :class:`~gdc_wrappers.config.GDCConfig` plus ``adaptive``) and SAC-Lagrangian.
+ALGORITHMS = ("sac", "gdc", "sac-lag")
 
 
 @dataclass(frozen=True)
@@ -167,18 +170,24 @@ def _check_positive_int(name: str, value: Any, minimum: int = 1) -> int:
 
 
 class BatchedTrainer:
-    """SAC / A-GDC-SAC for ``S = len(seeds)`` seeds on a vector env of ``S`` sub-envs.
+    """SAC / A-GDC-SAC / SAC-Lagrangian for ``S = len(seeds)`` seeds on a vector env of ``S`` sub-envs.
 
     Args:
         envs: a Gymnasium vector env (e.g. ``gym.make_vec("GDC/OptimalTrap-v0", num_envs=S)``)
             with flat ``Box`` observations and a ``Box`` action space.
         seeds: one integer seed per sub-env; seed ``s`` initialises seed ``s``'s networks,
             generators and sub-env.
-        algorithm: ``"sac"`` or ``"gdc"``.
+        algorithm: ``"sac"``, ``"gdc"`` or ``"sac-lag"``.
         gdc_config: the GDC settings for ``"gdc"`` (a config or its dict).
         adaptive: A-GDC's controller (``True``) or the fixed ``gdc_config.kappa0``.
         compile_risk: for ``"gdc"``, run the risk's closed form through ``torch.compile``
             (:class:`~gdc_wrappers.batched.agdc.StackedAGDC`).
+        lagrangian: for ``"sac-lag"``, the settings of
+            :class:`~gdc_wrappers.batched.lagrangian.StackedSACLagrangian` (``cost_limit``,
+            ``episode_length``, ``cost_gamma``, ``lagrange_init``, ``lagrange_lr``,
+            ``n_cost_critics``); ``episode_length`` defaults to the env's
+            ``max_episode_steps``.
+        target_entropy: ``"auto"`` (``-dim(A)``) or a float.
         net_arch, learning_rate, gamma, tau, ent_coef: as for
             :class:`~gdc_wrappers.batched.sac.StackedSAC` (defaults: the lab's SAC settings).
         batch_size: minibatch size per seed.
@@ -203,6 +212,8 @@ class BatchedTrainer:
         gdc_config: GDCConfig | dict[str, Any] | None = None,
         adaptive: bool = True,
         compile_risk: bool = False,
+        lagrangian: dict[str, Any] | None = None,
+        target_entropy: str | float = "auto",
         net_arch: Sequence[int] = (64, 64),
         learning_rate: float = 1e-3,
         batch_size: int = 256,
@@ -225,10 +236,13 @@ class BatchedTrainer:
             )
         if algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, received {algorithm!r}")
-        if algorithm == "sac" and gdc_config is not None:
-            raise ValueError("gdc_config is for algorithm='gdc'; plain SAC takes none")
-        if algorithm == "sac" and compile_risk:
-            raise ValueError("compile_risk is for algorithm='gdc'; plain SAC computes no risk")
+        if algorithm != "gdc" and (gdc_config is not None or compile_risk):
+            raise ValueError(
+                f"gdc_config and compile_risk are for algorithm='gdc'; {algorithm!r} takes "
+                "neither (it computes no risk)"
+            )
+        if algorithm != "sac-lag" and lagrangian is not None:
+            raise ValueError(f"lagrangian settings are for algorithm='sac-lag', not {algorithm!r}")
         obs_space, act_space = envs.single_observation_space, envs.single_action_space
         if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
             raise ValueError(f"the engine needs flat Box observations, received {obs_space}")
@@ -256,6 +270,7 @@ class BatchedTrainer:
             "gamma": gamma,
             "tau": tau,
             "ent_coef": ent_coef,
+            "target_entropy": target_entropy,
             "generators": init,
         }
         self.engine: StackedSAC
@@ -272,6 +287,19 @@ class BatchedTrainer:
                 risk_generators=risk,
                 compile_risk=compile_risk,
                 **kwargs,
+            )
+        elif algorithm == "sac-lag":
+            lag = dict(lagrangian or {})
+            if lag.get("episode_length") is None:
+                spec = getattr(envs, "spec", None)
+                lag["episode_length"] = getattr(spec, "max_episode_steps", None)
+                if lag["episode_length"] is None:
+                    raise ValueError(
+                        "SAC-Lagrangian's budget needs an episode length: the env has no "
+                        "max_episode_steps, pass lagrangian={'episode_length': T}"
+                    )
+            self.engine = StackedSACLagrangian(
+                n, self.obs_dim, self.action_dim, net_arch, **lag, **kwargs
             )
         else:
             self.engine = StackedSAC(n, self.obs_dim, self.action_dim, net_arch, **kwargs)
@@ -332,6 +360,9 @@ class BatchedTrainer:
             for s in range(n):
                 if active[s] and bool(every_fallback[s]):
                     self._fail(s, step, "infinite kappa (every sample's risk fell back)")
+        elif isinstance(self.engine, StackedSACLagrangian):
+            active = [s not in self.failures for s in range(n)]
+            info = self.engine.update_lagrangian(batch, noise, next_noise, costs, active)
         else:
             info = self.engine.update(batch, noise, next_noise)
         for s in range(n):
@@ -375,6 +406,23 @@ class BatchedTrainer:
             out["kappa0"] = float(self.engine.gdc_config.kappa0)
         out["timesteps"] = float(self.steps_done)
         return out
+
+    def lagrangian_stats(self, s: int) -> dict[str, float]:
+        """Seed ``s``'s SAC-Lagrangian statistics after the last update (the keys of
+        :attr:`~gdc_wrappers.baselines.sac_lagrangian.SACLagrangian.stats` that the engine
+        knows); empty for the other algorithms or before the first update."""
+        engine = self.engine
+        if not isinstance(engine, StackedSACLagrangian) or engine.n_updates == 0:
+            return {}
+        return {
+            "timesteps": float(self.steps_done),
+            "cost_limit": engine.cost_limit,
+            "cost_budget_q": engine.cost_budget,
+            "lambda": float(engine.lagrange.value[s]),
+            "cost_q": float(engine.cost_q[s]),
+            "cost_critic_loss": float(engine.cost_loss[s]),
+            "numerical_fallbacks": float(engine.numerical_fallbacks[s]),
+        }
 
     # ------------------------------------------------------------------ loop
     def learn(self, total_timesteps: int) -> TrainResult:

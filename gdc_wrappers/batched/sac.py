@@ -36,7 +36,7 @@ training loop; SB3's own draws in the exactness tests).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -196,7 +196,7 @@ class StackedSAC(torch.nn.Module):
                 raise ValueError(f"the initial ent_coef must be > 0, received {ent_coef!r}")
             log_init = torch.log(torch.ones(1) * init)
             self.log_ent_coef = torch.nn.Parameter(log_init.expand(n_seeds).clone())
-            self.ent_coef_optimizer = _adam([self.log_ent_coef], self.learning_rate)
+            self.ent_coef_optimizer = fused_adam([self.log_ent_coef], self.learning_rate)
             self._ent_coef_fixed = None
         else:
             if isinstance(ent_coef, bool) or not float(ent_coef) > 0:
@@ -208,8 +208,8 @@ class StackedSAC(torch.nn.Module):
             *self.actor_mu.parameters(),
             *self.actor_log_std.parameters(),
         ]
-        self.actor_optimizer = _adam(actor_params, self.learning_rate)
-        self.critic_optimizer = _adam(list(self.critic.parameters()), self.learning_rate)
+        self.actor_optimizer = fused_adam(actor_params, self.learning_rate)
+        self.critic_optimizer = fused_adam(list(self.critic.parameters()), self.learning_rate)
 
     # ------------------------------------------------------------------ policy
     @property
@@ -321,21 +321,31 @@ class StackedSAC(torch.nn.Module):
         log_prob: torch.Tensor,
         alpha: torch.Tensor,
         alpha_loss: torch.Tensor | None,
+        actor_term: Callable[[torch.Tensor], torch.Tensor] | None = None,
     ) -> UpdateInfo:
-        """Steps 4-6 of the update (critic, actor, Polyak), given the target ``(S, B, 1)``."""
+        """Steps 4-6 of the update (critic, actor, Polyak), given the target ``(S, B, 1)``.
+
+        ``actor_term``, where given, is called with ``a ~ pi(s)`` ``(S, B, d)`` after the
+        critic step and returns an ``(S, B)`` term added to the per-sample actor loss (how
+        SAC-Lagrangian adds ``lambda Q_c(s, a)``; what it steps on the way runs between the
+        critic and the actor steps, as in its SB3 ``train``)."""
         q_now = self.q_values(self.critic, batch.observations, batch.actions)  # (S, 2, B)
         # 0.5 * sum_k mean_b (q_k - y)^2, per seed
         critic_loss = 0.5 * ((q_now - target[:, None, :, 0]) ** 2).mean(dim=2).sum(dim=1)
         self.critic_optimizer.zero_grad()
         critic_loss.sum().backward()
         self.critic_optimizer.step()
+        extra = None if actor_term is None else actor_term(actions_pi)
 
         # The critics' weights get no gradient from the actor loss (the next critic step
         # would discard it): only the actions' path through them is differentiated.
         self.critic.requires_grad_(False)
         try:
             q_pi = self.q_values(self.critic, batch.observations, actions_pi).min(dim=1).values
-            actor_loss = (alpha[:, None] * log_prob - q_pi).mean(dim=1)
+            per_sample = alpha[:, None] * log_prob - q_pi
+            if extra is not None:
+                per_sample = per_sample + extra
+            actor_loss = per_sample.mean(dim=1)
             self.actor_optimizer.zero_grad()
             actor_loss.sum().backward()
         finally:
@@ -355,7 +365,7 @@ class StackedSAC(torch.nn.Module):
                 torch.add(t, p, alpha=self.tau, out=t)
 
 
-def _adam(params: list[torch.Tensor], lr: float) -> torch.optim.Adam:
+def fused_adam(params: list[torch.Tensor], lr: float) -> torch.optim.Adam:
     """Adam with torch's fused kernel (one pass over each tensor for the moments and the
     step, the same update as SB3's default Adam to float rounding; ~20% of an update at
     ``[64, 64]`` saved on the CPU). Its parameters may move to another device afterwards

@@ -76,3 +76,38 @@ def test_a_diverging_seed_is_reported_and_the_others_continue():
     ):
         members = mine.shape[0] // 2
         assert torch.equal(mine[members:], theirs[members:])  # seed 1 untouched by seed 0
+
+
+def test_sac_lagrangian_run_trains_costs_and_moves_every_multiplier():
+    envs = _envs(2)
+    trainer = BatchedTrainer(
+        envs,
+        [7, 8],
+        algorithm="sac-lag",
+        lagrangian={"cost_limit": 0.0, "lagrange_lr": 0.05},
+        **SMALL,
+    )
+    # the budget's episode length is the trap's time limit
+    assert trainer.engine.episode_length == envs.spec.max_episode_steps
+    result = trainer.learn(200)
+    assert result.failures == []
+    stats = [trainer.lagrangian_stats(s) for s in range(2)]
+    # a zero budget: the multiplier can only rise while the cost estimate is positive
+    for s in range(2):
+        assert stats[s]["lambda"] != 1.0 and stats[s]["numerical_fallbacks"] == 0.0
+    assert trainer.engine.lagrange.steps.tolist() == [150, 150]
+    assert BatchedTrainer(_envs(2), [0, 1], **SMALL).lagrangian_stats(0) == {}
+
+
+def test_settings_of_another_algorithm_are_refused():
+    envs = _envs(2)
+    with pytest.raises(ValueError, match="lagrangian settings are for algorithm='sac-lag'"):
+        BatchedTrainer(envs, [0, 1], lagrangian={"cost_limit": 1.0})
+    with pytest.raises(ValueError, match="gdc_config and compile_risk are for algorithm='gdc'"):
+        BatchedTrainer(envs, [0, 1], algorithm="sac-lag", compile_risk=True)
+    with pytest.raises(ValueError, match="pass lagrangian=\\{'episode_length': T\\}"):
+        BatchedTrainer(
+            gym.vector.SyncVectorEnv([lambda: gym.make("Pendulum-v1", max_episode_steps=None)] * 2),
+            [0, 1],
+            algorithm="sac-lag",
+        )

@@ -133,17 +133,15 @@ def test_what_the_engine_does_not_train_is_refused_before_any_work():
     with pytest.raises(SettingError, match="engine"):
         TrapSetting(engine="fast")
     with pytest.raises(SettingError, match="does not run on the batched engine"):
-        run_sweep([Job("trap", "sac-lag", 0, _setting())], None, backend="serial", progress=False)
+        run_sweep([Job("trap", "pcpo", 0, _setting())], None, backend="serial", progress=False)
 
 
 def test_on_engine_moves_what_it_can_and_names_the_rest():
     jobs = jobs_for_seeds("table3", TINY, [0])
     moved, kept = on_engine(jobs, "batched")
-    assert kept == ["focops", "pcpo", "sac-lag"]
+    assert kept == ["focops", "pcpo"]
     for job in moved:
-        assert (job.setting.get("engine") == "batched") == (
-            job.variant not in ("focops", "pcpo", "sac-lag")
-        )
+        assert (job.setting.get("engine") == "batched") == (job.variant not in ("focops", "pcpo"))
     assert on_engine(jobs, "sb3") == (jobs, [])
     with pytest.raises(ValueError, match="engine must be one of"):
         on_engine(jobs, "gpu")
@@ -204,3 +202,33 @@ def test_a_group_left_by_a_sweep_that_died_trains_together_in_the_waiting_sweep(
     assert [r["result"]["engine_group"]["seeds"] for r in records] == [[0, 1], [0, 1]]
     assert [r["cached"] for r in records] == [False, False]
     assert not list((tmp_path / "trap").glob("*.claim"))
+
+
+def test_sac_lagrangian_groups_train_the_settings_the_sb3_path_builds(tmp_path):
+    from gdc_wrappers.lab.runner.engine import _lagrangian_settings, train_batched
+    from gdc_wrappers.lab.runner.train import build_spec_agent
+
+    setting = TrapSetting.from_dict(_setting().to_dict())
+    specs = [trap_spec("sac-lag", s, setting) for s in (0, 1)]
+    sac, net_arch, lagrangian = _lagrangian_settings(specs[0])
+    ref = build_spec_agent(specs[0])  # what the SB3 path trains
+    assert (sac["ent_coef"], sac["learning_starts"], net_arch) == (
+        ref.ent_coef,
+        ref.learning_starts,
+        list(ref.policy_kwargs["net_arch"]),
+    )
+    assert lagrangian["cost_limit"] == ref.cost_limit == 0.05  # the trap preset's limit
+    assert lagrangian["episode_length"] == ref.episode_length == 200
+    trained = train_batched(specs)
+    for i, t in enumerate(trained):
+        assert type(t.agent).__name__ == "SACLagrangian"
+        # the agent holds the engine's seed i (its multiplier moved off the initial 1.0)
+        assert t.agent.lagrange.value != pytest.approx(1.0)
+        assert t.extra["engine_group"]["seeds"] == [0, 1], i
+    records = run_sweep(
+        [Job("trap", "sac-lag", s, setting) for s in (0, 1)],
+        tmp_path,
+        backend="serial",
+        progress=False,
+    )
+    assert [r["result"]["engine"] for r in records] == ["batched", "batched"]

@@ -15,7 +15,10 @@ The group's runs share every setting but the seed: one vector env of ``S`` sub-e
 (``gym.make_vec``; the trap's numpy-batched env gives each sub-env its own generator),
 the SAC settings of :func:`~gdc_wrappers.lab.runner.agents.sac_kwargs` and, for a GDC
 variant, the config of :func:`~gdc_wrappers.lab.runner.agents.gdc_setup`, as the SB3 path
-builds them. What the SB3 path's callbacks record comes from the engine: the GDC
+builds them; SAC-Lagrangian's settings (its preset's, with the lab's shared SAC settings,
+as :func:`~gdc_wrappers.lab.runner.agents.build_agent` resolves them) are read off the SB3
+model the SB3 path would train, so both engines train the same settings. What the SB3
+path's callbacks record comes from the engine: the GDC
 statistics of the last update (:meth:`~gdc_wrappers.batched.BatchedTrainer.gdc_stats`)
 and the training episodes' outcomes. Each seed's ``train_seconds`` is its share of the
 group's wall time (the group's time divided by ``S``).
@@ -34,10 +37,10 @@ from .train import RunSpec, Trained, build_spec_agent, peak_rss_mb
 
 __all__ = ["ENGINE_SAC_SETTINGS", "ENGINE_VARIANTS", "engine_problem", "train_batched"]
 
-#: The variants the batched engine trains: plain SAC and the GDC variants of
-#: :func:`~gdc_wrappers.lab.runner.agents.gdc_setup` (GDC-Dynamic's per-batch curvature
-#: weight, SAC-Lagrangian and the on-policy baselines run on the SB3 engine only).
-ENGINE_VARIANTS: tuple[str, ...] = ("sac", *GDC_VARIANTS)
+#: The variants the batched engine trains: plain SAC, the GDC variants of
+#: :func:`~gdc_wrappers.lab.runner.agents.gdc_setup` and SAC-Lagrangian (GDC-Dynamic's
+#: per-batch curvature weight and the on-policy baselines run on the SB3 engine only).
+ENGINE_VARIANTS: tuple[str, ...] = ("sac", *GDC_VARIANTS, "sac-lag")
 
 #: SAC keyword settings the engine implements (SB3's defaults for the rest: one gradient
 #: step per env step, Polyak every update, ``target_entropy = -dim(A)``, no gSDE).
@@ -108,6 +111,54 @@ def engine_problem(specs: Sequence[RunSpec]) -> str | None:
     return None
 
 
+def _lagrangian_settings(spec: RunSpec) -> tuple[dict[str, Any], list[int], dict[str, Any]]:
+    """``(SAC settings, net_arch, Lagrangian settings)`` of a SAC-Lagrangian run, read off
+    the SB3 model that :func:`~gdc_wrappers.lab.runner.train.build_spec_agent` builds for it.
+
+    Raises:
+        SettingError: the model trains with a setting the engine does not implement.
+    """
+    ref = build_spec_agent(spec)
+    try:
+        unsupported = {
+            "use_sde": ref.use_sde,
+            "gradient_steps": ref.gradient_steps != 1,
+            "train_freq": tuple(ref.train_freq) != (1, ref.train_freq.unit)
+            or ref.train_freq.unit.value != "step",
+            "target_update_interval": ref.target_update_interval != 1,
+            "learning_rate schedule": callable(ref.learning_rate),
+        }
+        bad = sorted(k for k, v in unsupported.items() if v)
+        if bad:
+            raise SettingError(
+                f"SAC-Lagrangian setting(s) {bad} are not implemented by the batched engine"
+            )
+        sac = {
+            "learning_rate": float(ref.learning_rate),
+            "batch_size": int(ref.batch_size),
+            "gamma": float(ref.gamma),
+            "tau": float(ref.tau),
+            "learning_starts": int(ref.learning_starts),
+            "ent_coef": ref.ent_coef,
+            "buffer_size": int(ref.buffer_size),
+            "target_entropy": float(ref.target_entropy),
+        }
+        lagrangian = {
+            "cost_limit": ref.cost_limit,
+            "episode_length": ref.episode_length,
+            "cost_gamma": ref.cost_gamma,
+            "lagrange_init": ref.lagrange_init,
+            "lagrange_lr": ref.lagrange_lr,
+            "n_cost_critics": ref.n_cost_critics,
+        }
+        net_arch = [int(w) for w in ref.policy_kwargs["net_arch"]]
+    finally:
+        env = ref.get_env()
+        if env is not None:
+            env.close()
+    return sac, net_arch, lagrangian
+
+
 def train_batched(specs: Sequence[RunSpec], *, compile_risk: bool = False) -> list[Trained]:
     """Train ``specs`` (one seed group) together and return one :class:`Trained` per spec.
 
@@ -134,7 +185,10 @@ def train_batched(specs: Sequence[RunSpec], *, compile_risk: bool = False) -> li
     net_arch = kwargs.pop("policy_kwargs")["net_arch"]
     # Plain SAC reads no cost: an env without one (e.g. Pendulum-v1) trains as under SB3.
     gdc: dict[str, Any] = {"algorithm": "sac", "cost_default": 0.0}
-    if first.variant != "sac":
+    if first.variant == "sac-lag":
+        kwargs, net_arch, lagrangian = _lagrangian_settings(first)
+        gdc = {"algorithm": "sac-lag", "lagrangian": lagrangian}
+    elif first.variant != "sac":
         config, adaptive = gdc_setup(first.variant, first.config)
         gdc = {"algorithm": "gdc", "gdc_config": config, "adaptive": adaptive}
         if compile_risk:
