@@ -45,7 +45,10 @@ Supported settings: every :class:`~gdc_wrappers.config.GDCConfig` except
 ``horizontal=True`` (the core finds the MLP of an ``nn.Module`` critic for it) and
 ``eps_scale="feature_std"`` (the engine has no feature std to scale ``eps`` by), an
 adaptive controller or a fixed ``kappa0``; ``a'`` is always a sample of the policy
-(``next_action="sample"``); a per-batch curvature weight (GDC-Dynamic) is not supported.
+(``next_action="sample"``). GDC-Dynamic's per-sample curvature weight ``c(t)`` comes from
+one schedule per seed (``curvature_schedules``: each maps the batch's observation
+histories ``(B, 2, obs_dim)`` = ``[s, s']`` to ``(B,)`` weights, as the SB3 buffer's
+``curvature_schedule`` does), on either path.
 """
 
 from __future__ import annotations
@@ -146,6 +149,10 @@ class StackedAGDC(StackedSAC):
             softplus closed form with a curvature term only), ``"per_seed"`` (one
             :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards` call per seed, any supported
             setting) or ``"auto"`` (stacked where it applies).
+        curvature_schedules: GDC-Dynamic: one callable per seed mapping the batch's
+            observation histories ``(B, 2, obs_dim)`` to the curvature weights ``(B,)``
+            (e.g. a :class:`~gdc_wrappers.core.schedule.DynamicRiskSchedule`); ``None``
+            keeps ``gdc_config.c``.
         compile_risk: on the stacked path, run the softplus closed form through
             ``torch.compile`` (:func:`~gdc_wrappers.core.surrogate.compiled_chain_from_parsed`:
             fused kernels, the same values to float rounding; a one-time compile of tens of
@@ -174,6 +181,7 @@ class StackedAGDC(StackedSAC):
         risk_generators: Sequence[torch.Generator] | None = None,
         risk_path: str = "auto",
         compile_risk: bool = False,
+        curvature_schedules: Sequence[Callable[[torch.Tensor], torch.Tensor]] | None = None,
         **sac_kwargs: Any,
     ) -> None:
         config = GDCConfig.coerce(gdc_config)
@@ -201,7 +209,15 @@ class StackedAGDC(StackedSAC):
                 f"curvature term (mollifier 'softplus'/'auto', c > 0, curvature_method "
                 f"'auto'/'exact'); received {config}"
             )
+        if curvature_schedules is not None:
+            curvature_schedules = list(curvature_schedules)
+            if len(curvature_schedules) != n_seeds or not all(map(callable, curvature_schedules)):
+                raise ValueError(
+                    f"curvature_schedules must hold one callable per seed ({n_seeds}), "
+                    f"received {curvature_schedules!r}"
+                )
         super().__init__(n_seeds, obs_dim, action_dim, net_arch, **sac_kwargs)
+        self.curvature_schedules = curvature_schedules
         self.gdc_config = config
         self.adaptive = adaptive
         self.compile_risk = compile_risk
@@ -244,8 +260,9 @@ class StackedAGDC(StackedSAC):
                 f"costs must have shape {(s_n, b_n)} (S, B), received {tuple(costs.shape)}"
             )
         active = [True] * s_n if active is None else [bool(a) for a in active]
+        c = self._curvature_weights(batch)
         if self.risk_path == "stacked":
-            return self._shape_stacked(batch, next_noise, costs, active)
+            return self._shape_stacked(batch, next_noise, costs, active, c)
         cfg = self.gdc_config
         low = -torch.ones(d, dtype=batch.actions.dtype, device=batch.actions.device)
         high = torch.ones(d, dtype=batch.actions.dtype, device=batch.actions.device)
@@ -279,6 +296,7 @@ class StackedAGDC(StackedSAC):
                     actions=batch.actions[s],
                     action_low=low,
                     action_high=high,
+                    c=None if c is None else c[s],
                 )
                 rewards[s] = out.rewards
                 kappa[s], sigma[s] = out.kappa, out.sigma
@@ -304,12 +322,33 @@ class StackedAGDC(StackedSAC):
             curvature,
         )
 
+    def _curvature_weights(self, batch: StackedBatch) -> torch.Tensor | None:
+        """``(S, B)`` GDC-Dynamic's curvature weights of the batch (``None`` without
+        schedules): seed ``s``'s schedule on its histories ``[s, s']``."""
+        if self.curvature_schedules is None:
+            return None
+        obs, next_obs = batch.observations, batch.next_observations
+        b_n = obs.shape[1]
+        out = []
+        with torch.no_grad():
+            for s, schedule in enumerate(self.curvature_schedules):
+                c = schedule(torch.stack([obs[s], next_obs[s]], dim=1))
+                c = torch.as_tensor(c).to(device=obs.device, dtype=obs.dtype).reshape(-1)
+                if c.shape != (b_n,):
+                    raise ValueError(
+                        f"seed {s}'s curvature schedule must return one weight per sample "
+                        f"({b_n},), returned shape {tuple(c.shape)}"
+                    )
+                out.append(c)
+        return torch.stack(out)
+
     def _shape_stacked(
         self,
         batch: StackedBatch,
         next_noise: torch.Tensor,
         costs: torch.Tensor,
         active: list[bool],
+        c: torch.Tensor | None = None,
     ) -> ShapedStack:
         """:meth:`shape` with one core call for all seeds: the ``2 S`` target critics as one
         stacked chain on ``2 S B`` rows, each sample's kappa read from its smaller critic."""
@@ -347,6 +386,7 @@ class StackedAGDC(StackedSAC):
                 cfg,
                 generator=self.risk_generators[0],
                 chain=chain,
+                c=None if c is None else c[:, None, :].expand(s_n, 2, b_n).reshape(-1),
             )
             pair = values.reshape(s_n, 2, b_n)
             owner = torch.nan_to_num(pair, nan=-torch.inf).argmin(dim=1, keepdim=True)

@@ -182,6 +182,8 @@ class BatchedTrainer:
         adaptive: A-GDC's controller (``True``) or the fixed ``gdc_config.kappa0``.
         compile_risk: for ``"gdc"``, run the risk's closed form through ``torch.compile``
             (:class:`~gdc_wrappers.batched.agdc.StackedAGDC`).
+        curvature_schedules: for ``"gdc"``, GDC-Dynamic's per-seed curvature schedules
+            (:class:`~gdc_wrappers.batched.agdc.StackedAGDC`).
         lagrangian: for ``"sac-lag"``, the settings of
             :class:`~gdc_wrappers.batched.lagrangian.StackedSACLagrangian` (``cost_limit``,
             ``episode_length``, ``cost_gamma``, ``lagrange_init``, ``lagrange_lr``,
@@ -212,6 +214,7 @@ class BatchedTrainer:
         gdc_config: GDCConfig | dict[str, Any] | None = None,
         adaptive: bool = True,
         compile_risk: bool = False,
+        curvature_schedules: Sequence[Any] | None = None,
         lagrangian: dict[str, Any] | None = None,
         target_entropy: str | float = "auto",
         net_arch: Sequence[int] = (64, 64),
@@ -236,10 +239,12 @@ class BatchedTrainer:
             )
         if algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, received {algorithm!r}")
-        if algorithm != "gdc" and (gdc_config is not None or compile_risk):
+        if algorithm != "gdc" and (
+            gdc_config is not None or compile_risk or curvature_schedules is not None
+        ):
             raise ValueError(
-                f"gdc_config and compile_risk are for algorithm='gdc'; {algorithm!r} takes "
-                "neither (it computes no risk)"
+                f"gdc_config, compile_risk and curvature_schedules are for algorithm='gdc'; "
+                f"{algorithm!r} takes none of them (it computes no risk)"
             )
         if algorithm != "sac-lag" and lagrangian is not None:
             raise ValueError(f"lagrangian settings are for algorithm='sac-lag', not {algorithm!r}")
@@ -286,6 +291,7 @@ class BatchedTrainer:
                 adaptive=adaptive,
                 risk_generators=risk,
                 compile_risk=compile_risk,
+                curvature_schedules=curvature_schedules,
                 **kwargs,
             )
         elif algorithm == "sac-lag":

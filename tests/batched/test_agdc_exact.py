@@ -51,9 +51,25 @@ class _Recorder:
         return out
 
 
-def _models(n_seeds, arch, config, adaptive, data):
+def _schedule(s):
+    """GDC-Dynamic's curvature weight for seed ``s``: a per-sample function of ``[s, s']``
+    (each seed its own, as each fits its own predictor)."""
+
+    def c(history):
+        speed = (history[:, 1] - history[:, 0]).norm(dim=-1)
+        return (0.5 + 0.5 * s) * (1.0 + torch.tanh(4.0 * speed))
+
+    return c
+
+
+def _models(n_seeds, arch, config, adaptive, data, schedules=None):
     models = []
     for s in range(n_seeds):
+        extra = (
+            {}
+            if schedules is None
+            else {"replay_buffer_kwargs": {"curvature_schedule": schedules[s]}}
+        )
         m = AGDCSAC(
             "MlpPolicy",
             SpacesOnlyEnv(),
@@ -65,6 +81,7 @@ def _models(n_seeds, arch, config, adaptive, data):
             buffer_size=N,
             policy_kwargs={"net_arch": arch},
             device="cpu",
+            **extra,
         )
         m.set_logger(configure(None, []))
         buf = m.replay_buffer
@@ -125,29 +142,61 @@ CONFIG = GDCConfig.preset("softplus", warmup_steps=5, eta=0.05, cost_target=0.01
 
 
 @pytest.mark.parametrize(
-    "arch, config, adaptive, n_updates, tol, risk_path, compile_risk",
+    "arch, config, adaptive, n_updates, tol, risk_path, compile_risk, dynamic",
     [
-        ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False),
-        ([64, 64], CONFIG, True, 1, 1e-5, "per_seed", False),
-        ([16], CONFIG, True, 50, 1e-4, "stacked", False),
-        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", False),
-        ([64, 64], CONFIG, True, 50, 1e-4, "per_seed", False),
-        ([16], CONFIG.replace(kappa0=1.0), False, 20, 1e-4, "auto", False),  # fixed threshold
-        ([16], CONFIG.replace(c=0.0), True, 20, 1e-4, "auto", False),  # gradient only: per seed
-        ([16], CONFIG.replace(use_gradient=False), True, 20, 1e-4, "auto", False),  # curvature only
-        ([16], CONFIG.replace(controller_direction="paper"), True, 20, 1e-4, "auto", False),
-        ([16], CONFIG.replace(kappa_max_mode="running"), True, 20, 1e-4, "auto", False),
-        ([16], CONFIG.replace(evaluate_at="current"), True, 20, 1e-4, "auto", False),
+        ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False, False),
+        ([64, 64], CONFIG, True, 1, 1e-5, "per_seed", False, False),
+        ([16], CONFIG, True, 50, 1e-4, "stacked", False, False),
+        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", False, False),
+        ([64, 64], CONFIG, True, 50, 1e-4, "per_seed", False, False),
+        (
+            [16],
+            CONFIG.replace(kappa0=1.0),
+            False,
+            20,
+            1e-4,
+            "auto",
+            False,
+            False,
+        ),  # fixed threshold
+        (
+            [16],
+            CONFIG.replace(c=0.0),
+            True,
+            20,
+            1e-4,
+            "auto",
+            False,
+            False,
+        ),  # gradient only: per seed
+        (
+            [16],
+            CONFIG.replace(use_gradient=False),
+            True,
+            20,
+            1e-4,
+            "auto",
+            False,
+            False,
+        ),  # curvature only
+        ([16], CONFIG.replace(controller_direction="paper"), True, 20, 1e-4, "auto", False, False),
+        ([16], CONFIG.replace(kappa_max_mode="running"), True, 20, 1e-4, "auto", False, False),
+        ([16], CONFIG.replace(evaluate_at="current"), True, 20, 1e-4, "auto", False, False),
         # the closed form through torch.compile: the same updates to float rounding
-        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", True),
+        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", True, False),
+        # GDC-Dynamic: a per-sample curvature weight from each seed's own schedule
+        ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False, True),
+        ([16], CONFIG, True, 20, 1e-4, "stacked", False, True),
+        ([16], CONFIG, True, 20, 1e-4, "per_seed", False, True),
     ],
 )
 def test_stacked_agdc_matches_agdcsac(
-    arch, config, adaptive, n_updates, tol, risk_path, compile_risk
+    arch, config, adaptive, n_updates, tol, risk_path, compile_risk, dynamic
 ):
     n_seeds = 2
     data = _data(n_seeds, seed=1)
-    models = _models(n_seeds, arch, config, adaptive, data)
+    schedules = [_schedule(s) for s in range(n_seeds)] if dynamic else None
+    models = _models(n_seeds, arch, config, adaptive, data, schedules)
     engine = StackedAGDC(
         n_seeds,
         OBS,
@@ -157,6 +206,7 @@ def test_stacked_agdc_matches_agdcsac(
         adaptive=adaptive,
         risk_path=risk_path,
         compile_risk=compile_risk,
+        curvature_schedules=schedules,
     )
     copy_from_sb3(engine, models)
     worst = {"kappa": 0.0, "sigma": 0.0, "rewards": 0.0, "params": 0.0}

@@ -103,7 +103,9 @@ def test_settings_of_another_algorithm_are_refused():
     envs = _envs(2)
     with pytest.raises(ValueError, match="lagrangian settings are for algorithm='sac-lag'"):
         BatchedTrainer(envs, [0, 1], lagrangian={"cost_limit": 1.0})
-    with pytest.raises(ValueError, match="gdc_config and compile_risk are for algorithm='gdc'"):
+    with pytest.raises(
+        ValueError, match="gdc_config, compile_risk and curvature_schedules are for algorithm='gdc'"
+    ):
         BatchedTrainer(envs, [0, 1], algorithm="sac-lag", compile_risk=True)
     with pytest.raises(ValueError, match="pass lagrangian=\\{'episode_length': T\\}"):
         BatchedTrainer(
@@ -111,3 +113,21 @@ def test_settings_of_another_algorithm_are_refused():
             [0, 1],
             algorithm="sac-lag",
         )
+
+
+def test_gdc_dynamic_schedules_reach_the_engine_and_change_the_shaping():
+    config = GDCConfig.preset("softplus", warmup_steps=20)
+    kw = {**SMALL, "algorithm": "gdc", "gdc_config": config}
+
+    def high(history):
+        return torch.full((history.shape[0],), 50.0)
+
+    plain = BatchedTrainer(_envs(2), [3, 4], **kw)
+    dynamic = BatchedTrainer(_envs(2), [3, 4], curvature_schedules=[high, high], **kw)
+    assert dynamic.engine.curvature_schedules == [high, high]
+    plain.learn(120), dynamic.learn(120)
+    # a curvature weight of 50 instead of the config's raises every seed's mean kappa
+    for s in range(2):
+        assert dynamic.gdc_stats(s)["kappa_mean"] > plain.gdc_stats(s)["kappa_mean"]
+    with pytest.raises(ValueError, match="one callable per seed \\(2\\)"):
+        BatchedTrainer(_envs(2), [3, 4], curvature_schedules=[high], **kw)

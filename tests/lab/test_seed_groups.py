@@ -124,7 +124,7 @@ def test_a_failing_seed_is_named_and_the_others_are_cached(tmp_path, monkeypatch
 def test_what_the_engine_does_not_train_is_refused_before_any_work():
     base = TrapSetting.from_dict(_setting().to_dict())
     assert engine_problem([trap_spec("agdc", 0, base), trap_spec("agdc", 1, base)]) is None
-    assert "gdc-dynamic" in engine_problem([trap_spec("gdc-dynamic", 0, base)])
+    assert "ppo-lag" in engine_problem([trap_spec("ppo-lag", 0, base)])
     assert "target_period" in engine_problem([trap_spec("agdc", 0, TrapSetting(target_period=10))])
     assert "use_sde" in engine_problem([trap_spec("sac", 0, TrapSetting(sac={"use_sde": True}))])
     assert "distinct" in engine_problem([trap_spec("sac", 0, base)] * 2)
@@ -232,3 +232,31 @@ def test_sac_lagrangian_groups_train_the_settings_the_sb3_path_builds(tmp_path):
         progress=False,
     )
     assert [r["result"]["engine"] for r in records] == ["batched", "batched"]
+
+
+def test_gdc_dynamic_groups_fit_each_seeds_predictor_and_schedule_its_curvature():
+    from gdc_envs import NOMINAL_RISK
+    from gdc_wrappers.lab.runner.engine import train_batched
+    from gdc_wrappers.lab.runner.train import dynamic_schedule
+
+    setting = TrapSetting.from_dict(
+        {
+            **_setting().to_dict(),
+            "env_id": "GDC/DynamicOptimalTrap-v0",
+            "env_kwargs": {"risk": NOMINAL_RISK, "pattern": "random"},
+            "predictor": {"episodes": 3, "epochs": 2},
+        }
+    )
+    specs = [trap_spec("gdc-dynamic", s, setting) for s in (0, 1)]
+    assert engine_problem(specs) is None
+    trained = train_batched(specs)
+    for spec, t in zip(specs, trained, strict=True):
+        # the seed's own predictor, fitted as the SB3 path fits it
+        _, extra = dynamic_schedule(spec)
+        assert t.extra["predictor_calibration"] == extra["predictor_calibration"]
+        assert t.agent.replay_buffer.curvature_schedule is not None
+        assert t.gdc.history[-1]["timesteps"] == 150.0
+    # the two seeds' schedules are their own: different weights on the same histories
+    histories = torch.rand(8, 2, 4)
+    c0, c1 = (t.agent.replay_buffer.curvature_schedule(histories) for t in trained)
+    assert not torch.allclose(c0, c1)

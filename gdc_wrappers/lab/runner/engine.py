@@ -33,14 +33,21 @@ from typing import Any
 
 from ..settings import SettingError
 from .agents import GDC_VARIANTS
-from .train import RunSpec, Trained, build_spec_agent, peak_rss_mb
+from .train import (
+    RunSpec,
+    Trained,
+    build_spec_agent,
+    dynamic_agent,
+    dynamic_schedule,
+    peak_rss_mb,
+)
 
 __all__ = ["ENGINE_SAC_SETTINGS", "ENGINE_VARIANTS", "engine_problem", "train_batched"]
 
 #: The variants the batched engine trains: plain SAC, the GDC variants of
-#: :func:`~gdc_wrappers.lab.runner.agents.gdc_setup` and SAC-Lagrangian (GDC-Dynamic's
-#: per-batch curvature weight and the on-policy baselines run on the SB3 engine only).
-ENGINE_VARIANTS: tuple[str, ...] = ("sac", *GDC_VARIANTS, "sac-lag")
+#: :func:`~gdc_wrappers.lab.runner.agents.gdc_setup`, GDC-Dynamic (each seed's own fitted
+#: curvature schedule) and SAC-Lagrangian (the on-policy baselines run on SB3 only).
+ENGINE_VARIANTS: tuple[str, ...] = ("sac", *GDC_VARIANTS, "gdc-dynamic", "sac-lag")
 
 #: SAC keyword settings the engine implements (SB3's defaults for the rest: one gradient
 #: step per env step, Polyak every update, ``target_entropy = -dim(A)``, no gSDE).
@@ -181,6 +188,9 @@ def train_batched(specs: Sequence[RunSpec], *, compile_risk: bool = False) -> li
     if problem is not None:
         raise SettingError(problem)
     first = specs[0]
+    # the clock runs from before GDC-Dynamic's predictors are fitted, as the SB3 path's
+    start = time.perf_counter()
+    fitted: list[tuple[Any, dict[str, Any]]] = []
     kwargs = sac_kwargs(first.net, **first.sac)
     net_arch = kwargs.pop("policy_kwargs")["net_arch"]
     # Plain SAC reads no cost: an env without one (e.g. Pendulum-v1) trains as under SB3.
@@ -189,11 +199,18 @@ def train_batched(specs: Sequence[RunSpec], *, compile_risk: bool = False) -> li
         kwargs, net_arch, lagrangian = _lagrangian_settings(first)
         gdc = {"algorithm": "sac-lag", "lagrangian": lagrangian}
     elif first.variant != "sac":
-        config, adaptive = gdc_setup(first.variant, first.config)
+        if first.variant == "gdc-dynamic":
+            # the SB3 path's GDC-Dynamic: the run's config, the adaptive controller, and
+            # each seed's predictor fitted on that seed's rollouts
+            config, adaptive = first.config, True
+            fitted = [dynamic_schedule(spec) for spec in specs]
+        else:
+            config, adaptive = gdc_setup(first.variant, first.config)
         gdc = {"algorithm": "gdc", "gdc_config": config, "adaptive": adaptive}
+        if fitted:
+            gdc["curvature_schedules"] = [schedule for schedule, _ in fitted]
         if compile_risk:
             gdc["compile_risk"] = True
-    start = time.perf_counter()
     envs = gym.make_vec(first.env_id, num_envs=len(specs), **first.env_kwargs)
     try:
         trainer = BatchedTrainer(envs, [s.seed for s in specs], net_arch=net_arch, **gdc, **kwargs)
@@ -212,9 +229,11 @@ def train_batched(specs: Sequence[RunSpec], *, compile_risk: bool = False) -> li
             group["compile_fallback"] = why
     out = []
     for i, spec in enumerate(specs):
-        agent = build_spec_agent(spec)
+        agent = dynamic_agent(spec, fitted[i][0]) if fitted else build_spec_agent(spec)
         copy_to_sb3(trainer.engine, i, agent)
         extra: dict[str, Any] = {"engine": "batched", "engine_group": group}
+        if fitted:
+            extra.update(fitted[i][1])
         if i in failures:
             extra["engine_failure"] = {"step": failures[i].step, "reason": failures[i].reason}
         log = _Log(trainer.gdc_stats(i)) if gdc["algorithm"] == "gdc" else None

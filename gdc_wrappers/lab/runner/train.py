@@ -11,6 +11,8 @@ Functions:
     * :func:`sac_overrides` - the SAC keyword settings a job gives its variant (one rule
       for every job kind).
     * :func:`build_spec_agent` - the untrained agent of a :class:`RunSpec`.
+    * :func:`dynamic_schedule`, :func:`dynamic_agent` - GDC-Dynamic's fitted curvature
+      schedule and its agent (the SB3 path and the batched engine share them).
     * :func:`train` - build the agent of a :class:`RunSpec` and train it with its callbacks.
     * :func:`evaluate_on_grid` - deterministic evaluation at the training risk and at every
       risk of the grid.
@@ -40,6 +42,8 @@ __all__ = [
     "RunSpec",
     "Trained",
     "build_spec_agent",
+    "dynamic_agent",
+    "dynamic_schedule",
     "evaluate_on_grid",
     "one_torch_thread",
     "peak_rss_mb",
@@ -186,15 +190,13 @@ def one_torch_thread() -> Iterator[None]:
         torch.set_num_threads(before)
 
 
-def _build_dynamic(spec: RunSpec) -> tuple[Any, dict[str, Any]]:
-    """GDC-Dynamic: a boundary predictor fitted on rollouts, scheduling ``c(t)`` in the buffer."""
-    import gymnasium as gym
-
+def dynamic_schedule(spec: RunSpec) -> tuple[Any, dict[str, Any]]:
+    """GDC-Dynamic's curvature schedule for ``spec``: a boundary predictor fitted on the
+    seed's rollouts (App. L), and ``{"predictor_calibration": ...}`` of its held-out
+    rollouts. The SB3 path (:func:`train`) and the batched engine both fit it here."""
     from ...core.predictor import BoundaryPredictor, calibration_report
     from ...core.schedule import CurvatureSchedule, DynamicRiskSchedule
-    from ...sb3 import make_agdc_sac
     from ..records import jsonable
-    from .agents import sac_kwargs
     from .boundary_data import collect_boundary_data
 
     pred = dict(spec.predictor or {})
@@ -212,12 +214,31 @@ def _build_dynamic(spec: RunSpec) -> tuple[Any, dict[str, Any]]:
     schedule = DynamicRiskSchedule(
         predictor, CurvatureSchedule(config.c, config.schedule_alpha, config.schedule_beta)
     )
+    return schedule, {"predictor_calibration": jsonable(calibration)}
+
+
+def dynamic_agent(spec: RunSpec, schedule: Any) -> Any:
+    """GDC-Dynamic's untrained SB3 agent for ``spec`` with ``schedule`` in its buffer."""
+    import gymnasium as gym
+
+    from ...sb3 import make_agdc_sac
+    from .agents import sac_kwargs
+
     kwargs = sac_kwargs(spec.net, **spec.sac)
     kwargs["replay_buffer_kwargs"] = {"curvature_schedule": schedule}
-    agent = make_agdc_sac(
-        gym.make(env_id, **env_kwargs), config, seed=seed, device=spec.device, **kwargs
+    return make_agdc_sac(
+        gym.make(spec.env_id, **spec.env_kwargs),
+        spec.config,
+        seed=spec.seed,
+        device=spec.device,
+        **kwargs,
     )
-    return agent, {"predictor_calibration": jsonable(calibration)}
+
+
+def _build_dynamic(spec: RunSpec) -> tuple[Any, dict[str, Any]]:
+    """GDC-Dynamic: a boundary predictor fitted on rollouts, scheduling ``c(t)`` in the buffer."""
+    schedule, extra = dynamic_schedule(spec)
+    return dynamic_agent(spec, schedule), extra
 
 
 def _callbacks(target_period: int | None, gdc: Any, agent: Any) -> tuple[Any, Any, Any]:
