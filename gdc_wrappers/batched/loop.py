@@ -190,6 +190,11 @@ class BatchedTrainer:
             ``n_cost_critics``); ``episode_length`` defaults to the env's
             ``max_episode_steps``.
         target_entropy: ``"auto"`` (``-dim(A)``) or a float.
+        target_period: hard target copies instead of Polyak averaging (needs ``tau=0``):
+            the critics are copied into their targets when training starts and then before
+            the update that follows every ``target_period``-th update, as SB3's
+            :class:`~gdc_wrappers.sb3.HardTargetSync` does from its ``_on_step``;
+            :attr:`n_syncs` counts the copies.
         net_arch, learning_rate, gamma, tau, ent_coef: as for
             :class:`~gdc_wrappers.batched.sac.StackedSAC` (defaults: the lab's SAC settings).
         batch_size: minibatch size per seed.
@@ -217,6 +222,7 @@ class BatchedTrainer:
         curvature_schedules: Sequence[Any] | None = None,
         lagrangian: dict[str, Any] | None = None,
         target_entropy: str | float = "auto",
+        target_period: int | None = None,
         net_arch: Sequence[int] = (64, 64),
         learning_rate: float = 1e-3,
         batch_size: int = 256,
@@ -255,6 +261,16 @@ class BatchedTrainer:
             raise ValueError(f"the engine needs a flat Box action space, received {act_space}")
         if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
             raise ValueError(f"the action space must be bounded, received {act_space}")
+        if target_period is not None:
+            _check_positive_int("target_period", target_period)
+            if float(tau) != 0.0:
+                raise ValueError(
+                    f"target_period needs tau=0 (received tau={tau}); otherwise the Polyak "
+                    "step moves the targets between the copies"
+                )
+        self.target_period = target_period
+        self.n_syncs = 0
+        self._last_sync = 0
         self.batch_size = _check_positive_int("batch_size", batch_size)
         self.learning_starts = _check_positive_int("learning_starts", learning_starts, 0)
         self.cost_key, self.cost_default = cost_key, cost_default
@@ -376,6 +392,11 @@ class BatchedTrainer:
                 if s not in self.failures and not bool(torch.isfinite(value[s])):
                     self._fail(s, step, f"non-finite {name}")
 
+    def _sync_targets(self) -> None:
+        self.engine.hard_target_copy()
+        self._last_sync = self.engine.n_updates
+        self.n_syncs += 1
+
     def gdc_stats(self, s: int) -> dict[str, float]:
         """Seed ``s``'s statistics of the last update, as the SB3 path's
         :class:`~gdc_wrappers.sb3.GDCCallback` logs them after its last step: the keys of
@@ -439,6 +460,8 @@ class BatchedTrainer:
             n, min(self.buffer_size, total_timesteps), self.obs_dim, self.action_dim
         )
         obs, _ = self.envs.reset(seed=self.seeds)
+        if self.target_period is not None:
+            self._sync_targets()
         skip = np.zeros(n, dtype=bool)  # this step is a NEXT_STEP autoreset
         ret, cost_sum = np.zeros(n), np.zeros(n)
         result = TrainResult(total_timesteps, [[] for _ in range(n)], [[] for _ in range(n)])
@@ -474,6 +497,11 @@ class BatchedTrainer:
             skip = ended if self.next_step_reset else np.zeros(n, dtype=bool)
             obs = next_obs
             self.steps_done = step + 1
+            if (
+                self.target_period is not None
+                and self.engine.n_updates - self._last_sync >= self.target_period
+            ):
+                self._sync_targets()
             if step + 1 > self.learning_starts:
                 self._update(step)
         result.outcomes = outcomes

@@ -104,7 +104,8 @@ class StackedSAC(torch.nn.Module):
         net_arch: hidden widths of actor and critics (SB3's ``net_arch`` list form).
         learning_rate: Adam step size of actor, critics and temperature.
         gamma: discount.
-        tau: Polyak rate of the target critics.
+        tau: Polyak rate of the target critics (0: the targets move only by hard copies,
+            :meth:`hard_target_copy`).
         ent_coef: ``"auto"`` or ``"auto_<init>"`` (learned, initial value 1 or ``<init>``),
             or a positive float (fixed).
         target_entropy: ``"auto"`` (``-d``) or a float.
@@ -154,10 +155,12 @@ class StackedSAC(torch.nn.Module):
         for name, value, low, high in (
             ("learning_rate", learning_rate, 0.0, float("inf")),
             ("gamma", gamma, 0.0, 1.0),
-            ("tau", tau, 0.0, 1.0),
         ):
             if not isinstance(value, int | float) or not (low < value <= high):
                 raise ValueError(f"{name} must lie in ({low}, {high}], received {value!r}")
+        # tau = 0 leaves the targets to hard copies (BatchedTrainer's target_period)
+        if isinstance(tau, bool) or not isinstance(tau, int | float) or not (0.0 <= tau <= 1.0):
+            raise ValueError(f"tau must lie in [0, 1], received {tau!r}")
         self.n_seeds, self.obs_dim, self.action_dim = n_seeds, obs_dim, action_dim
         self.net_arch = arch
         self.gamma, self.tau = float(gamma), float(tau)
@@ -356,6 +359,13 @@ class StackedSAC(torch.nn.Module):
             self.polyak_update()
         self.n_updates += 1
         return UpdateInfo(critic_loss.detach(), actor_loss.detach(), alpha, alpha_loss)
+
+    def hard_target_copy(self) -> None:
+        """``target <- online`` for the critics of every seed (what SB3's ``HardTargetSync``
+        does with ``load_state_dict``)."""
+        with torch.no_grad():
+            for p, t in zip(self.critic.parameters(), self.critic_target.parameters(), strict=True):
+                t.copy_(p)
 
     def polyak_update(self) -> None:
         """``target <- (1 - tau) target + tau online``, elementwise, for the critics."""

@@ -131,3 +131,24 @@ def test_gdc_dynamic_schedules_reach_the_engine_and_change_the_shaping():
         assert dynamic.gdc_stats(s)["kappa_mean"] > plain.gdc_stats(s)["kappa_mean"]
     with pytest.raises(ValueError, match="one callable per seed \\(2\\)"):
         BatchedTrainer(_envs(2), [3, 4], curvature_schedules=[high], **kw)
+
+
+def test_hard_target_copies_follow_sb3s_hard_target_sync():
+    kw = {**SMALL, "tau": 0.0}
+    rare = BatchedTrainer(_envs(2), [1, 2], target_period=10_000, **kw)
+    start = [w.detach().clone() for w in rare.engine.critic.weights]
+    rare.learn(120)
+    # tau = 0 and no copy after the first: the targets are the initial critics
+    assert rare.n_syncs == 1
+    for w, t in zip(start, rare.engine.critic_target.weights, strict=True):
+        assert torch.equal(w, t)
+    assert not torch.equal(start[0], rare.engine.critic.weights[0])  # the critics trained
+    # SB3's HardTargetSync(period=5) on 31 steps with 10 random ones copies 5 times
+    # (gdc_wrappers.sb3.callbacks' doctest): the start, then after 5, 10, 15 and 20 updates
+    often = BatchedTrainer(_envs(2), [1, 2], target_period=5, **{**kw, "learning_starts": 10})
+    often.learn(31)
+    assert often.n_syncs == 5 and often.engine.n_updates == 21
+    with pytest.raises(ValueError, match="target_period needs tau=0"):
+        BatchedTrainer(_envs(2), [1, 2], target_period=5, **SMALL)
+    with pytest.raises(ValueError, match="tau must lie in \\[0, 1\\]"):
+        BatchedTrainer(_envs(2), [1, 2], **{**SMALL, "tau": -0.1})

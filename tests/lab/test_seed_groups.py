@@ -125,7 +125,6 @@ def test_what_the_engine_does_not_train_is_refused_before_any_work():
     base = TrapSetting.from_dict(_setting().to_dict())
     assert engine_problem([trap_spec("agdc", 0, base), trap_spec("agdc", 1, base)]) is None
     assert "ppo-lag" in engine_problem([trap_spec("ppo-lag", 0, base)])
-    assert "target_period" in engine_problem([trap_spec("agdc", 0, TrapSetting(target_period=10))])
     assert "use_sde" in engine_problem([trap_spec("sac", 0, TrapSetting(sac={"use_sde": True}))])
     assert "distinct" in engine_problem([trap_spec("sac", 0, base)] * 2)
     other = TrapSetting.from_dict({**base.to_dict(), "steps": 999})
@@ -260,3 +259,16 @@ def test_gdc_dynamic_groups_fit_each_seeds_predictor_and_schedule_its_curvature(
     histories = torch.rand(8, 2, 4)
     c0, c1 = (t.agent.replay_buffer.curvature_schedule(histories) for t in trained)
     assert not torch.allclose(c0, c1)
+
+
+def test_hard_target_copies_train_on_the_engine_and_are_counted_in_the_record(tmp_path):
+    setting = _setting(target_period=40)
+    records = run_sweep(
+        [Job("trap", "agdc", s, setting) for s in (0, 1)],
+        tmp_path,
+        backend="serial",
+        progress=False,
+    )
+    # 150 steps, 50 random: 100 updates; the copy at the start and after 40 and 80 updates
+    assert [r["result"]["target_syncs"] for r in records] == [3, 3]
+    assert all(r["result"]["engine"] == "batched" for r in records)

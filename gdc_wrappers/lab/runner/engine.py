@@ -73,6 +73,14 @@ class _Log:
         self.history = [stats] if stats else []
 
 
+class _Syncs:
+    """The hard target copies of a group, where the lab reads
+    :class:`~gdc_wrappers.sb3.HardTargetSync`'s ``n_syncs``."""
+
+    def __init__(self, n_syncs: int) -> None:
+        self.n_syncs = n_syncs
+
+
 class _Outcomes:
     """A seed's training-episode counts, where the lab reads
     :class:`~gdc_wrappers.sb3.EpisodeOutcomes` (``summary()``)."""
@@ -88,8 +96,8 @@ def engine_problem(specs: Sequence[RunSpec]) -> str | None:
     """Why ``specs`` cannot train together on the batched engine, or ``None``.
 
     They must be at least one, differ in nothing but their seeds (distinct), name a
-    variant of :data:`ENGINE_VARIANTS`, train on the CPU with Polyak targets (no
-    ``target_period``) and set no SAC setting outside :data:`ENGINE_SAC_SETTINGS`.
+    variant of :data:`ENGINE_VARIANTS`, train on the CPU and set no SAC setting outside
+    :data:`ENGINE_SAC_SETTINGS` (a ``target_period`` trains with hard target copies).
     """
     if not specs:
         return "a seed group needs at least one run"
@@ -105,8 +113,6 @@ def engine_problem(specs: Sequence[RunSpec]) -> str | None:
             f"variant {first.variant!r} does not run on the batched engine "
             f"(it trains {', '.join(ENGINE_VARIANTS)}); use engine 'sb3'"
         )
-    if first.target_period:
-        return "target_period (hard target copies) is not implemented by the batched engine"
     if first.device != "cpu":
         return f"the batched engine trains on the CPU, received device {first.device!r}"
     extra = sorted(set(first.sac) - ENGINE_SAC_SETTINGS)
@@ -213,7 +219,14 @@ def train_batched(specs: Sequence[RunSpec], *, compile_risk: bool = False) -> li
             gdc["compile_risk"] = True
     envs = gym.make_vec(first.env_id, num_envs=len(specs), **first.env_kwargs)
     try:
-        trainer = BatchedTrainer(envs, [s.seed for s in specs], net_arch=net_arch, **gdc, **kwargs)
+        trainer = BatchedTrainer(
+            envs,
+            [s.seed for s in specs],
+            net_arch=net_arch,
+            target_period=first.target_period or None,
+            **gdc,
+            **kwargs,
+        )
         result = trainer.learn(first.steps)
     finally:
         envs.close()
@@ -241,7 +254,7 @@ def train_batched(specs: Sequence[RunSpec], *, compile_risk: bool = False) -> li
             Trained(
                 agent,
                 log,
-                None,
+                None if trainer.target_period is None else _Syncs(trainer.n_syncs),
                 _Outcomes(result.outcomes[i]),
                 wall / len(specs),
                 peak_rss_mb(),
