@@ -44,8 +44,10 @@ Two paths to the same risk, both through the core:
 Supported settings: every :class:`~gdc_wrappers.config.GDCConfig` except
 ``horizontal=True`` (the core finds the MLP of an ``nn.Module`` critic for it) and
 ``eps_scale="feature_std"`` (the engine has no feature std to scale ``eps`` by), an
-adaptive controller or a fixed ``kappa0``; ``a'`` is always a sample of the policy
-(``next_action="sample"``). GDC-Dynamic's per-sample curvature weight ``c(t)`` comes from
+adaptive controller or a fixed ``kappa0``; ``a'`` of the risk is a sample of the policy
+(``next_action="sample"``, the one the target uses too) or its mean action
+``tanh(mean(s'))`` (``"mean"``: the target then uses the sample of ``next_noise``, as the
+SB3 buffer's target draws its own ``a'``). GDC-Dynamic's per-sample curvature weight ``c(t)`` comes from
 one schedule per seed (``curvature_schedules``: each maps the batch's observation
 histories ``(B, 2, obs_dim)`` = ``[s, s']`` to ``(B,)`` weights, as the SB3 buffer's
 ``curvature_schedule`` does), on either path.
@@ -82,7 +84,8 @@ class ShapedStack:
         kappa: ``(S, B)`` risk (``+inf`` where a sample fell back).
         sigma: ``(S, B)`` switch values.
         kappa0: ``(S,)`` thresholds the batch was shaped with (after the controllers' update).
-        next_actions: ``(S, B, d)`` the ``a'`` of the risk and the target.
+        next_actions: ``(S, B, d)`` the target's ``a'`` (also the risk's, except with
+            ``next_action="mean"``, whose risk reads ``tanh(mean(s'))``).
         next_log_prob: ``(S, B)`` ``log pi(a'|s')``.
         next_q: ``(S, B)`` ``min_k Q_tgt,k(s', a')``.
         fallback_share: ``(S,)`` share of each batch whose risk fell back.
@@ -149,6 +152,7 @@ class StackedAGDC(StackedSAC):
             softplus closed form with a curvature term only), ``"per_seed"`` (one
             :func:`~gdc_wrappers.core.hook.gdc_shaped_rewards` call per seed, any supported
             setting) or ``"auto"`` (stacked where it applies).
+        next_action: ``"sample"`` or ``"mean"``: the risk's ``a'`` (module docstring).
         curvature_schedules: GDC-Dynamic: one callable per seed mapping the batch's
             observation histories ``(B, 2, obs_dim)`` to the curvature weights ``(B,)``
             (e.g. a :class:`~gdc_wrappers.core.schedule.DynamicRiskSchedule`); ``None``
@@ -181,9 +185,12 @@ class StackedAGDC(StackedSAC):
         risk_generators: Sequence[torch.Generator] | None = None,
         risk_path: str = "auto",
         compile_risk: bool = False,
+        next_action: str = "sample",
         curvature_schedules: Sequence[Callable[[torch.Tensor], torch.Tensor]] | None = None,
         **sac_kwargs: Any,
     ) -> None:
+        if next_action not in ("sample", "mean"):
+            raise ValueError(f"next_action must be 'sample' or 'mean', received {next_action!r}")
         config = GDCConfig.coerce(gdc_config)
         if config.eps_scale == "feature_std":
             raise ValueError(
@@ -218,6 +225,7 @@ class StackedAGDC(StackedSAC):
                 )
         super().__init__(n_seeds, obs_dim, action_dim, net_arch, **sac_kwargs)
         self.curvature_schedules = curvature_schedules
+        self.next_action = next_action
         self.gdc_config = config
         self.adaptive = adaptive
         self.compile_risk = compile_risk
@@ -269,6 +277,7 @@ class StackedAGDC(StackedSAC):
         with torch.no_grad():
             mean, log_std = self.dist_params(batch.next_observations)
             next_actions, next_log_prob = squashed_sample(mean, log_std, next_noise)
+            risk_actions = torch.tanh(mean) if self.next_action == "mean" else next_actions
             rewards = batch.rewards.clone()
             kappa = torch.full_like(rewards[..., 0], math.inf)
             sigma = torch.ones_like(rewards[..., 0])
@@ -277,7 +286,7 @@ class StackedAGDC(StackedSAC):
             grad_norm = torch.full_like(kappa, math.nan)
             curvature = torch.full_like(kappa, math.nan)
             next_q: torch.Tensor | None = None
-            if cfg.evaluate_at == "next":
+            if cfg.evaluate_at == "next" and self.next_action == "sample":
                 next_q = torch.full_like(rewards[..., 0], math.nan)
             for s in range(s_n):
                 if not active[s]:
@@ -286,7 +295,7 @@ class StackedAGDC(StackedSAC):
                 out = gdc_shaped_rewards(
                     batch.rewards[s],
                     batch.next_observations[s],
-                    next_actions[s],
+                    risk_actions[s],
                     heads,
                     cfg,
                     generator=self.risk_generators[s],
@@ -359,7 +368,8 @@ class StackedAGDC(StackedSAC):
             mean, log_std = self.dist_params(batch.next_observations)
             next_actions, next_log_prob = squashed_sample(mean, log_std, next_noise)
             if cfg.evaluate_at == "next":
-                obs, acts = batch.next_observations, next_actions
+                obs = batch.next_observations
+                acts = torch.tanh(mean) if self.next_action == "mean" else next_actions
             else:
                 obs, acts = batch.observations, batch.actions
             alive = torch.tensor(active)[:, None, None]
@@ -411,7 +421,7 @@ class StackedAGDC(StackedSAC):
             shaped = torch.where(alive2, shape_reward(rewards, sigma), rewards)
             kappa = torch.where(alive2, kappa, math.inf)
             next_q = pair.min(dim=1).values
-            if cfg.evaluate_at != "next":
+            if cfg.evaluate_at != "next" or self.next_action == "mean":
                 q_next = self.q_values(self.critic_target, batch.next_observations, next_actions)
                 next_q = q_next.min(dim=1).values
         return ShapedStack(

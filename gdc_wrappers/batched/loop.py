@@ -184,6 +184,8 @@ class BatchedTrainer:
             (:class:`~gdc_wrappers.batched.agdc.StackedAGDC`).
         curvature_schedules: for ``"gdc"``, GDC-Dynamic's per-seed curvature schedules
             (:class:`~gdc_wrappers.batched.agdc.StackedAGDC`).
+        next_action: for ``"gdc"``, the risk's ``a'``: ``"sample"`` or ``"mean"``
+            (:class:`~gdc_wrappers.batched.agdc.StackedAGDC`).
         lagrangian: for ``"sac-lag"``, the settings of
             :class:`~gdc_wrappers.batched.lagrangian.StackedSACLagrangian` (``cost_limit``,
             ``episode_length``, ``cost_gamma``, ``lagrange_init``, ``lagrange_lr``,
@@ -220,6 +222,7 @@ class BatchedTrainer:
         adaptive: bool = True,
         compile_risk: bool = False,
         curvature_schedules: Sequence[Any] | None = None,
+        next_action: str = "sample",
         lagrangian: dict[str, Any] | None = None,
         target_entropy: str | float = "auto",
         target_period: int | None = None,
@@ -246,11 +249,14 @@ class BatchedTrainer:
         if algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, received {algorithm!r}")
         if algorithm != "gdc" and (
-            gdc_config is not None or compile_risk or curvature_schedules is not None
+            gdc_config is not None
+            or compile_risk
+            or curvature_schedules is not None
+            or next_action != "sample"
         ):
             raise ValueError(
-                f"gdc_config, compile_risk and curvature_schedules are for algorithm='gdc'; "
-                f"{algorithm!r} takes none of them (it computes no risk)"
+                "gdc_config, compile_risk, curvature_schedules and next_action are for "
+                f"algorithm='gdc'; {algorithm!r} takes none of them (it computes no risk)"
             )
         if algorithm != "sac-lag" and lagrangian is not None:
             raise ValueError(f"lagrangian settings are for algorithm='sac-lag', not {algorithm!r}")
@@ -308,6 +314,7 @@ class BatchedTrainer:
                 risk_generators=risk,
                 compile_risk=compile_risk,
                 curvature_schedules=curvature_schedules,
+                next_action=next_action,
                 **kwargs,
             )
         elif algorithm == "sac-lag":

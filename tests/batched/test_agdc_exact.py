@@ -62,7 +62,7 @@ def _schedule(s):
     return c
 
 
-def _models(n_seeds, arch, config, adaptive, data, schedules=None):
+def _models(n_seeds, arch, config, adaptive, data, schedules=None, next_action="sample"):
     models = []
     for s in range(n_seeds):
         extra = (
@@ -81,6 +81,7 @@ def _models(n_seeds, arch, config, adaptive, data, schedules=None):
             buffer_size=N,
             policy_kwargs={"net_arch": arch},
             device="cpu",
+            next_action=next_action,
             **extra,
         )
         m.set_logger(configure(None, []))
@@ -103,17 +104,22 @@ def _seed(s, t):
     return 5000 * s + t + 11
 
 
-def _engine_inputs(models, data, t):
-    """The rows, the noise of a ~ pi(s) and of a' ~ pi(s') that model s's train(1) uses at step t."""
+def _engine_inputs(models, data, t, next_action="sample"):
+    """The rows, the noise of a ~ pi(s) and of a' ~ pi(s') that model s's train(1) uses at
+    step t. With ``next_action="mean"`` the target's a' is the first draw of torch's global
+    generator (the buffer samples it before the update's a ~ pi(s))."""
     rows, noise, next_noise = [], [], []
     for s, m in enumerate(models):
         # SB3's buffers draw rows from numpy's global generator; the buffer is full: rows 0..N-1
         np.random.seed(_seed(s, t))  # noqa: NPY002
         rows.append(np.random.randint(0, N, size=B))  # noqa: NPY002
-        g = torch.Generator().manual_seed(0)
-        g.set_state(m.gdc_state.generator.get_state())
-        next_noise.append(torch.randn((B, ACT), generator=g, dtype=torch.float32))
         torch.manual_seed(_seed(s, t))
+        if next_action == "mean":
+            next_noise.append(torch.empty(B, ACT).normal_())
+        else:
+            g = torch.Generator().manual_seed(0)
+            g.set_state(m.gdc_state.generator.get_state())
+            next_noise.append(torch.randn((B, ACT), generator=g, dtype=torch.float32))
         noise.append(torch.empty(B, ACT).normal_())
     take = lambda key: torch.as_tensor(np.stack([data[key][s][r] for s, r in enumerate(rows)]))  # noqa: E731
     batch = StackedBatch(
@@ -188,6 +194,10 @@ CONFIG = GDCConfig.preset("softplus", warmup_steps=5, eta=0.05, cost_target=0.01
         ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False, True),
         ([16], CONFIG, True, 20, 1e-4, "stacked", False, True),
         ([16], CONFIG, True, 20, 1e-4, "per_seed", False, True),
+        # the risk at the mean action tanh(mean(s')), the target at its own sample
+        ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False, "mean"),
+        ([16], CONFIG, True, 20, 1e-4, "stacked", False, "mean"),
+        ([16], CONFIG, True, 20, 1e-4, "per_seed", False, "mean"),
     ],
 )
 def test_stacked_agdc_matches_agdcsac(
@@ -195,8 +205,10 @@ def test_stacked_agdc_matches_agdcsac(
 ):
     n_seeds = 2
     data = _data(n_seeds, seed=1)
+    next_action = "mean" if dynamic == "mean" else "sample"
+    dynamic = dynamic is True
     schedules = [_schedule(s) for s in range(n_seeds)] if dynamic else None
-    models = _models(n_seeds, arch, config, adaptive, data, schedules)
+    models = _models(n_seeds, arch, config, adaptive, data, schedules, next_action)
     engine = StackedAGDC(
         n_seeds,
         OBS,
@@ -207,11 +219,12 @@ def test_stacked_agdc_matches_agdcsac(
         risk_path=risk_path,
         compile_risk=compile_risk,
         curvature_schedules=schedules,
+        next_action=next_action,
     )
     copy_from_sb3(engine, models)
     worst = {"kappa": 0.0, "sigma": 0.0, "rewards": 0.0, "params": 0.0}
     for t in range(n_updates):
-        batch, noise, next_noise, costs = _engine_inputs(models, data, t)
+        batch, noise, next_noise, costs = _engine_inputs(models, data, t, next_action)
         for s, m in enumerate(models):
             np.random.seed(_seed(s, t))  # noqa: NPY002
             torch.manual_seed(_seed(s, t))

@@ -104,7 +104,7 @@ def test_settings_of_another_algorithm_are_refused():
     with pytest.raises(ValueError, match="lagrangian settings are for algorithm='sac-lag'"):
         BatchedTrainer(envs, [0, 1], lagrangian={"cost_limit": 1.0})
     with pytest.raises(
-        ValueError, match="gdc_config, compile_risk and curvature_schedules are for algorithm='gdc'"
+        ValueError, match="gdc_config, compile_risk, curvature_schedules and next_action are for"
     ):
         BatchedTrainer(envs, [0, 1], algorithm="sac-lag", compile_risk=True)
     with pytest.raises(ValueError, match="pass lagrangian=\\{'episode_length': T\\}"):

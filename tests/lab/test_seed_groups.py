@@ -127,6 +127,9 @@ def test_what_the_engine_does_not_train_is_refused_before_any_work():
     assert "ppo-lag" in engine_problem([trap_spec("ppo-lag", 0, base)])
     assert "use_sde" in engine_problem([trap_spec("sac", 0, TrapSetting(sac={"use_sde": True}))])
     assert "distinct" in engine_problem([trap_spec("sac", 0, base)] * 2)
+    mean = TrapSetting.from_dict({**base.to_dict(), "sac": {"next_action": "mean"}})
+    assert engine_problem([trap_spec("agdc", 0, mean)]) is None
+    assert "not of 'sac'" in engine_problem([trap_spec("sac", 0, mean)])
     other = TrapSetting.from_dict({**base.to_dict(), "steps": 999})
     assert "only in seed" in engine_problem([trap_spec("sac", 0, base), trap_spec("sac", 1, other)])
     with pytest.raises(SettingError, match="engine"):

@@ -50,7 +50,8 @@ __all__ = ["ENGINE_SAC_SETTINGS", "ENGINE_VARIANTS", "engine_problem", "train_ba
 ENGINE_VARIANTS: tuple[str, ...] = ("sac", *GDC_VARIANTS, "gdc-dynamic", "sac-lag")
 
 #: SAC keyword settings the engine implements (SB3's defaults for the rest: one gradient
-#: step per env step, Polyak every update, ``target_entropy = -dim(A)``, no gSDE).
+#: step per env step, Polyak every update, ``target_entropy = -dim(A)``, no gSDE);
+#: ``next_action`` is a GDC variant's.
 ENGINE_SAC_SETTINGS: frozenset[str] = frozenset(
     {
         "learning_rate",
@@ -61,6 +62,7 @@ ENGINE_SAC_SETTINGS: frozenset[str] = frozenset(
         "ent_coef",
         "buffer_size",
         "policy_kwargs",
+        "next_action",
     }
 )
 
@@ -115,6 +117,8 @@ def engine_problem(specs: Sequence[RunSpec]) -> str | None:
         )
     if first.device != "cpu":
         return f"the batched engine trains on the CPU, received device {first.device!r}"
+    if "next_action" in first.sac and first.variant in ("sac", "sac-lag"):
+        return f"next_action is a setting of the GDC variants, not of {first.variant!r}"
     extra = sorted(set(first.sac) - ENGINE_SAC_SETTINGS)
     if extra:
         return (
