@@ -148,52 +148,28 @@ CONFIG = GDCConfig.preset("softplus", warmup_steps=5, eta=0.05, cost_target=0.01
 
 
 @pytest.mark.parametrize(
-    "arch, config, adaptive, n_updates, tol, risk_path, compile_risk, dynamic",
+    "arch, config, adaptive, n_updates, tol, risk_path, compile_risk, mode",
     [
-        ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False, False),
-        ([64, 64], CONFIG, True, 1, 1e-5, "per_seed", False, False),
-        ([16], CONFIG, True, 50, 1e-4, "stacked", False, False),
-        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", False, False),
-        ([64, 64], CONFIG, True, 50, 1e-4, "per_seed", False, False),
-        (
-            [16],
-            CONFIG.replace(kappa0=1.0),
-            False,
-            20,
-            1e-4,
-            "auto",
-            False,
-            False,
-        ),  # fixed threshold
-        (
-            [16],
-            CONFIG.replace(c=0.0),
-            True,
-            20,
-            1e-4,
-            "auto",
-            False,
-            False,
-        ),  # gradient only: per seed
-        (
-            [16],
-            CONFIG.replace(use_gradient=False),
-            True,
-            20,
-            1e-4,
-            "auto",
-            False,
-            False,
-        ),  # curvature only
-        ([16], CONFIG.replace(controller_direction="paper"), True, 20, 1e-4, "auto", False, False),
-        ([16], CONFIG.replace(kappa_max_mode="running"), True, 20, 1e-4, "auto", False, False),
-        ([16], CONFIG.replace(evaluate_at="current"), True, 20, 1e-4, "auto", False, False),
+        ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False, None),
+        ([64, 64], CONFIG, True, 1, 1e-5, "per_seed", False, None),
+        ([16], CONFIG, True, 50, 1e-4, "stacked", False, None),
+        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", False, None),
+        ([64, 64], CONFIG, True, 50, 1e-4, "per_seed", False, None),
+        # fixed threshold
+        ([16], CONFIG.replace(kappa0=1.0), False, 20, 1e-4, "auto", False, None),
+        # gradient only: per seed
+        ([16], CONFIG.replace(c=0.0), True, 20, 1e-4, "auto", False, None),
+        # curvature only
+        ([16], CONFIG.replace(use_gradient=False), True, 20, 1e-4, "auto", False, None),
+        ([16], CONFIG.replace(controller_direction="paper"), True, 20, 1e-4, "auto", False, None),
+        ([16], CONFIG.replace(kappa_max_mode="running"), True, 20, 1e-4, "auto", False, None),
+        ([16], CONFIG.replace(evaluate_at="current"), True, 20, 1e-4, "auto", False, None),
         # the closed form through torch.compile: the same updates to float rounding
-        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", True, False),
+        ([64, 64], CONFIG, True, 50, 1e-4, "stacked", True, None),
         # GDC-Dynamic: a per-sample curvature weight from each seed's own schedule
-        ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False, True),
-        ([16], CONFIG, True, 20, 1e-4, "stacked", False, True),
-        ([16], CONFIG, True, 20, 1e-4, "per_seed", False, True),
+        ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False, "dynamic"),
+        ([16], CONFIG, True, 20, 1e-4, "stacked", False, "dynamic"),
+        ([16], CONFIG, True, 20, 1e-4, "per_seed", False, "dynamic"),
         # the risk at the mean action tanh(mean(s')), the target at its own sample
         ([64, 64], CONFIG, True, 1, 1e-5, "stacked", False, "mean"),
         ([16], CONFIG, True, 20, 1e-4, "stacked", False, "mean"),
@@ -201,13 +177,14 @@ CONFIG = GDCConfig.preset("softplus", warmup_steps=5, eta=0.05, cost_target=0.01
     ],
 )
 def test_stacked_agdc_matches_agdcsac(
-    arch, config, adaptive, n_updates, tol, risk_path, compile_risk, dynamic
+    arch, config, adaptive, n_updates, tol, risk_path, compile_risk, mode
 ):
+    """``mode``: ``None``, ``"dynamic"`` (GDC-Dynamic's schedules) or ``"mean"`` (the
+    risk's a' is the mean action)."""
     n_seeds = 2
     data = _data(n_seeds, seed=1)
-    next_action = "mean" if dynamic == "mean" else "sample"
-    dynamic = dynamic is True
-    schedules = [_schedule(s) for s in range(n_seeds)] if dynamic else None
+    next_action = "mean" if mode == "mean" else "sample"
+    schedules = [_schedule(s) for s in range(n_seeds)] if mode == "dynamic" else None
     models = _models(n_seeds, arch, config, adaptive, data, schedules, next_action)
     engine = StackedAGDC(
         n_seeds,
