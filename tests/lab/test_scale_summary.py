@@ -10,11 +10,16 @@ from gdc_wrappers.lab.reports.scale import summarize_scale
 from gdc_wrappers.lab.settings import BUDGETS
 
 
-def _record(variant, seed, steps, success, at2, first=None):
+def _record(variant, seed, steps, success, at2, first=None, clearance=None):
     by_risk = {k: {"success_rate": success, "violation_rate": 0.0} for k in ("0", "0.25", "1")}
+    by_risk["0.25"]["median_clearance"] = clearance
     by_risk["2"] = {"success_rate": at2, "violation_rate": 1.0 - at2}
     return {
-        "job": {"variant": variant, "seed": seed, "setting": {"steps": steps, "engine": "batched"}},
+        "job": {
+            "variant": variant,
+            "seed": seed,
+            "setting": {"steps": steps, "engine": "batched", "env_kwargs": {"risk": 0.25}},
+        },
         "result": {
             "success_rate": success,
             "by_risk": by_risk,
@@ -59,3 +64,12 @@ def test_finishing_seeds_and_fisher_against_sac_per_length(tmp_path):
     assert any(
         "| agdc | 100 |" in line and "3 of 10" in line and "4 of 10" in line for line in lines
     )
+
+
+def test_clearance_is_the_seeds_median_approach_at_the_training_risk(tmp_path):
+    records = [_record("sac", s, 100, 1.0, 0.0, clearance=0.01 * s) for s in range(4)]
+    records += [_record("agdc", s, 100, 1.0, 1.0) for s in range(2)]  # not recorded
+    summary = summarize_scale(records, tmp_path, BUDGETS["tiny"])
+    sac = summary["scale"]["sac"]["100"]["clearance"]
+    assert sac["mean"] == pytest.approx(0.015) and sac["n"] == 4
+    assert summary["scale"]["agdc"]["100"]["clearance"] is None

@@ -4,8 +4,9 @@ Functions:
     * :func:`summarize_scale` - per row and training length: success at the training risk
       and at risk 2 (mean over seeds, 95% bootstrap CI, in %), violations at risk 2, the
       seeds that finish (success >= 50%) at each, the seeds that reached the goal while
-      training, Fisher's exact test of each count against SAC's at the same length;
-      Fig. 2(d) per length; a CSV, a figure.
+      training, Fisher's exact test of each count against SAC's at the same length, and
+      how close the seeds' paths pass the death zone at the training risk (each seed's
+      median closest approach, mean over seeds); Fig. 2(d) per length; a CSV, a figure.
 
 A seed's success on the Optimal Trap is nearly all-or-nothing, so the seeds that finish
 are the natural count for a two-sample test; Fisher's exact test compares a row's count
@@ -39,6 +40,19 @@ def _pct(values: Sequence[float]) -> dict[str, float]:
     return {k: (100.0 * v if k != "n" else v) for k, v in c.items()}
 
 
+def _clearance(records: Sequence[dict[str, Any]]) -> dict[str, float] | None:
+    """Mean over seeds (95% bootstrap CI) of each seed's median closest approach to the
+    death zone at its training risk (``env_kwargs["risk"]``; ``None`` where no seed
+    recorded it)."""
+    values = []
+    for r in records:
+        risk = (r["job"]["setting"].get("env_kwargs") or {}).get("risk")
+        ev = None if risk is None else r["result"]["by_risk"].get(risk_key(float(risk)))
+        if ev is not None and ev.get("median_clearance") is not None:
+            values.append(float(ev["median_clearance"]))
+    return ci(values) if values else None
+
+
 def _cell(records: Sequence[dict[str, Any]], risks: Sequence[str]) -> dict[str, Any]:
     res = [r["result"] for r in records]
     at2 = [x["by_risk"][risk_key(2.0)] for x in res]
@@ -52,6 +66,7 @@ def _cell(records: Sequence[dict[str, Any]], risks: Sequence[str]) -> dict[str, 
         "finishing": (sum(v >= FINISH_SHARE for v in nominal), len(nominal)),
         "finishing_risk2": (sum(v >= FINISH_SHARE for v in hard), len(hard)),
         "reached": _reached(records),
+        "clearance": _clearance(records),
         "by_risk_success_pct": {
             k: _pct([float(x["by_risk"][k]["success_rate"]) for x in res]) for k in risks
         },
@@ -67,7 +82,7 @@ def _reached(records: Sequence[dict[str, Any]]) -> tuple[int, int] | None:
 
 
 def summarize_scale(records: Sequence[dict[str, Any]], out: Path, budget: Any) -> dict[str, Any]:
-    """``scale`` maps variant -> training steps -> :func:`_cell` with ``p_vs_sac``,
+    """``scale`` maps variant -> training steps -> :func:`_cell` (``clearance``: :func:`_clearance`) with ``p_vs_sac``,
     ``p_vs_sac_risk2`` and ``p_reached_vs_sac`` (Fisher: finishing seeds at the training
     risk and at risk 2, seeds reaching the goal while training; ``None`` for SAC, without
     SAC at that length, or without training-episode counts); files ``scale.csv``,
@@ -119,6 +134,9 @@ def summarize_scale(records: Sequence[dict[str, Any]], out: Path, budget: Any) -
                     "p_reached_vs_sac": ""
                     if c["p_reached_vs_sac"] is None
                     else round(c["p_reached_vs_sac"], 4),
+                    "median_clearance": ""
+                    if c["clearance"] is None
+                    else round(c["clearance"]["mean"], 4),
                 }
             )
     write_csv(out / "scale.csv", rows)
