@@ -226,6 +226,7 @@ def run(args: argparse.Namespace) -> int:
         print("reading (training risk; violations at the highest risk):")
         for line in outcome.reading:
             print(f"  {line}")
+    print(outcome.result["budget"])
     ended = controller_lines(outcome.runs)
     if ended:
         print("where the A-GDC controller ended (each run's last logged batch):")

@@ -267,6 +267,7 @@ def run_compare(
         "summary": summary,
         "summary_by_risk": by_risk,
         "reading": outcome.reading,
+        "budget": comparison.budget_note(opts.steps, summary),
         "runs": runs,
         "n_cached_runs": outcome.n_cached,
         "wall_seconds": time.perf_counter() - wall,

@@ -71,6 +71,7 @@ from .settings import (
     SAFETY_CACHE,
     SAFETY_EXPERIMENTS,
     SAFETY_ROWS,
+    SOURCE_SEEDS,
     TABLE_TASKS,
     Budget,
     SafetyBudget,
@@ -385,8 +386,6 @@ def _row_label(job: Job) -> str:
 
 #: Table 3's rows that run at the source's seed count (``scale``).
 SCALE_ROWS = ("sac", "agdc", "agdc-running", "gdc-fixed")
-#: The source's seeds per row (Section 5).
-SOURCE_SEEDS = 30
 #: ``scale``'s training lengths, in multiples of the budget's steps.
 SCALE_FACTORS = (1, 4)
 

@@ -22,6 +22,8 @@ Values:
     * :data:`ENGINES` - the training engines a trap job names.
     * :data:`ESTIMATORS`, :data:`DEFAULT_ESTIMATOR` - the curvature estimators a trap job names.
     * :data:`BUDGETS`, :data:`SAFETY_BUDGETS` - the budget levels.
+    * :data:`SOURCE_STEPS`, :data:`SOURCE_SEEDS` - the source's own budget, what every
+      printed number is measured against.
     * :data:`ONPOLICY_VARIANTS`, :data:`SAC_BASED_VARIANTS` - which variants take which settings.
     * :data:`TABLE_TASKS`, :data:`SAFETY_ROWS`, :data:`SAFETY_EXPERIMENTS`,
       :data:`SAFETY_CACHE` - the Safety-Gymnasium tables' tasks, rows and shared cache.
@@ -56,6 +58,8 @@ __all__ = [
     "SAFETY_EXPERIMENTS",
     "SAFETY_ROWS",
     "SETTINGS",
+    "SOURCE_SEEDS",
+    "SOURCE_STEPS",
     "TABLE_TASKS",
     "Budget",
     "CompareSetting",
@@ -70,6 +74,13 @@ __all__ = [
     "row_label",
 ]
 
+
+#: The source's training steps per run: its Safety-Gymnasium tables say "1M steps, 30
+#: seeds" (Tables 1, 2); it states no budget for the Optimal Trap, so the trap's runs are
+#: measured against the same.
+SOURCE_STEPS = 1_000_000
+#: The source's seeds per row (Section 5).
+SOURCE_SEEDS = 30
 
 #: Training engines of the trap and safety jobs: ``"sb3"`` (one Stable-Baselines3 model per job) and
 #: ``"batched"`` (:mod:`gdc_wrappers.batched`: the seeds of one setting in one process).

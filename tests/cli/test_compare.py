@@ -88,6 +88,10 @@ def test_compare_writes_table_json_and_figure(
 
     assert result["reading"] == reading(result["summary"], result["summary_by_risk"])
     assert len(result["reading"]) == 2 and all(line in printed for line in result["reading"])
+    # ... and what they rest on: 1,100 steps of the source's 1,000,000, 2 of its 30 seeds
+    assert result["budget"] in printed
+    assert result["budget"].startswith("budget-bound: 1,100 training steps per run (0.1% of")
+    assert "and 2 seed(s) per variant (the source: 30)" in result["budget"]
     # One line per A-GDC run on where its controller ended, from the run's gdc_final
     # (1100 steps: 100 updates, inside the 500-update warm-up); none for plain SAC.
     lines = printed.splitlines()

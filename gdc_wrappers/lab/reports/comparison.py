@@ -5,6 +5,7 @@ Functions:
     * :func:`summarize_by_risk` - the same for success and violations at each risk level.
     * :func:`format_table` / :func:`format_risk_table` - the printed tables.
     * :func:`plot_success_vs_risk` - success against the environment's risk (Fig. 2(d)'s view).
+    * :func:`budget_note` - the line that says what budget the numbers rest on.
 
 A run's result is what :func:`gdc_wrappers.lab.runner.jobs.compare_job` returns: every
 evaluation episode at the training risk (``eval``) and at each risk of the grid
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "budget_note",
     "format_risk_table",
     "format_table",
     "plot_success_vs_risk",
@@ -129,6 +131,28 @@ def reading(
                     f"{b['mean']:.2f}: " + _order(other, a, base, b, n)
                 )
     return lines
+
+
+def budget_note(steps: int, summary: dict[str, dict[str, Any]]) -> str:
+    """What the comparison's numbers rest on, against the source's budget.
+
+    Example:
+        >>> print(budget_note(12_000, {"sac": {"n_seeds": 3}, "agdc": {"n_seeds": 3}})[:72])
+        budget-bound: 12,000 training steps per run (1.2% of the source's 1,000,
+    """
+    from ..settings import SOURCE_SEEDS, SOURCE_STEPS
+
+    counts = sorted({int(e["n_seeds"]) for e in summary.values()})
+    if not counts:
+        seeds = "no"
+    else:
+        seeds = str(counts[0]) if counts[0] == counts[-1] else f"{counts[0]}-{counts[-1]}"
+    return (
+        f"budget-bound: {steps:,} training steps per run ({100 * steps / SOURCE_STEPS:.1f}% of "
+        f"the source's {SOURCE_STEPS:,}) and {seeds} seed(s) per variant (the source: "
+        f"{SOURCE_SEEDS}): a reading of this budget, not a verdict on GDC (RESULTS.md shows "
+        "the trap's answer changing with the training length)"
+    )
 
 
 def format_table(summary: dict[str, dict[str, Any]]) -> str:
