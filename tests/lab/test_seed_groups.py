@@ -234,6 +234,9 @@ def test_sac_lagrangian_groups_train_the_settings_the_sb3_path_builds(tmp_path):
         progress=False,
     )
     assert [r["result"]["engine"] for r in records] == ["batched", "batched"]
+    final = records[0]["result"]["lagrangian_final"]
+    assert final["cost_limit"] == 0.05 and final["numerical_fallbacks"] == 0.0
+    assert final["lambda"] == pytest.approx(trained[0].agent.lagrange.value, rel=1e-6)
 
 
 def test_gdc_dynamic_groups_fit_each_seeds_predictor_and_schedule_its_curvature():

@@ -17,7 +17,9 @@ the SAC settings of :func:`~gdc_wrappers.lab.runner.agents.sac_kwargs` and, for 
 variant, the config of :func:`~gdc_wrappers.lab.runner.agents.gdc_setup`, as the SB3 path
 builds them; SAC-Lagrangian's settings (its preset's, with the lab's shared SAC settings,
 as :func:`~gdc_wrappers.lab.runner.agents.build_agent` resolves them) are read off the SB3
-model the SB3 path would train, so both engines train the same settings. What the SB3
+model the SB3 path would train, so both engines train the same settings, and its record
+adds ``lagrangian_final`` (the multiplier, the cost estimate and the count of non-finite
+estimates its multiplier skipped). What the SB3
 path's callbacks record comes from the engine: the GDC
 statistics of the last update (:meth:`~gdc_wrappers.batched.BatchedTrainer.gdc_stats`)
 and the training episodes' outcomes. Each seed's ``train_seconds`` is its share of the
@@ -251,6 +253,9 @@ def train_batched(specs: Sequence[RunSpec], *, compile_risk: bool = False) -> li
         extra: dict[str, Any] = {"engine": "batched", "engine_group": group}
         if fitted:
             extra.update(fitted[i][1])
+        if gdc["algorithm"] == "sac-lag":
+            # the multiplier, cost estimate and skipped (non-finite) estimates at the end
+            extra["lagrangian_final"] = trainer.lagrangian_stats(i)
         if i in failures:
             extra["engine_failure"] = {"step": failures[i].step, "reason": failures[i].reason}
         log = _Log(trainer.gdc_stats(i)) if gdc["algorithm"] == "gdc" else None
