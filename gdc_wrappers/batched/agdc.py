@@ -399,10 +399,15 @@ class StackedAGDC(StackedSAC):
                 c=None if c is None else c[:, None, :].expand(s_n, 2, b_n).reshape(-1),
             )
             pair = values.reshape(s_n, 2, b_n)
-            owner = torch.nan_to_num(pair, nan=-torch.inf).argmin(dim=1, keepdim=True)
+            # each sample's smaller critic (a NaN value counts as the smallest); critic 1
+            # only where strictly smaller, the first minimum as argmin picks it (a
+            # comparison: argmin over a length-2 axis is a slow strided reduction)
+            safe = torch.nan_to_num(pair, nan=-torch.inf)
+            second = safe[:, 1] < safe[:, 0]
 
             def pick(t: torch.Tensor) -> torch.Tensor:
-                return t.reshape(s_n, 2, b_n).gather(1, owner)[:, 0]
+                t = t.reshape(s_n, 2, b_n)
+                return torch.where(second, t[:, 1], t[:, 0])
 
             kappa, fallback = pick(risk.kappa), pick(risk.fallback)
             kappa0 = torch.full((s_n,), math.nan, dtype=torch.float64)
