@@ -37,6 +37,7 @@ DEFAULTS: dict[str, Any] = {
     "env_risk": None,
     "out": "gdc_compare",
     "device": "cpu",
+    "engine": "sb3",
 }
 
 
@@ -130,6 +131,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="torch device of the agents: cpu, cuda, auto (default: %(default)s)",
     )
     p.add_argument(
+        "--engine",
+        choices=("sb3", "batched"),
+        default=d["engine"],
+        help="sb3: one Stable-Baselines3 model per run; batched: the seeds of a variant "
+        "trained together on the seed-batched engine (CPU, 3-4x the throughput; a seed is "
+        "another draw than on sb3; the on-policy baselines stay on sb3) "
+        "(default: %(default)s)",
+    )
+    p.add_argument(
         "--plot",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -198,6 +208,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(err)) from None
     out = check_output_dir(args.out, "--out")
     check_env(args.env)
+    if args.engine == "batched" and args.device != "cpu":
+        raise UsageError(f"--engine batched trains on the CPU, not --device {args.device!r}")
     if args.env_risk is not None and "OptimalTrap" not in args.env:
         raise UsageError(f"--env-risk needs an Optimal Trap (a risk argument), not {args.env!r}")
     opts = CompareOptions(
@@ -213,6 +225,7 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         jobs=args.jobs,
         plot=args.plot,
+        engine=args.engine,
     )
     outcome = run_compare(opts)
     if outcome is None:

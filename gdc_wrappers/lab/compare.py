@@ -40,7 +40,9 @@ class CompareOptions:
 
     ``env_risk`` is the training risk of an Optimal Trap (``None``: its nominal risk);
     ``eval_risks`` the evaluation grid (empty for an environment without a ``risk``
-    argument); ``jobs`` the worker processes (1: everything in this process).
+    argument); ``jobs`` the worker processes (1: everything in this process);
+    ``engine`` ``"sb3"`` (one SB3 model per run) or ``"batched"`` (the seeds of a variant
+    trained together on the seed-batched engine, the risk's closed form compiled).
     """
 
     variants: tuple[str, ...]
@@ -55,6 +57,7 @@ class CompareOptions:
     device: str = "cpu"
     jobs: int = 2
     plot: bool = True
+    engine: str = "sb3"
 
     @property
     def is_trap(self) -> bool:
@@ -105,9 +108,16 @@ def _uses_gdc(variant: str) -> bool:
 
 def compare_jobs(opts: CompareOptions) -> list[Job]:
     """One ``"compare"`` job per (variant, seed); the first seed keeps evaluation paths and,
-    for the first GDC variant, the risk field; slowest runs first, so that a pool does not
-    end on one long straggler."""
+    for the first GDC variant, the risk field (on the batched engine every seed does, so
+    that a variant's seeds share one setting and train as one group); slowest runs first,
+    so that a pool does not end on one long straggler. With ``engine="batched"`` the
+    variants the engine does not train (the on-policy baselines) stay on SB3."""
     from gdc_envs import TRAP_CALIBRATION
+
+    from .runner.engine import ENGINE_VARIANTS
+
+    def batched(variant: str) -> bool:
+        return opts.engine == "batched" and variant in ENGINE_VARIANTS
 
     first = opts.seeds[0]
     jobs = [
@@ -124,12 +134,19 @@ def compare_jobs(opts: CompareOptions) -> list[Job]:
                 device=opts.device,
                 eval_episodes=opts.eval_episodes,
                 config=DEFAULT_CONFIG.to_dict() if _uses_gdc(v) else None,
-                keep_paths=min(5, opts.eval_episodes) if s == first else 0,
+                keep_paths=min(5, opts.eval_episodes) if (s == first or batched(v)) else 0,
                 field_size=64
-                if (v == opts.field_variant and s == first and opts.plot and opts.is_trap)
+                if (
+                    v == opts.field_variant
+                    and (s == first or batched(v))
+                    and opts.plot
+                    and opts.is_trap
+                )
                 else 0,
                 model_dir=str(opts.out / "models"),
                 calibration=TRAP_CALIBRATION if opts.is_trap else None,
+                engine="batched" if batched(v) else None,
+                compile_risk=True if batched(v) else None,
             ),
         )
         for v in opts.variants
@@ -228,6 +245,7 @@ def run_compare(
     log(
         f"gdc compare: {len(jobs)} runs ({', '.join(opts.variants)} x seeds {list(opts.seeds)}), "
         f"{opts.steps} steps each, net={opts.net}{risk_text}, {opts.jobs} job(s)"
+        + (", batched engine" if opts.engine == "batched" else "")
     )
     records, partial = _records(opts, jobs, log)
     if partial and not records:
@@ -261,6 +279,7 @@ def run_compare(
             "env_kwargs": opts.env_kwargs,
             "device": opts.device,
             "jobs": opts.jobs,
+            "engine": opts.engine,
             "gdc_config": DEFAULT_CONFIG.to_dict(),
         },
         "partial": partial,

@@ -260,8 +260,13 @@ class CompareSetting(JobSetting):
 
     ``env_id`` is stored as ``"env"``; ``config`` is a whole GDC config dict (``None`` for
     the variants without GDC); ``eval_risks`` may be empty (an environment without a
-    ``risk`` argument); ``model_dir`` is where the trained model is saved.
+    ``risk`` argument); ``model_dir`` is where the trained model is saved; ``engine`` and
+    ``compile_risk`` as a trap setting's (absent: SB3).
     """
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _check_engine("compare", self.engine, self.compile_risk)
 
     KIND: ClassVar[str] = "compare"
     ALIASES: ClassVar[dict[str, str]] = {"env_id": "env"}
@@ -278,6 +283,8 @@ class CompareSetting(JobSetting):
     field_size: int
     model_dir: str | None
     calibration: str | None = None
+    engine: str | None = None
+    compile_risk: bool | None = None
 
 
 @dataclass(frozen=True, kw_only=True)

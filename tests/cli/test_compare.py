@@ -122,6 +122,28 @@ def test_compare_keeps_finished_runs_and_resumes(
     assert second["runs"][1]["seed"] == 1
 
 
+def test_compare_on_the_batched_engine_trains_each_variant_as_one_group(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["compare", "--variants", "sac,agdc,pcpo", "--seeds", "0-1", "--steps", "1100"]
+    args += ["--eval-episodes", "2", "--eval-risks", "0.25,2", "--jobs", "1", "--out"]
+    assert main([*args, str(tmp_path), "--engine", "batched"]) == 0
+    printed = capsys.readouterr().out
+    assert "batched engine" in printed and "budget-bound" in printed
+    result = json.loads((tmp_path / "compare.json").read_text())
+    assert result["settings"]["engine"] == "batched"
+    runs = {(r["variant"], r["seed"]): r for r in result["runs"]}
+    for v in ("sac", "agdc"):  # one seed group per variant, every seed its own record
+        assert [runs[(v, s)]["engine_group"]["seeds"] for s in (0, 1)] == [[0, 1], [0, 1]]
+        assert all(runs[(v, s)]["engine"] == "batched" for s in (0, 1))
+    assert "engine" not in runs[("pcpo", 0)]  # an on-policy baseline stays on SB3
+    # every A-GDC seed keeps its risk field (one setting per group); the models evaluate
+    assert all("field" in runs[("agdc", s)] for s in (0, 1))
+    assert runs[("agdc", 1)]["gdc_final"]["timesteps"] == 1100.0
+    assert (tmp_path / "models" / "agdc_seed1.zip").is_file()
+    assert (tmp_path / "compare.png").is_file()
+
+
 def test_compare_refuses_bad_risks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     for bad in ("a,b", "-1", "nan", "0,,1", "1,"):
         with pytest.raises(SystemExit) as err:

@@ -9,8 +9,9 @@ Functions (registered with :mod:`gdc_wrappers.lab.runner.sweep` under their job 
     * :func:`safety_job` - ``"safety"``: train one variant on a Safety-Gymnasium task and
       record return, violations per 1,000 steps, time, throughput and peak memory.
     * :func:`scripted_job` - ``"scripted"``: episodes of a scripted reference policy.
-    * :func:`trap_group_job`, :func:`safety_group_job` - the ``"trap"`` or ``"safety"`` jobs
-      of one seed group (``engine="batched"``) trained together on the batched engine
+    * :func:`trap_group_job`, :func:`safety_group_job`, :func:`compare_group_job` - the
+      ``"trap"``, ``"safety"`` or ``"compare"`` jobs of one seed group
+      (``engine="batched"``) trained together on the batched engine
       (:data:`~gdc_wrappers.lab.runner.sweep.GROUP_JOBS`).
 
 Functions (a typed setting as a :class:`~gdc_wrappers.lab.runner.train.RunSpec`, an
@@ -59,6 +60,7 @@ from .train import (
 
 __all__ = [
     "ENGINE_KINDS",
+    "compare_group_job",
     "compare_job",
     "compare_spec",
     "safety_group_job",
@@ -318,6 +320,44 @@ def _save_model(run: Run, s: CompareSetting, variant: str, seed: int) -> str:
     return str(path)
 
 
+def _compare_result(run: Run, s: CompareSetting) -> dict[str, Any]:
+    """A compare job's result from its trained and evaluated run (:func:`compare_job`)."""
+    from .probes import risk_field
+
+    spec, agent = run.spec, run.trained.agent
+    result: dict[str, Any] = {
+        "variant": spec.variant,
+        "seed": spec.seed,
+        "steps": s.steps,
+        "train_seconds": run.trained.train_seconds,
+        "eval": run.at_training,
+    }
+    by_risk = {k: {m: v for m, v in ev.items() if m != "paths"} for k, ev in run.by_risk.items()}
+    if by_risk:
+        result["by_risk"] = by_risk
+    if (final := _gdc_final(run)) is not None:
+        result["gdc_final"] = final
+        result["gdc_config"] = agent.replay_buffer.gdc_state.config.to_dict()
+    if s.field_size and run.trained.gdc is not None:  # a GDC variant
+        X, Y, kappa = risk_field(
+            agent,
+            agent.replay_buffer.gdc_state.config,
+            agent.get_env().envs[0].unwrapped,
+            size=s.field_size,
+        )
+        result["field"] = {
+            "X": X.tolist(),
+            "Y": Y.tolist(),
+            "kappa": [[json_float(v) for v in row] for row in kappa],
+        }
+    if s.model_dir:
+        result["model"] = _save_model(run, s, spec.variant, spec.seed)
+    if "engine" in run.trained.extra:  # the batched engine: its name and the seed group
+        result["engine"] = run.trained.extra["engine"]
+        result["engine_group"] = run.trained.extra["engine_group"]
+    return result
+
+
 @register_job("compare")
 def compare_job(job: Job) -> dict[str, Any]:
     """Train ``job.variant`` (:class:`~gdc_wrappers.lab.settings.CompareSetting`), evaluate
@@ -325,46 +365,35 @@ def compare_job(job: Job) -> dict[str, Any]:
 
     The result keeps every evaluation episode (``eval`` at the training risk with its
     paths, ``by_risk`` without), the GDC callback's last statistics and config, the risk
-    field of a GDC variant where ``field_size`` asks for it, and the model's path.
+    field of a GDC variant where ``field_size`` asks for it, and the model's path. A
+    setting with ``engine="batched"`` runs as a seed group of one
+    (:func:`compare_group_job`).
     """
-    from .probes import risk_field
-
     s = CompareSetting.from_dict(job.setting)
+    if s.engine == "batched":
+        (result,) = compare_group_job([job])
+        if isinstance(result, BaseException):
+            raise result
+        return result
     start = time.perf_counter()
     with one_torch_thread():
-        run = train_and_evaluate(compare_spec(job.variant, job.seed, s))
-        agent = run.trained.agent
-        result: dict[str, Any] = {
-            "variant": job.variant,
-            "seed": job.seed,
-            "steps": s.steps,
-            "train_seconds": run.trained.train_seconds,
-            "eval": run.at_training,
-        }
-        by_risk = {
-            k: {m: v for m, v in ev.items() if m != "paths"} for k, ev in run.by_risk.items()
-        }
-        if by_risk:
-            result["by_risk"] = by_risk
-        if (final := _gdc_final(run)) is not None:
-            result["gdc_final"] = final
-            result["gdc_config"] = agent.replay_buffer.gdc_state.config.to_dict()
-        if s.field_size and run.trained.gdc is not None:  # a GDC variant
-            X, Y, kappa = risk_field(
-                agent,
-                agent.replay_buffer.gdc_state.config,
-                agent.get_env().envs[0].unwrapped,
-                size=s.field_size,
-            )
-            result["field"] = {
-                "X": X.tolist(),
-                "Y": Y.tolist(),
-                "kappa": [[json_float(v) for v in row] for row in kappa],
-            }
-        if s.model_dir:
-            result["model"] = _save_model(run, s, job.variant, job.seed)
+        result = _compare_result(train_and_evaluate(compare_spec(job.variant, job.seed, s)), s)
     result["seconds"] = time.perf_counter() - start
     return result
+
+
+def compare_group_job(jobs: list[Job]) -> list[dict[str, Any] | BaseException]:
+    """The compare jobs of one seed group (one variant and setting, ``engine="batched"``)
+    trained together on the batched engine, then each evaluated, probed and saved as
+    :func:`compare_job` does; on one torch thread. Each result is :func:`compare_job`'s
+    with ``engine`` and ``engine_group`` (its ``seconds`` the group's share per seed); a
+    seed that diverged gets a :class:`RuntimeError` naming its step and reason."""
+    start = time.perf_counter()
+    out = _group_results(jobs, "compare", _compare_result)
+    for result in out:
+        if isinstance(result, dict):
+            result["seconds"] = (time.perf_counter() - start) / len(jobs)
+    return out
 
 
 # -------------------------------------------------------------------- safety
@@ -451,4 +480,5 @@ def safety_group_job(jobs: list[Job]) -> list[dict[str, Any] | BaseException]:
 ENGINE_KINDS: dict[str, tuple[Any, Callable[[str, int, Any], RunSpec]]] = {
     "trap": (TrapSetting, trap_spec),
     "safety": (SafetySetting, safety_spec),
+    "compare": (CompareSetting, compare_spec),
 }

@@ -127,6 +127,7 @@ class Job:
 GROUP_JOBS: dict[str, str] = {
     "trap": "gdc_wrappers.lab.runner.jobs:trap_group_job",
     "safety": "gdc_wrappers.lab.runner.jobs:safety_group_job",
+    "compare": "gdc_wrappers.lab.runner.jobs:compare_group_job",
 }
 
 #: Job names of the experiments -> ``"module:function"``, resolved when a job runs.
