@@ -426,7 +426,10 @@ def _scale_section(s: dict[str, Any], out: Path) -> list[str]:
     b = s["budget"]
 
     def p(x: float | None) -> str:
-        return "-" if x is None else f"{x:.3f}"
+        return "-" if x is None else f"{x:.3f}" if x >= 1e-3 else f"{x:.1e}"
+
+    def clearance(c: dict[str, float] | None) -> str:
+        return "-" if c is None else f"{c['mean']:.3f} [{c['low']:.3f}, {c['high']:.3f}]"
 
     rows = [
         [
@@ -441,6 +444,7 @@ def _scale_section(s: dict[str, Any], out: Path) -> list[str]:
             fmt(c["violation_risk2_pct"]),
             "-" if c.get("reached") is None else of(*c["reached"]),
             p(c.get("p_reached_vs_sac")),
+            clearance(c.get("clearance")),
         ]
         for v, by_steps in s["scale"].items()
         for steps, c in sorted(by_steps.items(), key=lambda kv: int(kv[0]))
@@ -450,7 +454,8 @@ def _scale_section(s: dict[str, Any], out: Path) -> list[str]:
         "the nominal risk; success % over seeds with 95% bootstrap CI; finishing: seeds with "
         "success >= 50%; p: Fisher's exact test of finishing seeds against SAC's at the same "
         "length, two-sided; reached: seeds with a successful training episode, and its Fisher "
-        "test)",
+        "test; closest approach: each seed's median closest approach to the death zone at the "
+        "nominal risk, mean over seeds)",
         [
             "variant",
             "steps",
@@ -463,6 +468,7 @@ def _scale_section(s: dict[str, Any], out: Path) -> list[str]:
             "violation % at risk 2",
             "reached the goal in training",
             "p vs SAC (reached)",
+            "closest approach at the nominal risk",
         ],
         rows,
     )
