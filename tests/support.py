@@ -74,3 +74,96 @@ class SpacesOnlyEnv(gym.Env):
 
     def step(self, action):
         return np.zeros(3, np.float32), 0.0, False, False, {"cost": 0.0}
+
+
+# ------------------------------------------------ the engine's exactness tests
+class ReplayFeeder:
+    """Stands in for an SB3 model's replay buffer: hands out the given batches in turn."""
+
+    episode_costs = ()  # what SACLagrangian.train reads for its statistics
+
+    def __init__(self, batches):
+        self.batches = list(batches)
+
+    def sample(self, batch_size, env=None):
+        return self.batches.pop(0)
+
+
+def stacked_minibatches(n_seeds, n_updates, seed, batch, obs_dim, act_dim, costs=False):
+    """``n_updates`` random :class:`~gdc_wrappers.batched.StackedBatch` es of ``n_seeds`` x
+    ``batch`` rows in ``[-1, 1]`` (and, with ``costs``, each with ``(S, B)`` 0/1 costs: a
+    list of ``(batch, costs)`` pairs), from one seeded generator."""
+    import torch
+
+    from gdc_wrappers.batched import StackedBatch
+
+    g = torch.Generator().manual_seed(seed)
+    out = []
+    for _ in range(n_updates):
+        obs = torch.rand(n_seeds, batch, obs_dim, generator=g) * 2 - 1
+        b = StackedBatch(
+            obs,
+            torch.rand(n_seeds, batch, act_dim, generator=g) * 2 - 1,
+            (obs + 0.1 * torch.randn(n_seeds, batch, obs_dim, generator=g)).clamp(-1, 1),
+            (torch.rand(n_seeds, batch, 1, generator=g) < 0.1).float(),
+            torch.randn(n_seeds, batch, 1, generator=g),
+        )
+        if costs:
+            out.append((b, (torch.rand(n_seeds, batch, generator=g) < 0.3).float()))
+        else:
+            out.append(b)
+    return out
+
+
+def sb3_noise_seed(s, t):
+    """The torch seed set before seed ``s``'s SB3 ``train(1)`` at update ``t``."""
+    return 1000 * s + t + 7
+
+
+def sb3_noise(n_seeds, t, batch, act_dim):
+    """The two ``(S, B, d)`` standard normal draws SB3's SAC makes after
+    :func:`sb3_noise_seed`: ``a ~ pi(s)``, then ``a' ~ pi(s')``."""
+    import torch
+
+    first, second = [], []
+    for s in range(n_seeds):
+        torch.manual_seed(sb3_noise_seed(s, t))
+        first.append(torch.empty(batch, act_dim).normal_())
+        second.append(torch.empty(batch, act_dim).normal_())
+    return torch.stack(first), torch.stack(second)
+
+
+def _linears(module):
+    import torch
+
+    return [x for x in module.modules() if isinstance(x, torch.nn.Linear)]
+
+
+def layer_pairs(net, member, layers, seed):
+    """``(name, engine tensor, SB3 tensor)`` for every weight and bias of one member of a
+    stacked MLP against the SB3 network's ``Linear`` layers."""
+    out = []
+    for i, lin in enumerate(layers):
+        where = f"seed {seed} member {member} layer {i}"
+        out.append((f"{where} weight", net.weights[i][member], lin.weight))
+        out.append((f"{where} bias", net.biases[i][member, 0], lin.bias))
+    return out
+
+
+def sac_parameter_pairs(engine, models):
+    """Every parameter of the engine's actor, critics and target critics, and its learned
+    temperature, beside the SB3 model's (seed ``s`` = ``models[s]``)."""
+    out = []
+    for s, m in enumerate(models):
+        nets = [
+            (engine.actor_latent, s, _linears(m.actor.latent_pi)),
+            (engine.actor_mu, s, [m.actor.mu]),
+            (engine.actor_log_std, s, [m.actor.log_std]),
+        ]
+        for k in range(2):
+            nets.append((engine.critic, 2 * s + k, _linears(m.critic.q_networks[k])))
+            nets.append((engine.critic_target, 2 * s + k, _linears(m.critic_target.q_networks[k])))
+        for net, j, layers in nets:
+            out += layer_pairs(net, j, layers, s)
+        out.append((f"seed {s} log_ent_coef", engine.log_ent_coef[s], m.log_ent_coef[0]))
+    return out

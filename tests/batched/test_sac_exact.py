@@ -13,52 +13,27 @@ import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
-from support import SpacesOnlyEnv
+from support import (
+    ReplayFeeder,
+    SpacesOnlyEnv,
+    sac_parameter_pairs,
+    sb3_noise,
+    sb3_noise_seed,
+    stacked_minibatches,
+)
 
-from gdc_wrappers.batched import StackedBatch, StackedSAC, copy_from_sb3
+from gdc_wrappers.batched import StackedSAC, copy_from_sb3
 
 OBS, ACT = SpacesOnlyEnv.observation_space.shape[0], SpacesOnlyEnv.action_space.shape[0]
 B = 64
 
 
-class _Feeder:
-    """Stands in for a model's replay buffer: hands out the given batches in turn."""
-
-    def __init__(self, batches):
-        self.batches = list(batches)
-
-    def sample(self, batch_size, env=None):
-        return self.batches.pop(0)
-
-
 def _batches(n_seeds, n_updates, seed):
-    g = torch.Generator().manual_seed(seed)
-    out = []
-    for _ in range(n_updates):
-        obs = torch.rand(n_seeds, B, OBS, generator=g) * 2 - 1
-        out.append(
-            StackedBatch(
-                obs,
-                torch.rand(n_seeds, B, ACT, generator=g) * 2 - 1,
-                (obs + 0.1 * torch.randn(n_seeds, B, OBS, generator=g)).clamp(-1, 1),
-                (torch.rand(n_seeds, B, 1, generator=g) < 0.1).float(),
-                torch.randn(n_seeds, B, 1, generator=g),
-            )
-        )
-    return out
-
-
-def _noise_seed(s, t):
-    return 1000 * s + t + 7
+    return stacked_minibatches(n_seeds, n_updates, seed, B, OBS, ACT)
 
 
 def _noise(n_seeds, t):
-    first, second = [], []
-    for s in range(n_seeds):
-        torch.manual_seed(_noise_seed(s, t))
-        first.append(torch.empty(B, ACT).normal_())
-        second.append(torch.empty(B, ACT).normal_())
-    return torch.stack(first), torch.stack(second)
+    return sb3_noise(n_seeds, t, B, ACT)
 
 
 def _models(n_seeds, arch):
@@ -80,44 +55,20 @@ def _models(n_seeds, arch):
 
 def _run_sb3(models, batches):
     for s, m in enumerate(models):
-        m.replay_buffer = _Feeder(
+        m.replay_buffer = ReplayFeeder(
             ReplayBufferSamples(
                 b.observations[s], b.actions[s], b.next_observations[s], b.dones[s], b.rewards[s]
             )
             for b in batches
         )
         for t in range(len(batches)):
-            torch.manual_seed(_noise_seed(s, t))
+            torch.manual_seed(sb3_noise_seed(s, t))
             m.train(gradient_steps=1, batch_size=B)
-
-
-def _pairs(engine, models):
-    """(name, engine tensor, SB3 tensor) for every parameter and the temperature."""
-
-    def linears(module):
-        return [x for x in module.modules() if isinstance(x, torch.nn.Linear)]
-
-    out = []
-    for s, m in enumerate(models):
-        nets = [
-            (engine.actor_latent, s, linears(m.actor.latent_pi)),
-            (engine.actor_mu, s, [m.actor.mu]),
-            (engine.actor_log_std, s, [m.actor.log_std]),
-        ]
-        for k in range(2):
-            nets.append((engine.critic, 2 * s + k, linears(m.critic.q_networks[k])))
-            nets.append((engine.critic_target, 2 * s + k, linears(m.critic_target.q_networks[k])))
-        for net, j, layers in nets:
-            for i, lin in enumerate(layers):
-                out.append((f"seed {s} layer {i} weight", net.weights[i][j], lin.weight))
-                out.append((f"seed {s} layer {i} bias", net.biases[i][j, 0], lin.bias))
-        out.append((f"seed {s} log_ent_coef", engine.log_ent_coef[s], m.log_ent_coef[0]))
-    return out
 
 
 def _worst(engine, models):
     worst = 0.0
-    for name, mine, ref in _pairs(engine, models):
+    for name, mine, ref in sac_parameter_pairs(engine, models):
         err = float((mine.detach() - ref.detach()).abs().max())
         scale = float(ref.detach().abs().max())
         worst = max(worst, err / max(scale, 1e-12))

@@ -13,11 +13,18 @@ from __future__ import annotations
 import pytest
 import torch
 from stable_baselines3.common.logger import configure
-from support import SpacesOnlyEnv
+from support import (
+    ReplayFeeder,
+    SpacesOnlyEnv,
+    layer_pairs,
+    sac_parameter_pairs,
+    sb3_noise,
+    sb3_noise_seed,
+    stacked_minibatches,
+)
 
 from gdc_wrappers.baselines.sac_lagrangian import CostReplayBufferSamples, SACLagrangian
 from gdc_wrappers.batched import (
-    StackedBatch,
     StackedLagrange,
     StackedSAC,
     StackedSACLagrangian,
@@ -31,40 +38,12 @@ B = 64
 LIMIT, LENGTH = 1.0, 10
 
 
-class _Feeder:
-    episode_costs = ()  # what SACLagrangian.train reads for its statistics
-
-    def __init__(self, batches):
-        self.batches = list(batches)
-
-    def sample(self, batch_size, env=None):
-        return self.batches.pop(0)
-
-
 def _batches(n_seeds, n_updates, seed):
-    g = torch.Generator().manual_seed(seed)
-    out = []
-    for _ in range(n_updates):
-        obs = torch.rand(n_seeds, B, OBS, generator=g) * 2 - 1
-        batch = StackedBatch(
-            obs,
-            torch.rand(n_seeds, B, ACT, generator=g) * 2 - 1,
-            (obs + 0.1 * torch.randn(n_seeds, B, OBS, generator=g)).clamp(-1, 1),
-            (torch.rand(n_seeds, B, 1, generator=g) < 0.1).float(),
-            torch.randn(n_seeds, B, 1, generator=g),
-        )
-        costs = (torch.rand(n_seeds, B, generator=g) < 0.3).float()
-        out.append((batch, costs))
-    return out
+    return stacked_minibatches(n_seeds, n_updates, seed, B, OBS, ACT, costs=True)
 
 
 def _noise(n_seeds, t):
-    first, second = [], []
-    for s in range(n_seeds):
-        torch.manual_seed(1000 * s + t + 7)
-        first.append(torch.empty(B, ACT).normal_())
-        second.append(torch.empty(B, ACT).normal_())
-    return torch.stack(first), torch.stack(second)
+    return sb3_noise(n_seeds, t, B, ACT)
 
 
 def _models(n_seeds, arch, n_cost_critics=1, lagrange_lr=0.05):
@@ -108,7 +87,7 @@ def _run_sb3(models, batches):
     """Train each model on its slice of the batches; the cost estimate of each update."""
     estimates = []
     for s, m in enumerate(models):
-        m.replay_buffer = _Feeder(
+        m.replay_buffer = ReplayFeeder(
             CostReplayBufferSamples(
                 b.observations[s],
                 b.actions[s],
@@ -121,7 +100,7 @@ def _run_sb3(models, batches):
         )
         seed_estimates = []
         for t in range(len(batches)):
-            torch.manual_seed(1000 * s + t + 7)
+            torch.manual_seed(sb3_noise_seed(s, t))
             m.train(gradient_steps=1, batch_size=B)
             seed_estimates.append(m.stats["cost_q"])
         estimates.append(seed_estimates)
@@ -129,34 +108,17 @@ def _run_sb3(models, batches):
 
 
 def _pairs(engine, models):
-    def linears(module):
-        return [x for x in module.modules() if isinstance(x, torch.nn.Linear)]
-
-    out = []
+    """SAC's parameter pairs, the cost critics, their targets and the multiplier."""
+    out = sac_parameter_pairs(engine, models)
     m_c = engine.n_cost_critics
     for s, m in enumerate(models):
-        nets = [
-            (engine.actor_latent, s, linears(m.actor.latent_pi)),
-            (engine.actor_mu, s, [m.actor.mu]),
-            (engine.actor_log_std, s, [m.actor.log_std]),
-        ]
-        for k in range(2):
-            nets.append((engine.critic, 2 * s + k, linears(m.critic.q_networks[k])))
-            nets.append((engine.critic_target, 2 * s + k, linears(m.critic_target.q_networks[k])))
         for j in range(m_c):
-            nets.append((engine.cost_critic, m_c * s + j, linears(m.cost_critic.q_networks[j])))
-            nets.append(
-                (
-                    engine.cost_critic_target,
-                    m_c * s + j,
-                    linears(m.cost_critic_target.q_networks[j]),
-                )
-            )
-        for net, j, layers in nets:
-            for i, lin in enumerate(layers):
-                out.append((f"seed {s} member {j} layer {i} weight", net.weights[i][j], lin.weight))
-                out.append((f"seed {s} member {j} layer {i} bias", net.biases[i][j, 0], lin.bias))
-        out.append((f"seed {s} log_ent_coef", engine.log_ent_coef[s], m.log_ent_coef[0]))
+            for net, ref in (
+                (engine.cost_critic, m.cost_critic),
+                (engine.cost_critic_target, m.cost_critic_target),
+            ):
+                layers = [x for x in ref.q_networks[j].modules() if isinstance(x, torch.nn.Linear)]
+                out += layer_pairs(net, m_c * s + j, layers, s)
         out.append((f"seed {s} multiplier", engine.lagrange.raw[s], m.lagrange.raw))
     return out
 
