@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ..records import risk_key
+from ..settings import SOURCE_STEPS
 from .draws import FINISH_SHARE, reached_goal_in_training
 from .stats import ci, error_bars, pyplot, write_csv
 
@@ -167,13 +168,17 @@ def _plot(table: dict[str, dict[str, Any]], risks: Sequence[str], path: Path, bu
                 capsize=3,
                 label=f"{v} (n={c['success_pct']['n']})",
             )
-        ax.set_title(f"{steps:,} steps", fontsize=9)
+        ax.set_title(
+            f"{steps:,} steps ({100 * steps / SOURCE_STEPS:.1f}% of the source's)", fontsize=9
+        )
         ax.set_xlabel("evaluation risk")
         ax.set_ylim(-5, 105)
     axes[0][0].set_ylabel("success rate (%)")
     axes[0][-1].legend(fontsize=7)
     fig.suptitle(
-        f"Fig. 2(d) at the source's seed count (budget {budget.name}; mean, 95% CI)", fontsize=9
+        f"Fig. 2(d) at the source's seed count (budget {budget.name}, budget-bound: not the "
+        f"source's {SOURCE_STEPS:,} steps; mean, 95% CI)",
+        fontsize=9,
     )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
