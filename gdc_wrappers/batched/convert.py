@@ -83,11 +83,12 @@ def copy_from_sb3(engine: StackedSAC, models: Sequence[Any]) -> None:
     )
     _copy_layers(engine.actor_mu, [[m.actor.mu] for m in models], "actor.mu")
     _copy_layers(engine.actor_log_std, [[m.actor.log_std] for m in models], "actor.log_std")
-    for name, net in (("critic", engine.critic), ("critic_target", engine.critic_target)):
-        heads = [_linears(q) for m in models for q in getattr(m, name).q_networks]
-        if len(heads) != net.n_members:
-            raise ValueError(f"every model must have 2 {name} networks (n_critics=2)")
-        _copy_layers(net, heads, name)
+    _copy_ensembles(
+        models,
+        (("critic", engine.critic), ("critic_target", engine.critic_target)),
+        2,
+        "n_critics=2",
+    )
     learned = [getattr(m, "log_ent_coef", None) is not None for m in models]
     if any(learned) != (engine.log_ent_coef is not None) or len(set(learned)) != 1:
         raise ValueError(
@@ -103,21 +104,44 @@ def copy_from_sb3(engine: StackedSAC, models: Sequence[Any]) -> None:
                 engine.log_ent_coef[s] = m.log_ent_coef.detach().reshape(())
     _check_kind(engine, models)
     if isinstance(engine, StackedSACLagrangian):
-        for name, net in (
-            ("cost_critic", engine.cost_critic),
-            ("cost_critic_target", engine.cost_critic_target),
-        ):
-            heads = [_linears(q) for m in models for q in getattr(m, name).q_networks]
-            if len(heads) != net.n_members:
-                raise ValueError(
-                    f"every model must have {engine.n_cost_critics} {name} networks "
-                    "(n_cost_critics must match)"
-                )
-            _copy_layers(net, heads, name)
+        _copy_ensembles(
+            models,
+            (
+                ("cost_critic", engine.cost_critic),
+                ("cost_critic_target", engine.cost_critic_target),
+            ),
+            engine.n_cost_critics,
+            "n_cost_critics must match",
+        )
         for s, m in enumerate(models):
             _fresh(m.cost_critic.optimizer, "cost critic", s)
             _fresh(m.lagrange.optimizer, "multiplier", s)
             engine.lagrange.raw[s] = m.lagrange.raw.detach().reshape(())
+
+
+def _copy_ensembles(
+    models: Sequence[Any], nets: Sequence[tuple[str, StackedMLP]], count: int, setting: str
+) -> None:
+    """Each model's ``count`` networks of attribute ``name`` (its ``q_networks``) into the
+    stacked ``net``'s members ``count * s + k``, for every ``(name, net)`` of ``nets``."""
+    for name, net in nets:
+        heads = [_linears(q) for m in models for q in getattr(m, name).q_networks]
+        if len(heads) != net.n_members:
+            raise ValueError(f"every model must have {count} {name} networks ({setting})")
+        _copy_layers(net, heads, name)
+
+
+def _write_ensembles(
+    model: Any, s: int, nets: Sequence[tuple[str, StackedMLP]], count: int, setting: str
+) -> None:
+    """The inverse of :func:`_copy_ensembles` for seed ``s``: members ``count * s + k`` of
+    each stacked ``net`` into ``model``'s networks of attribute ``name``."""
+    for name, net in nets:
+        heads = list(getattr(model, name).q_networks)
+        if len(heads) != count:
+            raise ValueError(f"the model must have {count} {name} networks ({setting})")
+        for k, q in enumerate(heads):
+            _write_layers(net, count * s + k, _linears(q), f"{name}[{k}]")
 
 
 def _check_kind(engine: StackedSAC, models: Sequence[Any]) -> None:
@@ -169,12 +193,13 @@ def copy_to_sb3(engine: StackedSAC, seed_index: int, model: Any) -> None:
     _write_layers(engine.actor_latent, s, _linears(model.actor.latent_pi), "actor.latent_pi")
     _write_layers(engine.actor_mu, s, [model.actor.mu], "actor.mu")
     _write_layers(engine.actor_log_std, s, [model.actor.log_std], "actor.log_std")
-    for name, net in (("critic", engine.critic), ("critic_target", engine.critic_target)):
-        heads = list(getattr(model, name).q_networks)
-        if len(heads) != 2:
-            raise ValueError(f"the model must have 2 {name} networks (n_critics=2)")
-        for k, q in enumerate(heads):
-            _write_layers(net, 2 * s + k, _linears(q), f"{name}[{k}]")
+    _write_ensembles(
+        model,
+        s,
+        (("critic", engine.critic), ("critic_target", engine.critic_target)),
+        2,
+        "n_critics=2",
+    )
     learned = getattr(model, "log_ent_coef", None)
     if (learned is None) != (engine.log_ent_coef is None):
         raise ValueError(
@@ -187,14 +212,15 @@ def copy_to_sb3(engine: StackedSAC, seed_index: int, model: Any) -> None:
     _check_kind(engine, [model])
     if isinstance(engine, StackedSACLagrangian):
         m = engine.n_cost_critics
-        for name, net in (
-            ("cost_critic", engine.cost_critic),
-            ("cost_critic_target", engine.cost_critic_target),
-        ):
-            heads = list(getattr(model, name).q_networks)
-            if len(heads) != m:
-                raise ValueError(f"the model must have {m} {name} networks (n_cost_critics={m})")
-            for j, q in enumerate(heads):
-                _write_layers(net, m * s + j, _linears(q), f"{name}[{j}]")
+        _write_ensembles(
+            model,
+            s,
+            (
+                ("cost_critic", engine.cost_critic),
+                ("cost_critic_target", engine.cost_critic_target),
+            ),
+            m,
+            f"n_cost_critics={m}",
+        )
         with torch.no_grad():
             model.lagrange.raw.copy_(engine.lagrange.raw[s].reshape(model.lagrange.raw.shape))

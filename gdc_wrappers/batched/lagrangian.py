@@ -40,7 +40,7 @@ import torch.nn.functional as F
 
 from .._lagrange import episode_limit_to_q_budget
 from .nets import StackedMLP
-from .sac import StackedBatch, StackedSAC, UpdateInfo, fused_adam
+from .sac import StackedBatch, StackedSAC, UpdateInfo, fused_adam, member_values, polyak
 
 __all__ = ["StackedLagrange", "StackedSACLagrangian"]
 
@@ -172,9 +172,11 @@ class StackedSACLagrangian(StackedSAC):
         **kwargs: Any,
     ) -> None:
         super().__init__(n_seeds, obs_dim, action_dim, net_arch, **kwargs)
-        if isinstance(n_cost_critics, bool) or not isinstance(n_cost_critics, int):
-            raise ValueError(f"n_cost_critics must be an int >= 1, received {n_cost_critics!r}")
-        if n_cost_critics < 1:
+        if (
+            isinstance(n_cost_critics, bool)
+            or not isinstance(n_cost_critics, int)
+            or n_cost_critics < 1
+        ):
             raise ValueError(f"n_cost_critics must be an int >= 1, received {n_cost_critics!r}")
         self.cost_limit = float(cost_limit)
         self.cost_gamma = float(self.gamma if cost_gamma is None else cost_gamma)
@@ -202,10 +204,7 @@ class StackedSACLagrangian(StackedSAC):
         self, net: StackedMLP, obs: torch.Tensor, actions: torch.Tensor
     ) -> torch.Tensor:
         """``(S, n_cost_critics, B)``: every cost critic of every seed of ``net``."""
-        s, b, m = obs.shape[0], obs.shape[1], self.n_cost_critics
-        x = torch.cat([obs, actions], dim=-1)
-        x = x.unsqueeze(1).expand(s, m, b, x.shape[-1]).reshape(m * s, b, x.shape[-1])
-        return net(x).reshape(s, m, b)
+        return member_values(net, obs, actions, self.n_cost_critics)
 
     def update(
         self, batch: StackedBatch, noise: torch.Tensor, next_noise: torch.Tensor
@@ -235,7 +234,7 @@ class StackedSACLagrangian(StackedSAC):
             raise ValueError(
                 f"costs must have shape {(s, b)} (S, B), received {tuple(costs.shape)}"
             )
-        polyak = self.n_updates % self.target_update_interval == 0
+        polyak_now = self.n_updates % self.target_update_interval == 0
         actions_pi, log_prob = self.action_log_prob(batch.observations, noise)
         alpha, alpha_loss = self.temperature_step(log_prob)
         with torch.no_grad():
@@ -269,11 +268,6 @@ class StackedSACLagrangian(StackedSAC):
         on = torch.ones(s, dtype=torch.bool) if active is None else torch.tensor(list(active))
         self.numerical_fallbacks += (~torch.isfinite(self.cost_q) & on).long()
         self.lagrange.update(self.cost_q, self.cost_budget, on)
-        if polyak:
-            with torch.no_grad():
-                for p, t in zip(
-                    self.cost_critic.parameters(), self.cost_critic_target.parameters(), strict=True
-                ):
-                    t.mul_(1 - self.tau)
-                    torch.add(t, p, alpha=self.tau, out=t)
+        if polyak_now:
+            polyak(self.cost_critic, self.cost_critic_target, self.tau)
         return info

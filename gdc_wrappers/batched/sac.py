@@ -245,10 +245,7 @@ class StackedSAC(torch.nn.Module):
     # ------------------------------------------------------------------ critics
     def q_values(self, net: StackedMLP, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """``(S, 2, B)``: both critics of every seed of ``net`` at ``(obs, actions)``."""
-        s, b = obs.shape[0], obs.shape[1]
-        x = torch.cat([obs, actions], dim=-1)
-        x = x.unsqueeze(1).expand(s, 2, b, x.shape[-1]).reshape(2 * s, b, x.shape[-1])
-        return net(x).reshape(s, 2, b)
+        return member_values(net, obs, actions, 2)
 
     def soft_target(
         self,
@@ -369,10 +366,26 @@ class StackedSAC(torch.nn.Module):
 
     def polyak_update(self) -> None:
         """``target <- (1 - tau) target + tau online``, elementwise, for the critics."""
-        with torch.no_grad():
-            for p, t in zip(self.critic.parameters(), self.critic_target.parameters(), strict=True):
-                t.mul_(1 - self.tau)
-                torch.add(t, p, alpha=self.tau, out=t)
+        polyak(self.critic, self.critic_target, self.tau)
+
+
+def member_values(
+    net: StackedMLP, obs: torch.Tensor, actions: torch.Tensor, members: int
+) -> torch.Tensor:
+    """``(S, members, B)``: the ``members`` networks of every seed of ``net`` (member
+    ``members * s + k`` is seed ``s``'s network ``k``) at ``(obs, actions)``, ``(S, B, ...)``."""
+    s, b = obs.shape[0], obs.shape[1]
+    x = torch.cat([obs, actions], dim=-1)
+    x = x.unsqueeze(1).expand(s, members, b, x.shape[-1]).reshape(members * s, b, x.shape[-1])
+    return net(x).reshape(s, members, b)
+
+
+def polyak(online: StackedMLP, target: StackedMLP, tau: float) -> None:
+    """``target <- (1 - tau) target + tau online``, elementwise, in place."""
+    with torch.no_grad():
+        for p, t in zip(online.parameters(), target.parameters(), strict=True):
+            t.mul_(1 - tau)
+            torch.add(t, p, alpha=tau, out=t)
 
 
 def fused_adam(params: list[torch.Tensor], lr: float) -> torch.optim.Adam:
