@@ -228,10 +228,7 @@ def trap_job(job: Job) -> dict[str, Any]:
     """
     s = TrapSetting.from_dict(job.setting)
     if s.engine == "batched":
-        (result,) = trap_group_job([job])
-        if isinstance(result, BaseException):
-            raise result
-        return result
+        return _alone_in_a_group(trap_group_job, job)
     with one_torch_thread():
         return _trap_result(train_and_evaluate(trap_spec(job.variant, job.seed, s)), s)
 
@@ -250,6 +247,21 @@ def trap_group_job(jobs: list[Job]) -> list[dict[str, Any] | BaseException]:
             setting (:func:`~gdc_wrappers.lab.runner.engine.engine_problem`), before any work.
     """
     return _group_results(jobs, "trap", _trap_result)
+
+
+def _alone_in_a_group(group_job: Callable[[list[Job]], list[Any]], job: Job) -> dict[str, Any]:
+    """``job`` (``engine="batched"``) as a seed group of one: its result, or the error its
+    seed failed with raised."""
+    (result,) = group_job([job])
+    if isinstance(result, BaseException):
+        raise result
+    return result
+
+
+def _engine_entries(trained: Any) -> dict[str, Any]:
+    """A batched run's ``engine`` and ``engine_group`` record entries (none for SB3)."""
+    extra = trained.extra
+    return {k: extra[k] for k in ("engine", "engine_group")} if "engine" in extra else {}
 
 
 def _group_results(
@@ -352,9 +364,7 @@ def _compare_result(run: Run, s: CompareSetting) -> dict[str, Any]:
         }
     if s.model_dir:
         result["model"] = _save_model(run, s, spec.variant, spec.seed)
-    if "engine" in run.trained.extra:  # the batched engine: its name and the seed group
-        result["engine"] = run.trained.extra["engine"]
-        result["engine_group"] = run.trained.extra["engine_group"]
+    result.update(_engine_entries(run.trained))
     return result
 
 
@@ -371,10 +381,7 @@ def compare_job(job: Job) -> dict[str, Any]:
     """
     s = CompareSetting.from_dict(job.setting)
     if s.engine == "batched":
-        (result,) = compare_group_job([job])
-        if isinstance(result, BaseException):
-            raise result
-        return result
+        return _alone_in_a_group(compare_group_job, job)
     start = time.perf_counter()
     with one_torch_thread():
         result = _compare_result(train_and_evaluate(compare_spec(job.variant, job.seed, s)), s)
@@ -390,9 +397,10 @@ def compare_group_job(jobs: list[Job]) -> list[dict[str, Any] | BaseException]:
     seed that diverged gets a :class:`RuntimeError` naming its step and reason."""
     start = time.perf_counter()
     out = _group_results(jobs, "compare", _compare_result)
+    seconds = (time.perf_counter() - start) / len(jobs)
     for result in out:
         if isinstance(result, dict):
-            result["seconds"] = (time.perf_counter() - start) / len(jobs)
+            result["seconds"] = seconds
     return out
 
 
@@ -433,9 +441,7 @@ def _safety_result(run: Run, s: SafetySetting) -> dict[str, Any]:
         "peak_rss_mb": trained.peak_rss_mb,
         "torch_threads": torch.get_num_threads(),
     }
-    if "engine" in trained.extra:  # the batched engine: its name and the seed group
-        result["engine"] = trained.extra["engine"]
-        result["engine_group"] = trained.extra["engine_group"]
+    result.update(_engine_entries(trained))
     if (final := _gdc_final(run)) is not None:
         result["gdc_final"] = final
     return result
@@ -452,10 +458,7 @@ def safety_job(job: Job) -> dict[str, Any]:
     """
     s = SafetySetting.from_dict(job.setting)
     if s.engine == "batched":
-        (result,) = safety_group_job([job])
-        if isinstance(result, BaseException):
-            raise result
-        return result
+        return _alone_in_a_group(safety_group_job, job)
     with one_torch_thread():
         return _safety_result(train_and_evaluate(safety_spec(job.variant, job.seed, s)), s)
 
